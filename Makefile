@@ -1,0 +1,41 @@
+# Every target depends on setup, so a fresh clone needs nothing but `make render` / `make test`.
+PY      ?= python3.11
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+DATA    ?= data/sample
+FRONT   ?= $(DATA)/3D-FRONT
+FUTURE  ?= $(DATA)/3D-FUTURE-model
+CAMERAS ?= $(DATA)/camera_data.json
+OUT     ?= out/dataset
+HOUSES  ?=
+ARGS    ?=
+
+.PHONY: setup render test bench lint sample
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e ".[dev,ray]"
+	touch $(STAMP)
+
+$(DATA)/.done: | setup
+	$(BIN)/front-render sample $(DATA)
+	touch $@
+
+sample: $(DATA)/.done
+
+render: setup $(DATA)/.done
+	$(BIN)/front-render build --front $(FRONT) --future $(FUTURE) --cameras $(CAMERAS) \
+	  --out $(OUT) $(if $(HOUSES),--houses $(HOUSES)) $(ARGS)
+
+test: setup
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+bench: setup $(DATA)/.done
+	$(BIN)/python bench/bench_render.py --data $(DATA) $(ARGS)
+
+lint: setup
+	$(BIN)/ruff check front_render blender_scripts tests bench

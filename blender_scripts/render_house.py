@@ -1,0 +1,282 @@
+"""Runs under bpy (one process per house): executes a job spec written by front_render.jobspec.
+
+Thin on purpose: every decision (pass indices, amodal groups, matrices, seeds) is in the job.
+Writes raw/<house>/{beauty,layout,amodal}_*.exr, meta.json, then DONE last.
+Usage: python render_house.py JOB.json
+"""
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import bpy
+from mathutils import Matrix
+
+
+def say(msg):
+    sys.stdout.write(f"front-render: {msg}\n")
+    sys.stdout.flush()
+
+
+def setup_scene(cfg, warnings):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    cy = sc.cycles
+    cy.device = "CPU"
+    if cfg["device"] == "gpu":
+        prefs = bpy.context.preferences.addons["cycles"].preferences
+        for backend in ("OPTIX", "CUDA", "HIP"):
+            try:
+                prefs.compute_device_type = backend
+                prefs.get_devices()
+                devs = [d for d in prefs.devices if d.type == backend]
+            except (TypeError, ValueError):
+                devs = []
+            if devs:
+                for d in prefs.devices:
+                    d.use = d.type == backend
+                cy.device = "GPU"
+                say(f"device {backend}")
+                break
+        else:
+            warnings.append("gpu requested but no OptiX/CUDA/HIP device found; rendering on the CPU")
+    cy.sampling_pattern = "TABULATED_SOBOL"
+    cy.filter_width = cfg["filter_width"]
+    cy.max_bounces = cfg["max_bounces"]
+    cy.diffuse_bounces = cfg["diffuse_bounces"]
+    cy.glossy_bounces = cfg["glossy_bounces"]
+    cy.transmission_bounces = cfg["transmission_bounces"]
+    cy.transparent_max_bounces = 4
+    cy.volume_bounces = 0
+    cy.caustics_reflective = cy.caustics_refractive = False
+    cy.denoiser = cfg["denoiser"]
+    sc.render.use_persistent_data = True
+    sc.render.resolution_x, sc.render.resolution_y = cfg["width"], cfg["height"]
+    sc.render.resolution_percentage = 100
+    if cfg["threads"]:
+        sc.render.threads_mode = "FIXED"
+        sc.render.threads = cfg["threads"]
+    sc.view_settings.view_transform = "Standard"
+    sc.view_settings.look = "None"
+    st = sc.render.image_settings
+    st.media_type = "MULTI_LAYER_IMAGE"
+    st.color_depth = "32"
+    st.exr_codec = "ZIP"
+    vl = sc.view_layers[0]
+    vl.use_pass_z = True
+    vl.use_pass_object_index = True
+    world = bpy.data.worlds.new("world")
+    world.use_nodes = True
+    bg = world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (1, 1, 1, 1)
+    bg.inputs["Strength"].default_value = cfg["ambient"]
+    sc.world = world
+    return sc
+
+
+def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None):
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    bsdf = nt.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (*color, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.7
+    if texture:
+        try:
+            img = bpy.data.images.load(texture, check_existing=True)
+            tex = nt.nodes.new("ShaderNodeTexImage")
+            tex.image = img
+            nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+        except RuntimeError as e:
+            if warnings is not None:
+                warnings.append(f"texture {texture} unreadable ({e}); plain colour used")
+    return mat
+
+
+def flat_material():
+    """Emission-only override for the 1-sample id passes: no light sampling, no bounces."""
+    mat = bpy.data.materials.new("flat")
+    mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    em = nt.nodes.new("ShaderNodeEmission")
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
+    return mat
+
+
+def add_stuff(sc, job, warnings):
+    objs = []
+    mats = {}
+    for m in job["stuff"]:
+        verts = [tuple(m["vertices"][i:i + 3]) for i in range(0, len(m["vertices"]), 3)]
+        faces = [tuple(m["faces"][i:i + 3]) for i in range(0, len(m["faces"]), 3)]
+        me = bpy.data.meshes.new(m["uid"])
+        me.from_pydata(verts, [], faces)
+        if "uvs" in m:
+            uv = me.uv_layers.new(name="UVMap")
+            loops = [v for f in faces for v in f]
+            uvs = m["uvs"]
+            flat = []
+            for vi in loops:
+                flat += (uvs[2 * vi], uvs[2 * vi + 1])
+            uv.data.foreach_set("uv", flat)
+        me.validate()
+        key = (m.get("texture"), tuple(m["color"]))
+        if key not in mats:
+            mats[key] = principled(f"stuff{len(mats)}", tuple(m["color"]), m.get("texture"), warnings)
+        me.materials.append(mats[key])
+        ob = bpy.data.objects.new(f"{m['type']}:{m['uid']}", me)
+        ob.pass_index = m["pass_index"]
+        sc.collection.objects.link(ob)
+        objs.append((ob, m["category_id"]))
+    return objs
+
+
+def import_model(jid, spec, warnings):
+    before = set(bpy.data.objects)
+    try:
+        bpy.ops.wm.obj_import(filepath=spec["obj"], forward_axis="Y", up_axis="Z",
+                              use_split_objects=False, use_split_groups=False, validate_meshes=True)
+    except RuntimeError as e:
+        warnings.append(f"model {jid}: Blender cannot import {spec['obj']}: {e}")
+        return None
+    new = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
+    if not new:
+        warnings.append(f"model {jid}: {spec['obj']} has no geometry")
+        return None
+    ob = new[0]
+    if len(new) > 1:
+        with bpy.context.temp_override(active_object=ob, selected_editable_objects=new):
+            bpy.ops.object.join()
+    ob.matrix_world = Matrix.Identity(4)
+    tex = spec["texture"] if os.path.isfile(spec["texture"]) else None
+    if tex is None:
+        warnings.append(f"model {jid}: no texture.png; plain colour used")
+    ob.data.materials.clear()
+    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings))
+    for poly in ob.data.polygons:
+        poly.material_index = 0
+    return ob
+
+
+def add_instances(sc, job, warnings):
+    base = {}
+    for jid, spec in job["models"].items():
+        ob = import_model(jid, spec, warnings)
+        if ob is not None:
+            sc.collection.objects.unlink(ob) if ob.name in sc.collection.objects else None
+            for coll in list(ob.users_collection):
+                coll.objects.unlink(ob)
+            base[jid] = ob
+    used = set()
+    objs = []
+    for inst in job["instances"]:
+        src = base.get(inst["jid"])
+        if src is None:
+            continue
+        ob = src if inst["jid"] not in used else src.copy()  # linked duplicate: shares the mesh
+        used.add(inst["jid"])
+        ob.name = inst["instance_key"]
+        ob.matrix_world = Matrix(inst["matrix_world"])
+        ob.pass_index = inst["pass_index"]
+        sc.collection.objects.link(ob)
+        objs.append((ob, inst))
+    return objs
+
+
+def render_to(sc, path):
+    tmp = str(path) + ".part.exr"
+    sc.render.filepath = tmp
+    t = time.perf_counter()
+    bpy.ops.render.render(write_still=True)
+    os.replace(tmp, path)
+    return time.perf_counter() - t
+
+
+def main(job_path):
+    job = json.loads(Path(job_path).read_text())
+    cfg = job["config"]
+    out = Path(job["out_dir"])
+    warnings = []
+    t0 = time.perf_counter()
+    sc = setup_scene(cfg, warnings)
+    stuff = add_stuff(sc, job, warnings)
+    things = add_instances(sc, job, warnings)
+    cam_data = bpy.data.cameras.new("camera")
+    cam_data.sensor_fit = "VERTICAL"
+    cam = bpy.data.objects.new("camera", cam_data)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    light_data = bpy.data.lights.new("camera_light", "POINT")
+    light_data.energy = cfg["light_energy"]
+    light_data.shadow_soft_size = cfg["light_radius"]
+    light = bpy.data.objects.new("camera_light", light_data)
+    light.parent = cam
+    sc.collection.objects.link(light)
+    flat = flat_material()
+    vl = sc.view_layers[0]
+    build_s = time.perf_counter() - t0
+    say(f"scene built in {build_s:.2f}s: {len(stuff)} stuff, {len(things)} instances")
+
+    def show(visible):
+        for ob, cid in stuff:
+            ob.hide_render = not visible(ob.pass_index, cid, True)
+        for ob, inst in things:
+            ob.hide_render = not visible(inst["pass_index"], inst["category_id"], False)
+
+    timing = {"build": build_s, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
+    views_meta = []
+    for v in job["views"]:
+        k = v["index"]
+        cam.matrix_world = Matrix(v["camera_matrix_world"])
+        cam_data.angle_y = math.radians(v["fov_y"])
+        cam_data.clip_start, cam_data.clip_end = v["near"], v["far"]
+        sc.cycles.seed = v["seed"]
+        # beauty: RGB + Z + object index from one render
+        show(lambda *_: True)
+        vl.material_override = None
+        light.hide_render = False
+        sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = cfg["ambient"]
+        sc.cycles.samples = cfg["samples"]
+        sc.cycles.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
+        sc.cycles.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
+        sc.cycles.use_denoising = cfg["denoise"]
+        timing["beauty"] += render_to(sc, out / f"beauty_{k}.exr")
+        # layout and amodal: 1 sample, flat emission, no light
+        vl.material_override = flat
+        light.hide_render = True
+        sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
+        sc.cycles.samples = 1
+        sc.cycles.use_adaptive_sampling = False
+        sc.cycles.use_denoising = False
+        show(lambda pi, cid, is_stuff: is_stuff and pi > 0)
+        timing["layout"] += render_to(sc, out / f"layout_{k}.exr")
+        for g, members in enumerate(v["amodal_groups"]):
+            ms = set(members)
+            show(lambda pi, cid, is_stuff, ms=ms: not is_stuff and pi in ms)
+            timing["amodal"] += render_to(sc, out / f"amodal_{k}_{g}.exr")
+        views_meta.append({"index": k, "n_amodal_passes": len(v["amodal_groups"])})
+        say(f"view done {k}")
+    meta = {
+        "house": job["house"], "config": cfg, "blender": bpy.app.version_string,
+        "views": [{key: v[key] for key in ("index", "fov_y", "near", "far", "K", "world_to_camera", "seed",
+                                            "amodal_groups")} for v in job["views"]],
+        "instances": [{key: i[key] for key in ("pass_index", "instance_key", "jid", "category_id", "thing",
+                                                "object_to_world", "model", "obj_path")} for _, i in things],
+        "stuff_pass_index": job["stuff_pass_index"],
+        "timing_s": timing, "warnings": warnings,
+    }
+    tmp = out / "meta.json.part"
+    tmp.write_text(json.dumps(meta))
+    os.replace(tmp, out / "meta.json")
+    (out / "DONE").write_text("ok\n")
+    say("house done")
+
+
+if __name__ == "__main__":
+    main(sys.argv[-1])

@@ -1,0 +1,86 @@
+"""Views: the official camera file (`camera_data.json`) -> K and world_to_camera per view."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .conventions import intrinsics, look_at
+from .errors import InputError
+from .front3d import read_json
+
+_KEY = re.compile(r"^(?P<house>.+)_(?P<k>\d+)\.(jpg|png)$")
+
+
+@dataclass
+class View:
+    index: int
+    fov_y: float  # degrees, vertical
+    world_to_camera: np.ndarray  # 4x4, OpenCV axes
+    near: float = 0.1
+    far: float = 1000.0
+
+    def K(self, width: int, height: int) -> np.ndarray:
+        return intrinsics(self.fov_y, width, height)
+
+    def as_official(self, aspect: float) -> dict:
+        """The entry in the official camera format (pos/target/up in the world frame)."""
+        c2w = np.linalg.inv(self.world_to_camera)
+        pos = c2w[:3, 3]
+        return {"aspect": aspect, "far": self.far, "fov": self.fov_y, "near": self.near, "pos": pos.tolist(),
+                "target": (pos + c2w[:3, 2]).tolist(), "up": (-c2w[:3, 1]).tolist()}
+
+
+def _vec(file, path, v, n) -> np.ndarray:
+    if not isinstance(v, list) or len(v) != n:
+        raise InputError(file, path, f"expected a list of {n} numbers")
+    try:
+        a = np.array([float(x) for x in v])
+    except (TypeError, ValueError):
+        raise InputError(file, path, "expected numbers") from None
+    if not np.all(np.isfinite(a)):
+        raise InputError(file, path, "non-finite value")
+    return a
+
+
+def parse_camera(file, key: str, cam: dict, index: int) -> View:
+    p = f"$[{key!r}].camera"
+    if not isinstance(cam, dict):
+        raise InputError(file, p, "expected an object")
+    pos = _vec(file, f"{p}.pos", cam.get("pos"), 3)
+    target = _vec(file, f"{p}.target", cam.get("target"), 3)
+    up = _vec(file, f"{p}.up", cam.get("up", [0, 1, 0]), 3)
+    fov = cam.get("fov")
+    if isinstance(fov, bool) or not isinstance(fov, (int, float)) or not 1.0 <= fov <= 170.0:
+        raise InputError(file, f"{p}.fov", f"vertical field of view must be a number in [1, 170] degrees, got {fov!r}")
+    near, far = float(cam.get("near", 0.1)), float(cam.get("far", 1000.0))
+    if not (0 < near < far and math.isfinite(far)):
+        raise InputError(file, f"{p}.near/far", f"need 0 < near < far, got {near}, {far}")
+    try:
+        w2c = look_at(pos, target, up)
+    except ValueError as e:
+        raise InputError(file, p, str(e)) from None
+    return View(index, float(fov), w2c, near, far)
+
+
+def load_camera_file(path: Path) -> dict[str, list[View]]:
+    """house uid -> views sorted by their index k in `<house>_<k>.jpg`."""
+    data = read_json(Path(path))
+    if not isinstance(data, dict):
+        raise InputError(path, "$", "expected an object keyed by '<house uid>_<k>.jpg'")
+    out: dict[str, list[View]] = {}
+    for key, entry in data.items():
+        m = _KEY.match(key)
+        if not m:
+            raise InputError(path, f"$[{key!r}]", "key must look like '<house uid>_<k>.jpg'")
+        if not isinstance(entry, dict):
+            raise InputError(path, f"$[{key!r}]", "expected an object with a 'camera' entry")
+        cam = entry.get("camera", entry)
+        out.setdefault(m["house"], []).append(parse_camera(path, key, cam, int(m["k"])))
+    for views in out.values():
+        views.sort(key=lambda v: v.index)
+    return out

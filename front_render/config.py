@@ -1,0 +1,57 @@
+"""All render settings in one place, with the defaults and why they are what they are."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+
+@dataclass
+class RenderConfig:
+    width: int = 640
+    height: int = 480
+    # Beauty samples: 64 spp + OIDN measured visually clean on the sample houses (bench/quality.py).
+    samples: int = 64
+    adaptive_threshold: float = 0.02
+    denoise: bool = True
+    denoiser: str = "OPENIMAGEDENOISE"
+    max_bounces: int = 4
+    diffuse_bounces: int = 3
+    glossy_bounces: int = 1
+    transmission_bounces: int = 0
+    # Pixel filter width in pixels. 0.01 puts every camera ray through the pixel centre, so depth,
+    # masks and K agree exactly with a ray caster; 1.5 gives anti-aliased RGB with GT sampled up to
+    # ~0.5 px off-centre.
+    filter_width: float = 0.01
+    threads: int = 0  # 0 = let the executor split the cores between workers
+    device: str = "cpu"  # cpu | gpu (OptiX/CUDA/HIP when present, else CPU with a warning)
+    seed: int = 0
+    light_energy: float = 80.0  # W, point light mounted on the camera
+    light_radius: float = 0.15  # m, soft shadows
+    ambient: float = 0.15  # world background strength (a weak grey ambient term); 0 = black
+    views_per_house: int | None = None  # the first N views of each house
+    timeout_s: float = 3600.0  # per house
+
+    def __post_init__(self):
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"resolution {self.width}x{self.height} is too small")
+        if self.samples < 1:
+            raise ValueError("samples must be >= 1")
+        if self.device not in ("cpu", "gpu"):
+            raise ValueError(f"device must be cpu or gpu, not {self.device!r}")
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RenderConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"resolution must look like 640x480, not {text!r}") from None
+    return w, h

@@ -1,0 +1,9 @@
+"""Errors that name the file, the JSON path and what is wrong, so a user can fix their data."""
+
+from __future__ import annotations
+
+
+class InputError(ValueError):
+    def __init__(self, file: str, field: str, problem: str):
+        self.file, self.field, self.problem = str(file), field, problem
+        super().__init__(f"{file}: {field}: {problem}")

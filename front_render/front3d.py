@@ -1,0 +1,260 @@
+"""3D-FRONT house JSON + 3D-FUTURE root -> validated Scene.
+
+Real files are messy (docs/front3d_format.md §1, §5): numbers as strings, null uvs, junk normals,
+dangling refs, duplicate furniture, unshipped models, Chinese labels, absurd scales. Structural
+damage raises InputError naming file and JSON path; per-object problems are skipped and counted.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from . import categories
+from .conventions import object_to_world
+from .errors import InputError
+from .scene import Instance, Room, Scene, StuffMesh, Warnings
+
+log = logging.getLogger(__name__)
+
+SAFE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+SCALE_RANGE = (1e-3, 20.0)
+
+
+def safe_id(value, file, field: str) -> str:
+    """An id that is used as a file or folder name: no separators, no '..', nothing hidden."""
+    if not isinstance(value, str) or not SAFE_ID.match(value) or ".." in value:
+        raise InputError(file, field, f"unsafe or malformed id {value!r} (must be a plain folder name)")
+    return value
+
+
+def read_json(path: Path):
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise InputError(path, "$", "file not found") from None
+    except json.JSONDecodeError as e:
+        raise InputError(path, "$", f"malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except (UnicodeDecodeError, OSError) as e:
+        raise InputError(path, "$", f"cannot read: {e}") from None
+
+
+def load_model_info(path: Path | None) -> dict[str, str | None]:
+    """model_id -> category string from 3D-FUTURE's model_info.json (a list of dicts)."""
+    if path is None or not Path(path).exists():
+        return {}
+    data = read_json(Path(path))
+    if not isinstance(data, list):
+        raise InputError(path, "$", f"expected a list of models, got {type(data).__name__}")
+    out = {}
+    for i, m in enumerate(data):
+        if not isinstance(m, dict) or not isinstance(m.get("model_id"), str):
+            raise InputError(path, f"[{i}].model_id", "missing or not a string")
+        out[m["model_id"]] = m.get("category")
+    return out
+
+
+class _Reader:
+    """Typed access to one house JSON that reports the JSON path of every problem."""
+
+    def __init__(self, file: Path):
+        self.file = file
+
+    def get(self, obj: dict, key: str, path: str, kind, default=...):
+        if key not in obj:
+            if default is not ...:
+                return default
+            raise InputError(self.file, f"{path}.{key}", "missing key")
+        val = obj[key]
+        if not isinstance(val, kind) or isinstance(val, bool) and kind is not bool:
+            name = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+            raise InputError(self.file, f"{path}.{key}", f"expected {name}, got {type(val).__name__}")
+        return val
+
+    def numbers(self, obj: dict, key: str, path: str, n: int | None = None, allow_null=False) -> np.ndarray | None:
+        """A flat list of numbers (strings like "-0.70770" accepted, as real Cabinet meshes use)."""
+        raw = self.get(obj, key, path, list)
+        if n is not None and len(raw) != n:
+            raise InputError(self.file, f"{path}.{key}", f"expected {n} numbers, got {len(raw)}")
+        out = np.empty(len(raw))
+        for i, v in enumerate(raw):
+            if v is None and allow_null:
+                return None
+            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+                raise InputError(self.file, f"{path}.{key}[{i}]", f"expected a number, got {type(v).__name__}")
+            try:
+                out[i] = float(v)
+            except ValueError:
+                raise InputError(self.file, f"{path}.{key}[{i}]", f"not a number: {v!r}") from None
+        return out
+
+
+def load_house(house_json: Path, future_root: Path, model_info: dict | None = None) -> Scene:
+    house_json = Path(house_json)
+    future_root = Path(future_root)
+    data = read_json(house_json)
+    r = _Reader(house_json)
+    if not isinstance(data, dict):
+        raise InputError(house_json, "$", f"expected an object, got {type(data).__name__}")
+    uid = safe_id(r.get(data, "uid", "$", str), house_json, "$.uid")
+    warnings = Warnings()
+    model_info = model_info or {}
+
+    furniture: dict[str, dict] = {}
+    for i, f in enumerate(r.get(data, "furniture", "$", list)):
+        p = f"$.furniture[{i}]"
+        if not isinstance(f, dict):
+            raise InputError(house_json, p, "expected an object")
+        fuid = r.get(f, "uid", p, str)
+        r.get(f, "jid", p, str)
+        if fuid in furniture:
+            warnings.add("duplicate_furniture_uid", f"{p}: uid {fuid} already defined; first kept")
+            continue
+        furniture[fuid] = f | {"_path": p}
+
+    materials = {}
+    for m in r.get(data, "material", "$", list, default=[]):
+        if isinstance(m, dict) and isinstance(m.get("uid"), str):
+            materials[m["uid"]] = m
+
+    meshes: dict[str, dict] = {}
+    for i, m in enumerate(r.get(data, "mesh", "$", list)):
+        p = f"$.mesh[{i}]"
+        if not isinstance(m, dict):
+            raise InputError(house_json, p, "expected an object")
+        meshes.setdefault(r.get(m, "uid", p, str), m | {"_path": p})
+
+    scene = r.get(data, "scene", "$", dict)
+    rooms: list[Room] = []
+    things: list[Instance] = []
+    void: list[Instance] = []
+    mesh_room: dict[str, str] = {}
+    keys: set[str] = set()
+    for ri, room in enumerate(r.get(scene, "room", "$.scene", list)):
+        rp = f"$.scene.room[{ri}]"
+        if not isinstance(room, dict):
+            raise InputError(house_json, rp, "expected an object")
+        rid = r.get(room, "instanceid", rp, str)
+        children = r.get(room, "children", rp, list)
+        rooms.append(Room(rid, r.get(room, "type", rp, str, default=""), len(children)))
+        for ci, child in enumerate(children):
+            cp = f"{rp}.children[{ci}]"
+            if not isinstance(child, dict):
+                raise InputError(house_json, cp, "expected an object")
+            ref = r.get(child, "ref", cp, str)
+            if ref in furniture:
+                inst = _instance(r, child, cp, rid, furniture[ref], future_root, model_info, warnings)
+                if inst is None:
+                    continue
+                key = inst.instance_key
+                while inst.instance_key in keys:
+                    inst.instance_key = f"{key}#{ci}"
+                    warnings.add("duplicate_instance_key", f"{cp}: key {key} reused")
+                keys.add(inst.instance_key)
+                (things if inst.category_id else void).append(inst)
+            elif ref in meshes:
+                mesh_room.setdefault(ref, rid)
+            else:
+                warnings.add("dangling_ref", f"{cp}: ref {ref!r} is in neither furniture nor mesh")
+
+    stuff = []
+    for muid, m in meshes.items():
+        mesh = _stuff_mesh(r, m, muid, mesh_room.get(muid), materials, warnings)
+        if mesh is not None:
+            stuff.append(mesh)
+    s = Scene(uid, house_json, rooms, stuff, things, void, warnings)
+    log.debug("loaded %s: %d things, %d void, %d stuff meshes", uid, len(things), len(void), len(stuff))
+    return s
+
+
+def _instance(r: _Reader, child, cp, rid, fur, future_root, model_info, warnings) -> Instance | None:
+    fp = fur["_path"]
+    jid = safe_id(fur["jid"], r.file, f"{fp}.jid")
+    if fur.get("valid") is False:
+        warnings.add("invalid_model", f"{fp}: jid {jid} has valid=false")
+        return None
+    model_dir = future_root / jid
+    if not (model_dir / "raw_model.obj").is_file():
+        warnings.add("missing_model", f"{fp}: no {jid}/raw_model.obj under the 3D-FUTURE root")
+        return None
+    pos = r.numbers(child, "pos", cp, 3)
+    rot = r.numbers(child, "rot", cp, 4)
+    scale = r.numbers(child, "scale", cp, 3)
+    if not all(math.isfinite(v) for v in (*pos, *rot)) or np.linalg.norm(rot) < 1e-6:
+        warnings.add("bad_transform", f"{cp}: non-finite pos/rot or zero quaternion")
+        return None
+    if not all(math.isfinite(s) and SCALE_RANGE[0] <= abs(s) <= SCALE_RANGE[1] for s in scale):
+        warnings.add("bad_scale", f"{cp}: scale {scale.tolist()} outside {SCALE_RANGE}")
+        return None
+    # model_info (by model id) is authoritative; the house's own string only when it has no entry.
+    label = model_info.get(jid)
+    cid = categories.thing_id(label if isinstance(label, str) else fur.get("category"))
+    child_id = child.get("instanceid") if isinstance(child.get("instanceid"), str) else f"child-{cp.rsplit('[', 1)[1][:-1]}"
+    return Instance(
+        instance_key=f"{rid}/{child_id}",
+        furniture_uid=child["ref"],
+        jid=jid,
+        category_id=cid,
+        room=rid,
+        object_to_world=object_to_world(pos, rot, scale),
+        model_dir=model_dir,
+        scale=tuple(float(s) for s in scale),
+    )
+
+
+def _stuff_mesh(r: _Reader, m, muid, room, materials, warnings) -> StuffMesh | None:
+    p = m["_path"]
+    mtype = r.get(m, "type", p, str)
+    xyz = r.numbers(m, "xyz", p)
+    faces = r.numbers(m, "faces", p)
+    if len(xyz) % 3 or len(faces) % 3:
+        raise InputError(r.file, f"{p}.xyz/faces", f"lengths {len(xyz)}/{len(faces)} are not multiples of 3")
+    if not np.all(np.isfinite(xyz)):
+        raise InputError(r.file, f"{p}.xyz", "non-finite coordinate")
+    n = len(xyz) // 3
+    if len(faces) == 0 or n == 0:
+        warnings.add("empty_mesh", f"{p}: no faces")
+        return None
+    fi = faces.astype(np.int64)
+    if np.any(fi != faces) or fi.min() < 0 or fi.max() >= n:
+        raise InputError(r.file, f"{p}.faces", f"face index outside 0..{n - 1} or not an integer")
+    uvs = None
+    if "uv" in m and m["uv"] is not None:
+        uv = r.numbers(m, "uv", p, allow_null=True)
+        if uv is None:
+            warnings.add("null_uv", f"{p}: uv contains null; planar mapping used")
+        elif len(uv) == 2 * n and np.all(np.isfinite(uv)):
+            uvs = uv.reshape(n, 2)
+        else:
+            warnings.add("bad_uv", f"{p}: uv length {len(uv)} != 2*{n}")
+    mat = m.get("material") if isinstance(m.get("material"), str) else ""
+    color = (0.8, 0.8, 0.8)
+    c = materials.get(mat, {}).get("color")
+    if isinstance(c, list) and len(c) >= 3 and all(isinstance(v, (int, float)) for v in c[:3]):
+        color = tuple(min(max(float(v) / 255.0, 0.0), 1.0) for v in c[:3])
+    return StuffMesh(muid, mtype, categories.stuff_class(mtype), room, xyz.reshape(n, 3), fi.reshape(-1, 3),
+                     uvs, mat, color)
+
+
+def summary(scene: Scene) -> dict:
+    """What `front-render inspect --json` prints."""
+    stuff_counts: dict[str, int] = {}
+    for m in scene.stuff:
+        name = categories.BY_ID[m.category_id].name if m.category_id else "void"
+        stuff_counts[name] = stuff_counts.get(name, 0) + 1
+    return {
+        "uid": scene.uid,
+        "rooms": [{"instanceid": r.instance_id, "type": r.room_type, "children": r.n_children} for r in scene.rooms],
+        "things": [{"instance_key": t.instance_key, "jid": t.jid, "category_id": t.category_id,
+                    "category": categories.BY_ID[t.category_id].name, "room": t.room,
+                    "object_to_world": t.object_to_world.round(9).tolist()} for t in scene.things],
+        "stuff": stuff_counts,
+        "void": [{"instance_key": v.instance_key, "jid": v.jid} for v in scene.void],
+        "warnings": scene.warnings.as_dict(),
+    }

@@ -1,0 +1,121 @@
+"""Scene + views + config -> the JSON job a Blender worker executes.
+
+Every decision lives here (pass indices, which objects share an amodal pass, Blender matrices), so the
+bpy script only executes and this code is unit-testable without Blender.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from . import categories
+from .cameras import View
+from .config import RenderConfig
+from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object_matrix, transform_points
+from .objio import bounds, box_corners
+from .scene import Scene
+
+STUFF_PASS_BASE = 30000  # pass_index of wall/floor/ceiling = base + category id; things are 1..N
+
+
+def stuff_pass_index(category_id: int) -> int:
+    return STUFF_PASS_BASE + category_id if category_id else 0
+
+
+def view_seed(seed: int, house: str, view_index: int) -> int:
+    """Deterministic per (global seed, house, view); the same for every pass of a view."""
+    h = hashlib.sha256(f"{seed}/{house}/{view_index}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+
+
+def projected_box(corners_world: np.ndarray, w2c: np.ndarray, K: np.ndarray, w: int, h: int, near: float):
+    """Conservative pixel box [x0, y0, x1, y1] of a world-space box, None when it is off-screen."""
+    pc = transform_points(w2c, corners_world)
+    if np.all(pc[:, 2] <= near):
+        return None
+    if np.any(pc[:, 2] <= near):
+        return [0.0, 0.0, float(w), float(h)]  # straddles the near plane: assume it may cover anything
+    uv = (pc @ K.T)[:, :2] / pc[:, 2:3]
+    x0, y0 = uv.min(0) - 1.0
+    x1, y1 = uv.max(0) + 1.0
+    if x1 < 0 or y1 < 0 or x0 > w or y0 > h:
+        return None
+    return [max(x0, 0.0), max(y0, 0.0), min(x1, float(w)), min(y1, float(h))]
+
+
+def _overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def amodal_groups(boxes: dict[int, list[float]]) -> list[list[int]]:
+    """Greedy colouring: things whose projected boxes don't overlap share one amodal pass. A ray inside
+    one box cannot hit another member, so each member's silhouette is exact."""
+    order = sorted(boxes, key=lambda i: -(boxes[i][2] - boxes[i][0]) * (boxes[i][3] - boxes[i][1]))
+    groups: list[list[int]] = []
+    for i in order:
+        for g in groups:
+            if not any(_overlap(boxes[i], boxes[j]) for j in g):
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    return [sorted(g) for g in groups]
+
+
+def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
+              stuff_materials: dict | None = None) -> dict:
+    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "tile_m": float}."""
+    w, h = cfg.width, cfg.height
+    stuff_materials = stuff_materials or {}
+    c3 = FRONT_TO_BLENDER[:3, :3]
+    stuff = []
+    for m in scene.stuff:
+        entry = {"uid": m.uid, "type": m.mesh_type, "category_id": m.category_id,
+                 "pass_index": stuff_pass_index(m.category_id), "color": list(m.color),
+                 "vertices": (m.vertices @ c3.T).round(6).ravel().tolist(), "faces": m.faces.ravel().tolist()}
+        tex = stuff_materials.get(m.uid)
+        if tex:
+            entry["texture"] = str(tex["texture"])
+            entry["uvs"] = (tex["uvs"]).round(5).ravel().tolist()
+        elif m.uvs is not None:
+            entry["uvs"] = m.uvs.round(5).ravel().tolist()
+        stuff.append(entry)
+
+    models, instances, corners = {}, [], {}
+    for pass_index, inst in enumerate(scene.instances, start=1):
+        is_thing = pass_index <= len(scene.things)
+        models.setdefault(inst.jid, {"obj": str(inst.raw_model), "texture": str(inst.texture)})
+        lo, hi = bounds(inst.raw_model)
+        corners[pass_index] = transform_points(inst.object_to_world, box_corners(lo, hi))
+        instances.append({
+            "pass_index": pass_index if is_thing else 0,
+            "instance_key": inst.instance_key, "jid": inst.jid, "category_id": inst.category_id,
+            "thing": is_thing, "object_to_world": inst.object_to_world.tolist(),
+            "matrix_world": blender_object_matrix(inst.object_to_world).tolist(),
+            "model": f"{inst.jid}/raw_model.obj", "obj_path": str(inst.raw_model),
+        })
+
+    job_views = []
+    for v in views:
+        K = v.K(w, h)
+        boxes = {}
+        for inst in instances:
+            if inst["thing"]:
+                b = projected_box(corners[inst["pass_index"]], v.world_to_camera, K, w, h, v.near)
+                if b is not None:
+                    boxes[inst["pass_index"]] = b
+        job_views.append({
+            "index": v.index, "fov_y": v.fov_y, "near": v.near, "far": v.far, "K": K.tolist(),
+            "world_to_camera": v.world_to_camera.tolist(),
+            "camera_matrix_world": blender_camera_matrix(v.world_to_camera).tolist(),
+            "seed": view_seed(cfg.seed, scene.uid, v.index),
+            "amodal_groups": amodal_groups(boxes),
+        })
+    return {
+        "house": scene.uid, "out_dir": str(out_dir), "config": cfg.as_dict(),
+        "stuff": stuff, "models": models, "instances": instances, "views": job_views,
+        "stuff_pass_index": {str(c): stuff_pass_index(c) for c in categories.STUFF_IDS},
+    }

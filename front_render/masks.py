@@ -1,0 +1,24 @@
+"""COCO RLE helpers around pycocotools (Fortran-ordered uint8 in, str counts out)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+
+def encode(mask: np.ndarray) -> dict:
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    rle["counts"] = rle["counts"].decode("ascii")
+    return rle
+
+
+def decode(rle: dict) -> np.ndarray:
+    return mask_utils.decode(rle).astype(bool)
+
+
+def bbox(mask: np.ndarray) -> list[float]:
+    """xywh in pixels (COCO), [0,0,0,0] for an empty mask."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return [0.0, 0.0, 0.0, 0.0]
+    return [float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1)]

@@ -1,0 +1,52 @@
+"""Just enough OBJ reading for pure-Python stages: the vertex positions of raw_model.obj."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+
+@lru_cache(maxsize=512)
+def read_vertices(path: Path) -> np.ndarray:
+    """(N, 3) float64 of the `v` lines; raises ValueError naming the file when there are none."""
+    rows = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            if line.startswith("v ") or line.startswith("v\t"):
+                parts = line.split()
+                rows.append((float(parts[1]), float(parts[2]), float(parts[3])))
+    if not rows:
+        raise ValueError(f"{path}: no vertices")
+    v = np.array(rows)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{path}: non-finite vertex")
+    return v
+
+
+def bounds(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    v = read_vertices(Path(path))
+    return v.min(0), v.max(0)
+
+
+def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+@lru_cache(maxsize=512)
+def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles (fan-triangulated, 0-based) of an OBJ."""
+    verts, tris = [], []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            if line.startswith("v "):
+                p = line.split()
+                verts.append((float(p[1]), float(p[2]), float(p[3])))
+            elif line.startswith("f "):
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+                tris += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
+    if not verts or not tris:
+        raise ValueError(f"{path}: no vertices or faces")
+    return np.array(verts), np.array(tris, dtype=np.int64)

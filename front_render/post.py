@@ -1,0 +1,272 @@
+"""The post-processor (pure Python): raw renders -> the dataset of DESIGN.md §4.
+
+Two phases so it scales and stays idempotent: each house becomes a shard (its per-view files plus a
+JSON of its annotations with local ids) as soon as it is processed; one merge at the end decides
+what only the whole dataset can (shared models, dropped images, global ids) and writes the
+annotation files once.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from . import __version__, categories, failures, masks
+from .atomic import write_json
+from .conventions import CONVENTIONS, camera_to_world
+from .exrio import read_passes
+from .geometry import instance_3d
+from .imageio import linear_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic
+from .jobspec import STUFF_PASS_BASE
+from .layout import SPLITS, Dataset, stem
+from .objio import read_vertices
+
+log = logging.getLogger(__name__)
+SHARD_VERSION = 1
+
+
+@dataclass
+class SplitOptions:
+    train_houses: int | None = None
+    test_houses: int | None = None
+    splits_file: Path | None = None
+    keep_empty: bool = False
+
+
+def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
+    """Houses in uid order: first N train, last M test; default last 10 % (at least one) test."""
+    houses = sorted(houses)
+    if opt.splits_file:
+        data = json.loads(Path(opt.splits_file).read_text())
+        out = {}
+        for split in SPLITS:
+            for h in data.get(split, []):
+                out[h] = split
+        return {h: s for h, s in out.items() if h in set(houses)}
+    n = len(houses)
+    if opt.train_houses is None and opt.test_houses is None:
+        n_test = max(1, round(n * 0.1)) if n > 1 else 0
+        n_train = n - n_test
+    else:
+        n_train = opt.train_houses if opt.train_houses is not None else n - (opt.test_houses or 0)
+        n_test = opt.test_houses if opt.test_houses is not None else n - n_train
+        if n_train + n_test > n:
+            raise ValueError(f"--train-houses {n_train} + --test-houses {n_test} > {n} rendered houses")
+    out = {h: "train" for h in houses[:n_train]}
+    out.update({h: "test" for h in houses[n - n_test:] if n_test})
+    return out
+
+
+def _depth(z: np.ndarray, far: float) -> np.ndarray:
+    z = np.where(np.isfinite(z) & (z > 0) & (z < far), z, 0.0)
+    return z.astype(np.float32)
+
+
+def process_view(ds: Dataset, meta: dict, view: dict, split: str) -> dict:
+    raw = ds.raw(meta["house"])
+    cfg = meta["config"]
+    W, H = cfg["width"], cfg["height"]
+    k = view["index"]
+    s = stem(meta["house"], k)
+    beauty = read_passes(raw.beauty(k))
+    layout = read_passes(raw.layout(k))
+    index = beauty["IndexOB"]
+    depth = _depth(beauty["Depth"], view["far"])
+    layout_depth = _depth(layout["Depth"], view["far"])
+    save_jpeg(linear_to_srgb(beauty["Combined"][..., :3]), ds.path("images", split, s))
+    save_depth(depth, ds.path("depth", split, s), ds.path("depth_mm", split, s))
+    save_depth(layout_depth, ds.path("layout_depth", split, s))
+
+    amodal: dict[int, np.ndarray] = {}
+    for g, members in enumerate(view["amodal_groups"]):
+        ids = read_passes(raw.amodal(k, g))["IndexOB"]
+        for m in members:
+            amodal[m] = ids == m
+
+    K = np.array(view["K"])
+    w2c = np.array(view["world_to_camera"])
+    instances = []
+    pan = np.zeros((H, W), np.uint32)
+    sem = np.full((H, W), 255, np.uint8)
+    for inst in meta["instances"]:
+        pi = inst["pass_index"]
+        if not inst["thing"]:
+            continue
+        modal = index == pi
+        area = int(modal.sum())
+        if area == 0:
+            continue
+        full = amodal.get(pi, np.zeros_like(modal))
+        verts = read_vertices(Path(inst["obj_path"]))
+        geo = instance_3d(np.array(inst["object_to_world"]), w2c, K, verts, W, H, view["near"])
+        occl = full & ~modal
+        a_area = int(full.sum())
+        instances.append({
+            "pass_index": pi, "instance_key": inst["instance_key"], "category_id": inst["category_id"],
+            "jid": inst["jid"], "model": inst["model"],
+            "segmentation": masks.encode(modal), "area": area, "bbox": masks.bbox(modal),
+            "amodal_segmentation": masks.encode(full), "amodal_area": a_area, "amodal_bbox": masks.bbox(full),
+            "invisible_mask": masks.encode(occl), "occlude_rate": round(int(occl.sum()) / max(a_area, 1), 6),
+            "modal_outside_amodal": int((modal & ~full).sum()),
+            "scale": _scale(np.array(inst["object_to_world"])), **geo,
+        })
+        pan[modal] = pi
+        sem[modal] = 0
+    stuff = []
+    for cid in categories.STUFF_IDS:
+        m = index == STUFF_PASS_BASE + cid
+        if m.any():
+            pan[m] = STUFF_PASS_BASE + cid
+            sem[m] = categories.stuff_index(cid)
+            stuff.append({"id": STUFF_PASS_BASE + cid, "category_id": cid, "area": int(m.sum()), "bbox": masks.bbox(m)})
+    save_panoptic(pan, ds.path("panoptic", split, s))
+    save_gray(sem, ds.path("panoptic_stuff", split, s))
+    return {
+        "stem": s, "house_uid": meta["house"], "view_index": k, "width": W, "height": H,
+        "K": K.tolist(), "world_to_camera": w2c.tolist(), "camera_to_world": camera_to_world(w2c).round(9).tolist(),
+        "near": view["near"], "far": view["far"], "instances": instances, "stuff": stuff,
+    }
+
+
+def _scale(o2w: np.ndarray) -> list[float]:
+    return np.linalg.norm(o2w[:3, :3], axis=0).round(6).tolist()
+
+
+def _shard_ok(ds: Dataset, house: str, split: str) -> bool:
+    p = ds.shard(house)
+    if not p.exists() or p.stat().st_mtime < ds.raw(house).done.stat().st_mtime:
+        return False
+    try:
+        shard = json.loads(p.read_text())
+    except json.JSONDecodeError:
+        return False
+    if shard.get("version") != SHARD_VERSION or shard.get("split") != split:
+        return False
+    return all(ds.path(kind, split, im["stem"]).exists() for im in shard["images"] for kind in ds.VIEW_KINDS)
+
+
+def process_house(ds: Dataset, house: str, split: str) -> dict:
+    if _shard_ok(ds, house, split):
+        return json.loads(ds.shard(house).read_text())
+    for other in SPLITS:  # the house moved split: remove its files from the old one
+        if other != split:
+            _remove_view_files(ds, other, house)
+    meta = json.loads(ds.raw(house).meta.read_text())
+    shard = {"version": SHARD_VERSION, "house": house, "split": split,
+             "images": [process_view(ds, meta, v, split) for v in meta["views"]],
+             "render_warnings": meta.get("warnings", [])}
+    write_json(ds.shard(house), shard)
+    return shard
+
+
+def _remove_view_files(ds: Dataset, split: str, house: str) -> None:
+    for kind in ds.VIEW_KINDS:
+        folder = ds.root / kind / split
+        if folder.is_dir():
+            for p in folder.glob(f"{house}_*"):
+                p.unlink()
+
+
+def _categories(things_only: bool) -> list[dict]:
+    cats = [c.as_coco() for c in categories.CATEGORIES if c.isthing or not things_only]
+    if things_only:
+        for c in cats:
+            c.pop("isthing"), c.pop("color")
+    return cats
+
+
+GEO_KEYS = ("jid", "model", "object_to_camera", "scale", "bbox3d", "z_center", "depth_extent", "boundary", "valid_3d")
+
+
+def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | None = None) -> dict:
+    """Global decisions and ids; writes annotations/*, splits.json, dataset_info.json."""
+    shards = sorted(shards, key=lambda s: (SPLITS.index(s["split"]), s["house"]))
+    jids = {split: {i["jid"] for s in shards if s["split"] == split for im in s["images"] for i in im["instances"]}
+            for split in SPLITS}
+    shared = sorted(jids["train"] & jids["test"])
+    shared_set = set(shared)
+    files: dict[str, dict[str, dict]] = {sp: {"images": [], "instances": [], "amodal": [], "panoptic": []} for sp in SPLITS}
+    img_id = ann_id = 0
+    counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0} for sp in SPLITS}
+    for shard in shards:
+        sp = shard["split"]
+        for im in shard["images"]:
+            for inst in im["instances"]:
+                inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared_set)
+            usable = [i for i in im["instances"] if i["valid_3d"] and not i["boundary"]]
+            if not usable and not opt.keep_empty:
+                counts[sp]["dropped"] += 1
+                for kind in ds.VIEW_KINDS:
+                    ds.path(kind, sp, im["stem"]).unlink(missing_ok=True)
+                continue
+            img_id += 1
+            image = {"id": img_id, "file_name": f"{im['stem']}.jpg", "width": im["width"], "height": im["height"],
+                     "house_uid": im["house_uid"], "view_index": im["view_index"], "K": im["K"],
+                     "world_to_camera": im["world_to_camera"], "camera_to_world": im["camera_to_world"],
+                     "depth_file": ds.rel("depth", sp, im["stem"]),
+                     "layout_depth_file": ds.rel("layout_depth", sp, im["stem"])}
+            f = files[sp]
+            f["images"].append(image)
+            segments = []
+            for inst in im["instances"]:
+                ann_id += 1
+                geo = {k: inst[k] for k in GEO_KEYS}
+                base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": 0}
+                f["instances"].append(base | {"segmentation": inst["segmentation"], "area": inst["area"],
+                                              "bbox": inst["bbox"]} | geo)
+                f["amodal"].append(base | {"segmentation": inst["amodal_segmentation"], "area": inst["amodal_area"],
+                                           "bbox": inst["amodal_bbox"], "visible_mask": inst["segmentation"],
+                                           "invisible_mask": inst["invisible_mask"],
+                                           "occlude_rate": inst["occlude_rate"]} | geo)
+                segments.append({"id": inst["pass_index"], "category_id": inst["category_id"], "area": inst["area"],
+                                 "bbox": inst["bbox"], "iscrowd": 0, "instance_id": ann_id})
+            segments += [dict(s, iscrowd=0) for s in im["stuff"]]
+            f["panoptic"].append({"image_id": img_id, "file_name": f"{im['stem']}.png", "segments_info": segments})
+            counts[sp]["images"] += 1
+            counts[sp]["instances"] += len(im["instances"])
+            counts[sp]["usable_for_shape"] += len(usable)
+    info = {"description": "Panoptic 3D 3D-FRONT (front-render)", "version": __version__}
+    for sp in SPLITS:
+        f = files[sp]
+        write_json(ds.annotations("instances", sp), {"info": info, "licenses": [], "images": f["images"],
+                                                     "annotations": f["instances"], "categories": _categories(True)})
+        write_json(ds.annotations("amodal", sp), {"info": info, "licenses": [], "images": f["images"],
+                                                  "annotations": f["amodal"], "categories": _categories(True)})
+        write_json(ds.annotations("panoptic", sp), {"info": info, "licenses": [], "images": f["images"],
+                                                    "annotations": f["panoptic"], "categories": _categories(False)})
+    houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
+    write_json(ds.splits, {**houses, "shared_models": shared}, indent=1)
+    write_json(ds.dataset_info, {
+        "name": "Panoptic 3D 3D-FRONT", "generator": "front-render", "version": __version__,
+        "config": config or {}, "post": {"train_houses": opt.train_houses, "test_houses": opt.test_houses,
+                                         "splits_file": str(opt.splits_file) if opt.splits_file else None,
+                                         "keep_empty": opt.keep_empty},
+        "conventions": CONVENTIONS, "categories": _categories(False), "counts": counts,
+        "shared_models": len(shared),
+    }, indent=1)
+    return {"counts": counts, "shared_models": shared, "houses": houses}
+
+
+def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
+    ds = Dataset(Path(out))
+    rendered = sorted(p.parent.name for p in ds.raw_root.glob("*/DONE")) if ds.raw_root.is_dir() else []
+    splits = assign_splits(rendered, opt)
+    shards, failed = [], []
+    config = None
+    for house in tqdm(sorted(splits), desc="post", unit="house", disable=not progress):
+        try:
+            shards.append(process_house(ds, house, splits[house]))
+            if config is None:
+                config = json.loads(ds.raw(house).meta.read_text())["config"]
+        except (OSError, ValueError, KeyError) as e:
+            log.error("post %s: %s", house, e)
+            failures.record(ds.failures, house, "post", f"{type(e).__name__}: {e}")
+            failed.append(house)
+    summary = merge(ds, shards, opt, config)
+    summary["failed"] = failed
+    return summary

@@ -1,0 +1,196 @@
+"""The render stage: one Blender worker process per house, in parallel, fault-isolated and resumable.
+
+A house is done when raw/<house>/DONE exists (the worker writes it last). Anything else in a house
+folder is a partial run and is redone from scratch. A crash, a timeout or bad input costs one house:
+it goes to failures.jsonl and the others finish.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from . import failures
+from .atomic import write_json
+from .cameras import View, load_camera_file
+from .config import RenderConfig
+from .errors import InputError
+from .front3d import load_house, load_model_info, safe_id
+from .jobspec import build_job
+from .layout import Dataset
+
+log = logging.getLogger(__name__)
+WORKER = Path(__file__).resolve().parent.parent / "blender_scripts" / "render_house.py"
+
+
+@dataclass
+class HouseResult:
+    house: str
+    status: str  # ok | failed | skipped
+    views: int = 0
+    seconds: float = 0.0
+    peak_rss_mb: float = 0.0
+    reason: str = ""
+    timing: dict = field(default_factory=dict)
+
+
+def list_houses(front: Path, houses: list[str] | None) -> list[str]:
+    if houses:
+        return sorted(dict.fromkeys(safe_id(h, "--houses", "house uid") for h in houses))
+    if not Path(front).is_dir():
+        raise InputError(front, "--front", "not a directory")
+    return sorted(p.stem for p in Path(front).glob("*.json"))
+
+
+def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: list[View] | None,
+                cfg: RenderConfig, ds: Dataset, texture_lib=None) -> Path:
+    """Load and validate the house, write raw/<house>/job.json. Raises InputError on bad input."""
+    scene = load_house(Path(front) / f"{house}.json", future, model_info)
+    if not views:
+        raise InputError(Path(front) / f"{house}.json", "cameras", "no camera views for this house")
+    if cfg.views_per_house:
+        views = views[: cfg.views_per_house]
+    raw = ds.raw(house)
+    if raw.root.exists():
+        shutil.rmtree(raw.root)  # a partial run: start this house from scratch
+    raw.root.mkdir(parents=True)
+    materials = texture_lib.assign(scene, cfg.seed) if texture_lib is not None else None
+    job = build_job(scene, views, cfg, raw.root, materials)
+    job["loader_warnings"] = scene.warnings.as_dict()
+    write_json(raw.job, job)
+    return raw.job
+
+
+def tail(path: Path, n: int = 3000) -> str:
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - n))
+            return f.read().decode("utf-8", "replace")
+    except OSError:
+        return ""
+
+
+class _Worker:
+    """One Blender subprocess rendering one house."""
+
+    def __init__(self, house: str, job: Path, ds: Dataset, threads: int, timeout: float):
+        self.house, self.raw = house, ds.raw(house)
+        self.timeout = timeout
+        env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+        self.logf = open(self.raw.log, "wb")
+        self.t0 = time.monotonic()
+        self.proc = subprocess.Popen([sys.executable, str(WORKER), str(job)], stdout=self.logf,
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+        self.views_seen = 0
+        self.rss_kb = 0
+
+    def views_done(self) -> int:
+        try:
+            return tail(self.raw.log, 1 << 20).count("front-render: view done")
+        except OSError:
+            return 0
+
+    def poll(self) -> HouseResult | None:
+        pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
+        elapsed = time.monotonic() - self.t0
+        if pid == 0:
+            if elapsed > self.timeout:
+                self.proc.kill()
+                _, status, usage = os.wait4(self.proc.pid, 0)
+                self.proc.returncode = -9
+                return self._finish(f"timeout after {self.timeout:.0f}s", usage, elapsed)
+            return None
+        self.proc.returncode = os.waitstatus_to_exitcode(status)
+        rc = self.proc.returncode
+        if rc != 0:
+            what = f"killed by signal {-rc}" if rc < 0 else f"exit code {rc}"
+            return self._finish(f"Blender worker failed ({what})", usage, elapsed)
+        if not self.raw.done.exists():
+            return self._finish("Blender worker exited without writing DONE", usage, elapsed)
+        return self._finish("", usage, elapsed)
+
+    def _finish(self, reason: str, usage, elapsed: float) -> HouseResult:
+        self.logf.close()
+        rss = usage.ru_maxrss / 1024.0
+        if reason:
+            return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss, reason=reason)
+        meta = json.loads(self.raw.meta.read_text())
+        return HouseResult(self.house, "ok", views=len(meta["views"]), seconds=elapsed, peak_rss_mb=rss,
+                           timing=meta.get("timing_s", {}))
+
+
+def default_workers() -> int:
+    return max(1, (os.cpu_count() or 1) // 4)
+
+
+def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
+                  cameras: Path | None = None, views: dict[str, list[View]] | None = None, workers: int = 1,
+                  retry_failed: bool = False, texture_lib=None, progress: bool = True) -> list[HouseResult]:
+    """Render every house that has no DONE yet. Returns one result per house."""
+    ds = Dataset(Path(out))
+    ds.root.mkdir(parents=True, exist_ok=True)
+    uids = list_houses(front, houses)
+    if views is None:
+        views = load_camera_file(cameras) if cameras else {}
+    mi_path = Path(future) / "model_info.json"
+    model_info = load_model_info(mi_path if mi_path.exists() else None)
+    failed_before = failures.failed_houses(ds.failures)
+    if retry_failed:
+        failures.forget(ds.failures, failed_before & set(uids))
+        failed_before = set()
+    results: list[HouseResult] = []
+    todo = []
+    for h in uids:
+        if ds.raw(h).done.exists():
+            results.append(HouseResult(h, "skipped", reason="already rendered (DONE)"))
+        elif h in failed_before:
+            results.append(HouseResult(h, "skipped", reason="failed before; use --retry-failed"))
+        else:
+            todo.append(h)
+    threads = cfg.threads or max(1, (os.cpu_count() or 1) // max(1, workers))
+    cfg_w = RenderConfig.from_dict(cfg.as_dict() | {"threads": threads})
+    n_views = sum(len(views.get(h, [])[: cfg.views_per_house or None]) for h in todo)
+    bar = tqdm(total=n_views, unit="view", desc="render", disable=not progress or not todo)
+    running: list[_Worker] = []
+    queue = list(todo)
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                h = queue.pop(0)
+                try:
+                    job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib)
+                except (InputError, ValueError, OSError) as e:
+                    log.error("house %s: %s", h, e)
+                    failures.record(ds.failures, h, "load", str(e))
+                    results.append(HouseResult(h, "failed", reason=str(e)))
+                    continue
+                running.append(_Worker(h, job, ds, threads, cfg.timeout_s))
+            time.sleep(0.2)
+            for w in list(running):
+                seen = w.views_done()
+                bar.update(seen - w.views_seen)
+                w.views_seen = seen
+                res = w.poll()
+                if res is None:
+                    continue
+                running.remove(w)
+                if res.status == "failed":
+                    log.error("house %s failed: %s (log: %s)", w.house, res.reason, w.raw.log)
+                    failures.record(ds.failures, w.house, "render", res.reason, tail(w.raw.log))
+                results.append(res)
+    finally:
+        for w in running:  # interrupted: leave no orphan Blender behind
+            w.proc.kill()
+            w.proc.wait()
+        bar.close()
+    return sorted(results, key=lambda r: r.house)
