@@ -50,7 +50,7 @@ def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
         return {h: s for h, s in out.items() if h in set(houses)}
     n = len(houses)
     if opt.train_houses is None and opt.test_houses is None:
-        n_test = max(1, round(n * 0.1)) if n > 1 else 0
+        n_test = max(1, round(n * 0.1)) if n else 0
         n_train = n - n_test
     else:
         n_train = opt.train_houses if opt.train_houses is not None else n - (opt.test_houses or 0)

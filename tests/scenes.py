@@ -1,0 +1,90 @@
+"""Hand-built houses with known geometry, in the real 3D-FRONT format, for render tests."""
+
+import json
+import math
+import random
+from pathlib import Path
+
+from front_render import shapes
+from front_render.samplegen import write_model
+
+BOX_JID = "box-0000"
+SOFA_JID = "lsofa-0000"
+CAM_POS = [0.0, 0.4, 2.0]
+BOX_POS = [0.0, 0.0, -1.0]  # 0.8 m cube: front face at z = -0.6, 2.6 m in front of the camera
+SOFA_POS = [-1.4, 0.0, -1.8]
+WINDOW = (1.0, 2.0, 0.9, 2.1)  # x0, x1, y0, y1 in the back wall z = -3
+
+
+def _mesh(uid, mtype, quads):
+    xyz, faces = [], []
+    for q in quads:
+        b = len(xyz)
+        xyz += q
+        faces += [b, b + 1, b + 2, b, b + 2, b + 3]
+    return {"uid": uid, "jid": "", "aid": [], "type": mtype, "xyz": [c for v in xyz for c in v],
+            "normal": [0, 1, 0] * len(xyz), "uv": [0.0] * (2 * len(xyz)), "faces": faces, "material": "m0"}
+
+
+def box_house(root: Path, uid: str = "box-house", close_up: bool = False) -> tuple[Path, Path, Path]:
+    """A 6 x 6 x 2.8 m room with a window, a cube and an L-shaped sofa; one camera. Returns
+    (front dir, future dir, camera file)."""
+    front, future = root / "3D-FRONT", root / "3D-FUTURE-model"
+    front.mkdir(parents=True, exist_ok=True)
+    rng = random.Random(0)
+    write_model(future / BOX_JID, [(0, 0.4, 0, 0.8, 0.8, 0.8)], (0.8, 0.2, 0.2), rng)
+    write_model(future / SOFA_JID, shapes.l_sofa(), (0.2, 0.4, 0.8), rng)
+    (future / "model_info.json").write_text(json.dumps([
+        {"model_id": BOX_JID, "category": "Wardrobe", "super-category": "Cabinet/Shelf/Desk"},
+        {"model_id": SOFA_JID, "category": "L-shaped Sofa", "super-category": "Sofa"}]))
+    h, s = 2.8, 3.0
+    x0, x1, y0, y1 = WINDOW
+    back = [[(-s, 0, -s), (x0, 0, -s), (x0, h, -s), (-s, h, -s)], [(x1, 0, -s), (s, 0, -s), (s, h, -s), (x1, h, -s)],
+            [(x0, 0, -s), (x1, 0, -s), (x1, y0, -s), (x0, y0, -s)], [(x0, y1, -s), (x1, y1, -s), (x1, h, -s), (x0, h, -s)]]
+    meshes = [
+        _mesh("1/0", "Floor", [[(-s, 0, -s), (-s, 0, s), (s, 0, s), (s, 0, -s)]]),
+        _mesh("1/1", "Ceiling", [[(-s, h, -s), (s, h, -s), (s, h, s), (-s, h, s)]]),
+        _mesh("w/0", "WallInner", back),
+        _mesh("w/1", "WallInner", [[(-s, 0, s), (-s, 0, -s), (-s, h, -s), (-s, h, s)]]),
+        _mesh("w/2", "WallInner", [[(s, 0, -s), (s, 0, s), (s, h, s), (s, h, -s)]]),
+        _mesh("w/3", "WallInner", [[(s, 0, s), (-s, 0, s), (-s, h, s), (s, h, s)]]),
+    ]
+    children = [{"ref": m["uid"], "instanceid": f"mesh/{i}", "pos": [0, 0, 0], "rot": [0, 0, 0, 1],
+                 "scale": [1, 1, 1]} for i, m in enumerate(meshes)]
+    children += [
+        {"ref": "1/model", "instanceid": "furniture/box", "pos": BOX_POS, "rot": [0, 0, 0, 1], "scale": [1, 1, 1]},
+        {"ref": "2/model", "instanceid": "furniture/sofa", "pos": SOFA_POS, "rot": [0, 0, 0, 1], "scale": [1, 1, 1]},
+    ]
+    house = {"uid": uid, "furniture": [
+        {"uid": "1/model", "jid": BOX_JID, "aid": [], "category": "Wardrobe", "valid": True},
+        {"uid": "2/model", "jid": SOFA_JID, "aid": [], "category": "L-shaped Sofa", "valid": True}],
+        "mesh": meshes, "material": [{"uid": "m0", "color": [200, 200, 200, 255]}],
+        "scene": {"room": [{"type": "LivingRoom", "instanceid": "LivingRoom-1", "children": children}]}}
+    (front / f"{uid}.json").write_text(json.dumps(house))
+    cams = root / "camera_data.json"
+    entries = {f"{uid}_0.jpg": {"camera": {
+        "pos": CAM_POS, "target": [0.0, 0.4, 1.0], "up": [0, 1, 0], "fov": 60.0, "near": 0.1, "far": 100,
+        "aspect": 4 / 3}}}
+    if close_up:  # view 1: only the cube, cut by the image border -> an image with boundary things only
+        entries[f"{uid}_1.jpg"] = {"camera": {"pos": [0.5, 0.5, 0.0], "target": [0.5, 0.5, -1.0], "up": [0, 1, 0],
+                                              "fov": 40.0, "near": 0.1, "far": 100, "aspect": 4 / 3}}
+    cams.write_text(json.dumps(entries))
+    return front, future, cams
+
+
+def front_face_pixels(K, width, height):
+    """Pixel centres strictly inside the cube's front face (which alone forms its silhouette)."""
+    f, cx, cy = K[0][0], K[0][2], K[1][2]
+    z = CAM_POS[2] - (BOX_POS[2] + 0.4)
+    u0, u1 = cx - f * 0.4 / z, cx + f * 0.4 / z
+    v0, v1 = cy - f * (0.8 - CAM_POS[1]) / z, cy + f * CAM_POS[1] / z
+    return (u0, u1, v0, v1), z
+
+
+def window_pixels(K):
+    f, cx, cy = K[0][0], K[0][2], K[1][2]
+    z = CAM_POS[2] + 3.0
+    x0, x1, y0, y1 = WINDOW
+    u0, u1 = cx + f * x0 / z, cx + f * x1 / z
+    v0, v1 = cy - f * (y1 - CAM_POS[1]) / z, cy - f * (y0 - CAM_POS[1]) / z
+    return [(u, v) for u in range(math.ceil(u0) + 1, math.floor(u1)) for v in range(math.ceil(v0) + 1, math.floor(v1))]

@@ -1,0 +1,158 @@
+"""Real Cycles renders at tiny resolution: geometry, masks and depth checked against known truth."""
+
+import json
+
+import numpy as np
+import pytest
+
+from front_render import masks, objio, raster
+from front_render.config import RenderConfig
+from front_render.exrio import read_passes
+from front_render.layout import Dataset
+from front_render.render import render_houses
+
+from . import scenes
+
+W, H = 128, 96
+pytestmark = pytest.mark.render
+
+
+def _render(root, out, **kw):
+    front, future, cams = scenes.box_house(root)
+    cfg = RenderConfig(width=W, height=H, samples=4, **kw)
+    res = render_houses(front, future, out, cfg, cameras=cams, progress=False)
+    assert [r.status for r in res] == ["ok"], res
+    raw = Dataset(out).raw("box-house")
+    meta = json.loads(raw.meta.read_text())
+    return raw, meta, future
+
+
+@pytest.fixture(scope="module")
+def box(tmp_path_factory):
+    root = tmp_path_factory.mktemp("box")
+    return _render(root / "in", root / "out")
+
+
+def _pass(meta, jid):
+    return next(i["pass_index"] for i in meta["instances"] if i["jid"] == jid)
+
+
+def test_box_depth_equals_planar_geometry(box):
+    raw, meta, _ = box
+    b = read_passes(raw.beauty(0))
+    K = meta["views"][0]["K"]
+    (u0, u1, v0, v1), z = scenes.front_face_pixels(K, W, H)
+    us, vs = np.meshgrid(np.arange(W), np.arange(H))
+    inner = (us > u0 + 0.5) & (us < u1 - 0.5) & (vs > v0 + 0.5) & (vs < v1 - 0.5)
+    assert inner.sum() > 100
+    assert np.all(b["IndexOB"][inner] == _pass(meta, scenes.BOX_JID))
+    assert np.max(np.abs(b["Depth"][inner] - z)) < 1e-3
+
+
+def test_box_lands_where_K_and_pose_say(box):
+    raw, meta, _ = box
+    ids = read_passes(raw.beauty(0))["IndexOB"]
+    K = meta["views"][0]["K"]
+    (u0, u1, v0, v1), _ = scenes.front_face_pixels(K, W, H)
+    x, y, w, h = masks.bbox(ids == _pass(meta, scenes.BOX_JID))
+    # pixel centres inside [u0, u1] x [v0, v1] exactly
+    assert (x, x + w - 1) == (np.ceil(u0), np.floor(u1))
+    assert (y, y + h - 1) == (np.ceil(v0), np.floor(v1))
+
+
+def _amodal(raw, meta, view=0):
+    out = {}
+    v = meta["views"][view]
+    for g, members in enumerate(v["amodal_groups"]):
+        ids = read_passes(raw.amodal(view, g))["IndexOB"]
+        for m in members:
+            out[m] = ids == m
+    return out
+
+
+def test_l_sofa_is_not_mirrored(box):
+    raw, meta, future = box
+    inst = next(i for i in meta["instances"] if i["jid"] == scenes.SOFA_JID)
+    full = _amodal(raw, meta)[inst["pass_index"]]
+    v, t = objio.read_mesh(future / inst["model"])
+    w2c = np.array(meta["views"][0]["world_to_camera"])
+    o2c = w2c @ np.array(inst["object_to_world"])
+    K = np.array(meta["views"][0]["K"])
+    right = raster.silhouette(v, t, o2c, K, W, H)
+    mirrored = raster.silhouette(v * [-1, 1, 1], t, o2c, K, W, H)
+    iou = lambda a, b: (a & b).sum() / (a | b).sum()  # noqa: E731
+    assert iou(full, right) > 0.98
+    assert iou(full, mirrored) < 0.9
+    # the chaise (model +X) faces the camera, so it reaches lowest in the image, on the sofa's right
+    ys, xs = np.nonzero(full)
+    bottom = xs[ys >= ys.max() - 2]
+    assert bottom.mean() > (xs.min() + xs.max()) / 2
+
+
+def test_modal_subset_of_amodal_and_occlusion(box):
+    raw, meta, _ = box
+    ids = read_passes(raw.beauty(0))["IndexOB"]
+    amodal = _amodal(raw, meta)
+    for inst in meta["instances"]:
+        modal = ids == inst["pass_index"]
+        assert modal.any()
+        assert not (modal & ~amodal[inst["pass_index"]]).any()
+    sofa = _pass(meta, scenes.SOFA_JID)
+    assert (amodal[sofa] & ~(ids == sofa)).sum() > 0  # the cube hides part of the sofa
+
+
+def test_layout_depth_and_stuff_ids(box):
+    raw, meta, _ = box
+    b, lay = read_passes(raw.beauty(0)), read_passes(raw.layout(0))
+    stuff = b["IndexOB"] >= 30000
+    assert stuff.sum() > 0.3 * W * H
+    np.testing.assert_array_equal(lay["IndexOB"][stuff], b["IndexOB"][stuff])
+    np.testing.assert_array_equal(lay["Depth"][stuff], b["Depth"][stuff])
+    things = (b["IndexOB"] > 0) & ~stuff
+    assert np.all(lay["Depth"][things] >= b["Depth"][things])
+    assert np.all(lay["IndexOB"][things] >= 30000)  # behind every thing there is a wall or floor
+
+
+def test_window_is_no_surface(box, tmp_path):
+    from front_render.post import _depth
+
+    raw, meta, _ = box
+    b = read_passes(raw.beauty(0))
+    px = scenes.window_pixels(meta["views"][0]["K"])
+    assert len(px) >= 4
+    d = _depth(b["Depth"], meta["views"][0]["far"])
+    for u, v in px:
+        assert b["IndexOB"][v, u] == 0 and d[v, u] == 0.0
+
+
+def test_same_seed_same_ids_and_depth(box, tmp_path):
+    raw, meta, _ = box
+    raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out")
+    a, b = read_passes(raw.beauty(0)), read_passes(raw2.beauty(0))
+    np.testing.assert_array_equal(a["IndexOB"], b["IndexOB"])
+    np.testing.assert_array_equal(a["Depth"], b["Depth"])
+    assert meta["views"] == meta2["views"]
+
+
+def test_failures_are_isolated_and_rerun_resumes(tmp_path, caplog):
+    front, future, cams = scenes.box_house(tmp_path / "in")
+    (front / "broken-house.json").write_text('{"uid": "broken-house", "furniture": [')
+    out = tmp_path / "out"
+    cfg = RenderConfig(width=32, height=24, samples=1)
+    res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, progress=False)}
+    assert res["box-house"].status == "ok" and res["broken-house"].status == "failed"
+    fails = [json.loads(line) for line in (out / "failures.jsonl").read_text().splitlines()]
+    assert [f["house"] for f in fails] == ["broken-house"] and "malformed JSON" in fails[0]["reason"]
+    done = Dataset(out).raw("box-house").done.stat().st_mtime_ns
+    res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, progress=False)}
+    assert res["box-house"].status == "skipped" and res["broken-house"].status == "skipped"
+    assert Dataset(out).raw("box-house").done.stat().st_mtime_ns == done
+
+
+def test_timeout_kills_the_worker(tmp_path):
+    front, future, cams = scenes.box_house(tmp_path / "in")
+    out = tmp_path / "out"
+    cfg = RenderConfig(width=32, height=24, samples=1, timeout_s=0.3)
+    (r,) = render_houses(front, future, out, cfg, cameras=cams, progress=False)
+    assert r.status == "failed" and "timeout" in r.reason
+    assert not Dataset(out).raw("box-house").done.exists()
