@@ -11,7 +11,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup render test bench lint sample
+.PHONY: setup render test bench quality lint sample
 
 setup: $(STAMP)
 
@@ -36,6 +36,9 @@ test: setup
 
 bench: setup $(DATA)/.done
 	$(BIN)/python bench/bench_render.py --data $(DATA) $(ARGS)
+
+quality: setup $(DATA)/.done
+	$(BIN)/python bench/quality.py --data $(DATA) $(ARGS)
 
 lint: setup
 	$(BIN)/ruff check front_render blender_scripts tests bench

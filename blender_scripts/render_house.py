@@ -230,7 +230,9 @@ def main(job_path):
             ob.hide_render = not visible(inst["pass_index"], inst["category_id"], False)
 
     timing = {"build": build_s, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
-    views_meta = []
+    bare = job.get("bare", False)  # benchmark baseline: the beauty render alone, no passes, no files
+    if bare:
+        vl.use_pass_z = vl.use_pass_object_index = False
     for v in job["views"]:
         k = v["index"]
         cam.matrix_world = Matrix(v["camera_matrix_world"])
@@ -246,6 +248,12 @@ def main(job_path):
         sc.cycles.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
         sc.cycles.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
         sc.cycles.use_denoising = cfg["denoise"]
+        if bare:
+            t = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            timing["beauty"] += time.perf_counter() - t
+            say(f"view done {k}")
+            continue
         timing["beauty"] += render_to(sc, out / f"beauty_{k}.exr")
         # layout and amodal: 1 sample, flat emission, no light
         vl.material_override = flat
@@ -260,7 +268,6 @@ def main(job_path):
             ms = set(members)
             show(lambda pi, cid, is_stuff, ms=ms: not is_stuff and pi in ms)
             timing["amodal"] += render_to(sc, out / f"amodal_{k}_{g}.exr")
-        views_meta.append({"index": k, "n_amodal_passes": len(v["amodal_groups"])})
         say(f"view done {k}")
     meta = {
         "house": job["house"], "config": cfg, "blender": bpy.app.version_string,

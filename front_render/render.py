@@ -52,7 +52,7 @@ def list_houses(front: Path, houses: list[str] | None) -> list[str]:
 
 
 def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: list[View] | None,
-                cfg: RenderConfig, ds: Dataset, texture_lib=None) -> Path:
+                cfg: RenderConfig, ds: Dataset, texture_lib=None, job_extra: dict | None = None) -> Path:
     """Load and validate the house, write raw/<house>/job.json. Raises InputError on bad input."""
     scene = load_house(Path(front) / f"{house}.json", future, model_info)
     if not views:
@@ -66,6 +66,7 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
     materials = texture_lib.assign(scene, cfg.seed) if texture_lib is not None else None
     job = build_job(scene, views, cfg, raw.root, materials)
     job["loader_warnings"] = scene.warnings.as_dict()
+    job.update(job_extra or {})
     write_json(raw.job, job)
     return raw.job
 
@@ -135,7 +136,8 @@ def default_workers() -> int:
 
 def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
                   cameras: Path | None = None, views: dict[str, list[View]] | None = None, workers: int = 1,
-                  retry_failed: bool = False, texture_lib=None, progress: bool = True) -> list[HouseResult]:
+                  retry_failed: bool = False, texture_lib=None, progress: bool = True,
+                  job_extra: dict | None = None) -> list[HouseResult]:
     """Render every house that has no DONE yet. Returns one result per house."""
     ds = Dataset(Path(out))
     ds.root.mkdir(parents=True, exist_ok=True)
@@ -160,7 +162,7 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
     threads = cfg.threads or max(1, (os.cpu_count() or 1) // max(1, workers))
     cfg_w = RenderConfig.from_dict(cfg.as_dict() | {"threads": threads})
     n_views = sum(len(views.get(h, [])[: cfg.views_per_house or None]) for h in todo)
-    bar = tqdm(total=n_views, unit="view", desc="render", disable=not progress or not todo)
+    bar = tqdm(total=n_views, unit="view", desc="render", disable=not progress or not todo, mininterval=1.0)
     running: list[_Worker] = []
     queue = list(todo)
     try:
@@ -168,7 +170,7 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             while queue and len(running) < workers:
                 h = queue.pop(0)
                 try:
-                    job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib)
+                    job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib, job_extra)
                 except (InputError, ValueError, OSError) as e:
                     log.error("house %s: %s", h, e)
                     failures.record(ds.failures, h, "load", str(e))
@@ -178,8 +180,9 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             time.sleep(0.2)
             for w in list(running):
                 seen = w.views_done()
-                bar.update(seen - w.views_seen)
-                w.views_seen = seen
+                if seen > w.views_seen:
+                    bar.update(seen - w.views_seen)
+                    w.views_seen = seen
                 res = w.poll()
                 if res is None:
                     continue

@@ -1,0 +1,80 @@
+"""Speed of the render stage as a ratio against a bare Cycles beauty render of the same views, in the
+same run (DESIGN.md §6; target: everything else adds <= 10 %).
+
+    make bench                      # sample houses, default settings, 2 views per house
+    make bench ARGS="--views 1 --resolution 320x240"
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from front_render.config import RenderConfig, parse_resolution
+from front_render.post import SplitOptions, run_post
+from front_render.render import render_houses
+
+
+def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
+    t = time.perf_counter()
+    res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, cameras=data / "camera_data.json",
+                        progress=False, job_extra={"bare": True} if bare else None)
+    wall = time.perf_counter() - t
+    assert all(r.status == "ok" for r in res), res
+    timing = {"build": 0.0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
+    for r in res:
+        for k in timing:
+            timing[k] += r.timing.get(k, 0.0)
+    views = sum(r.views for r in res)
+    return {"wall": wall, "worker_wall": sum(r.seconds for r in res), "views": views, **timing,
+            "peak_rss_mb": max(r.peak_rss_mb for r in res)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", type=Path, default=Path("data/sample"))
+    ap.add_argument("--resolution", default="640x480")
+    ap.add_argument("--samples", type=int, default=RenderConfig.samples)
+    ap.add_argument("--views", type=int, default=2, help="views per house")
+    ap.add_argument("--out", type=Path, default=Path("bench/results/render.json"))
+    a = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    w, h = parse_resolution(a.resolution)
+    cfg = RenderConfig(width=w, height=h, samples=a.samples, views_per_house=a.views)
+    tmp = Path(tempfile.mkdtemp(prefix="fr-bench-"))
+    try:
+        bare = run(a.data, tmp / "bare", cfg, bare=True)
+        full = run(a.data, tmp / "full", cfg, bare=False)
+        t = time.perf_counter()
+        run_post(tmp / "full", SplitOptions(), progress=False)
+        post_s = time.perf_counter() - t
+        n = full["views"]
+        base = bare["beauty"] / n
+        stage = (full["worker_wall"] + post_s) / n
+        extra = {
+            "scene build": full["build"] / n, "layout pass": full["layout"] / n, "amodal passes": full["amodal"] / n,
+            "beauty EXR write + passes": (full["beauty"] - bare["beauty"]) / n,
+            "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["layout"]
+                                          - full["amodal"]) / n,
+            "post": post_s / n,
+        }
+        report = {"resolution": a.resolution, "samples": a.samples, "views": n,
+                  "bare_beauty_s_per_view": round(base, 3), "render_stage_s_per_view": round(stage, 3),
+                  "ratio": round(stage / base, 4), "overhead_pct": round(100 * (stage / base - 1), 2),
+                  "breakdown_s_per_view": {k: round(v, 3) for k, v in extra.items()},
+                  "peak_rss_mb": round(full["peak_rss_mb"], 1)}
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(report, indent=1))
+        print(json.dumps(report, indent=1))
+        print(f"render stage = {report['ratio']:.3f} x bare beauty render ({report['overhead_pct']:+.1f} %)")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
