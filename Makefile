@@ -41,4 +41,4 @@ quality: setup $(DATA)/.done
 	$(BIN)/python bench/quality.py --data $(DATA) $(ARGS)
 
 lint: setup
-	$(BIN)/ruff check front_render blender_scripts tests bench
+	$(BIN)/ruff check front_render blender_scripts tests bench textures

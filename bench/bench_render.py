@@ -18,12 +18,14 @@ from pathlib import Path
 from front_render.config import RenderConfig, parse_resolution
 from front_render.post import SplitOptions, run_post
 from front_render.render import render_houses
+from front_render.textures import TextureLibrary
 
 
 def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
     t = time.perf_counter()
     res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, cameras=data / "camera_data.json",
-                        progress=False, job_extra={"bare": True} if bare else None)
+                        progress=False, job_extra={"bare": True} if bare else None,
+                        texture_lib=TextureLibrary())
     wall = time.perf_counter() - t
     assert all(r.status == "ok" for r in res), res
     timing = {"build": 0.0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}

@@ -20,6 +20,7 @@ from front_render.exrio import read_passes
 from front_render.imageio import linear_to_srgb
 from front_render.layout import Dataset
 from front_render.render import render_houses
+from front_render.textures import TextureLibrary
 
 SETTINGS = [  # (samples, adaptive threshold, denoise)
     (8, 0.0, True), (16, 0.0, True), (32, 0.02, True), (64, 0.02, True), (128, 0.01, True), (64, 0.02, False),
@@ -29,7 +30,7 @@ REFERENCE = dict(samples=1024, adaptive_threshold=0.0, denoise=True, max_bounces
 
 def render_set(data: Path, out: Path, views: dict, cfg: RenderConfig) -> tuple[dict, float]:
     res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, houses=sorted(views),
-                        cameras=data / "camera_data.json", progress=False)
+                        cameras=data / "camera_data.json", progress=False, texture_lib=TextureLibrary())
     imgs, secs, n = {}, 0.0, 0
     for r in res:
         assert r.status == "ok", r

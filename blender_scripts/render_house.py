@@ -117,14 +117,8 @@ def add_stuff(sc, job, warnings):
         faces = [tuple(m["faces"][i:i + 3]) for i in range(0, len(m["faces"]), 3)]
         me = bpy.data.meshes.new(m["uid"])
         me.from_pydata(verts, [], faces)
-        if "uvs" in m:
-            uv = me.uv_layers.new(name="UVMap")
-            loops = [v for f in faces for v in f]
-            uvs = m["uvs"]
-            flat = []
-            for vi in loops:
-                flat += (uvs[2 * vi], uvs[2 * vi + 1])
-            uv.data.foreach_set("uv", flat)
+        if "loop_uvs" in m:
+            me.uv_layers.new(name="UVMap").data.foreach_set("uv", m["loop_uvs"])
         me.validate()
         key = (m.get("texture"), tuple(m["color"]))
         if key not in mats:

@@ -39,6 +39,9 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ambient", type=float, default=d.ambient, help="world ambient strength")
     p.add_argument("--timeout", type=float, default=d.timeout_s, help="seconds per house")
     p.add_argument("--retry-failed", action="store_true", help="retry houses listed in failures.jsonl")
+    p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
+                   "(default: the bundled one)")
+    p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
 
 
 def _post_args(p: argparse.ArgumentParser) -> None:
@@ -92,11 +95,13 @@ def cmd_inspect(a) -> int:
 
 def _render(a):
     from .render import render_houses
+    from .textures import BUNDLED, TextureLibrary
 
     houses = a.houses.split(",") if a.houses else None
+    lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED)
     t = time.monotonic()
     results = render_houses(a.front, a.future, a.out, _config(a), houses=houses, cameras=a.cameras,
-                            workers=a.workers, retry_failed=a.retry_failed)
+                            workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib)
     return results, time.monotonic() - t
 
 
@@ -152,6 +157,14 @@ def cmd_build(a) -> int:
     return 1 if s["failed"] or any(r.status == "failed" for r in results) else 0
 
 
+def cmd_preview(a) -> int:
+    from .preview import write_preview
+
+    index = write_preview(a.out, a.max)
+    print(f"preview: {index}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="front-render", description=__doc__)
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -178,6 +191,10 @@ def main(argv=None) -> int:
     _render_args(p)
     _post_args(p)
     p.set_defaults(fn=cmd_build)
+    p = sub.add_parser("preview", help="contact sheets + index.html under OUT/preview")
+    p.add_argument("out", type=Path)
+    p.add_argument("--max", type=int, help="at most N images per split")
+    p.set_defaults(fn=cmd_preview)
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

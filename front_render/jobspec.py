@@ -67,7 +67,7 @@ def amodal_groups(boxes: dict[int, list[float]]) -> list[list[int]]:
 
 def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
               stuff_materials: dict | None = None) -> dict:
-    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "tile_m": float}."""
+    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "loop_uvs": (3T, 2)}."""
     w, h = cfg.width, cfg.height
     stuff_materials = stuff_materials or {}
     c3 = FRONT_TO_BLENDER[:3, :3]
@@ -79,9 +79,9 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
         tex = stuff_materials.get(m.uid)
         if tex:
             entry["texture"] = str(tex["texture"])
-            entry["uvs"] = (tex["uvs"]).round(5).ravel().tolist()
+            entry["loop_uvs"] = tex["loop_uvs"].round(5).ravel().tolist()
         elif m.uvs is not None:
-            entry["uvs"] = m.uvs.round(5).ravel().tolist()
+            entry["loop_uvs"] = m.uvs[m.faces.ravel()].round(5).ravel().tolist()
         stuff.append(entry)
 
     models, instances, corners = {}, [], {}

@@ -1,0 +1,104 @@
+"""`front-render preview OUT`: a contact sheet per image and an index.html, to judge a dataset by eye.
+
+Sheet: RGB | depth | layout depth | panoptic colours with class names | amodal outlines.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from . import categories, masks
+from .atomic import write_bytes
+from .exrio import read_depth
+from .imageio import rgb_to_id, save_pil
+from .layout import SPLITS, Dataset
+
+# A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
+_RAMP = np.array([[0.05, 0.03, 0.25], [0.15, 0.25, 0.55], [0.1, 0.5, 0.6], [0.3, 0.7, 0.45], [0.75, 0.85, 0.25],
+                  [0.99, 0.95, 0.6]])
+
+
+def colorize_depth(d: np.ndarray, dmax: float) -> np.ndarray:
+    t = np.clip(d / max(dmax, 1e-6), 0, 1) * (len(_RAMP) - 1)
+    i = np.minimum(t.astype(int), len(_RAMP) - 2)
+    f = (t - i)[..., None]
+    rgb = _RAMP[i] * (1 - f) + _RAMP[i + 1] * f
+    rgb[d <= 0] = 0
+    return (rgb * 255).astype(np.uint8)
+
+
+def _outline(m: np.ndarray) -> np.ndarray:
+    inner = m.copy()
+    inner[1:] &= m[:-1]
+    inner[:-1] &= m[1:]
+    inner[:, 1:] &= m[:, :-1]
+    inner[:, :-1] &= m[:, 1:]
+    return m & ~inner
+
+
+def contact_sheet(ds: Dataset, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict]) -> Image.Image:
+    s = Path(image["file_name"]).stem
+    rgb = np.array(Image.open(ds.path("images", split, s)).convert("RGB"))
+    depth = read_depth(ds.root / image["depth_file"])
+    layout = read_depth(ds.root / image["layout_depth_file"])
+    dmax = float(max(depth.max(), layout.max()))
+    ids = rgb_to_id(np.array(Image.open(ds.path("panoptic", split, s)).convert("RGB")))
+    pan = np.zeros_like(rgb)
+    labels = []
+    for seg in pan_ann["segments_info"]:
+        m = ids == seg["id"]
+        cat = categories.BY_ID[seg["category_id"]]
+        pan[m] = cat.color
+        ys, xs = np.nonzero(m)
+        if len(xs) > 30:
+            labels.append((int(np.median(xs)), int(np.median(ys)), cat.name.split(" /")[0]))
+    outl = (rgb * 0.6).astype(np.uint8)
+    for a in amodal_anns:
+        full = masks.decode(a["segmentation"])
+        c = categories.BY_ID[a["category_id"]].color
+        outl[_outline(full)] = c
+        outl[_outline(masks.decode(a["visible_mask"]))] = 255
+    h, w = rgb.shape[:2]
+    tiles = [rgb, colorize_depth(depth, dmax), colorize_depth(layout, dmax), pan, outl]
+    sheet = Image.new("RGB", (w * len(tiles), h + 16), "black")
+    draw = ImageDraw.Draw(sheet)
+    for k, (t, title) in enumerate(zip(tiles, ("RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic",
+                                              "amodal (colour) / visible (white)"), strict=True)):
+        sheet.paste(Image.fromarray(t), (k * w, 16))
+        draw.text((k * w + 3, 2), title, fill="white")
+    for x, y, name in labels:
+        draw.text((3 * w + x - 3 * len(name), 16 + y - 5), name, fill="black")
+        draw.text((3 * w + x - 3 * len(name) - 1, 16 + y - 6), name, fill="white")
+    return sheet
+
+
+def write_preview(out: Path, max_images: int | None = None) -> Path:
+    ds = Dataset(Path(out))
+    folder = ds.root / "preview"
+    rows = []
+    for split in SPLITS:
+        p = ds.annotations("panoptic", split)
+        if not p.exists():
+            continue
+        pan = json.loads(p.read_text())
+        amodal = json.loads(ds.annotations("amodal", split).read_text())
+        by_img: dict[int, list] = {}
+        for a in amodal["annotations"]:
+            by_img.setdefault(a["image_id"], []).append(a)
+        pan_by = {a["image_id"]: a for a in pan["annotations"]}
+        for image in pan["images"][:max_images]:
+            sheet = contact_sheet(ds, split, image, pan_by[image["id"]], by_img.get(image["id"], []))
+            rel = f"{split}/{Path(image['file_name']).stem}.png"
+            save_pil(sheet, folder / rel)
+            n = len(by_img.get(image["id"], []))
+            rows.append(f"<h3>{html.escape(split)} · image {image['id']} · {html.escape(image['file_name'])} · "
+                        f"{n} things</h3><img src='{html.escape(rel)}' style='max-width:100%'>")
+    page = ("<!doctype html><meta charset='utf-8'><title>front-render preview</title><body style='background:#222;"
+            "color:#eee;font-family:sans-serif'><h1>front-render preview</h1>" + "\n".join(rows) + "</body>")
+    write_bytes(folder / "index.html", page.encode())
+    return folder / "index.html"
