@@ -31,8 +31,9 @@ class View:
         """The entry in the official camera format (pos/target/up in the world frame)."""
         c2w = np.linalg.inv(self.world_to_camera)
         pos = c2w[:3, 3]
+        up = [0.0, 1.0, 0.0] if abs(c2w[1, 0]) < 1e-9 else (-c2w[:3, 1]).tolist()  # no roll: the usual +Y
         return {"aspect": aspect, "far": self.far, "fov": self.fov_y, "near": self.near, "pos": pos.tolist(),
-                "target": (pos + c2w[:3, 2]).tolist(), "up": (-c2w[:3, 1]).tolist()}
+                "target": (pos + c2w[:3, 2]).tolist(), "up": up}
 
 
 def _vec(file, path, v, n) -> np.ndarray:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .config import RenderConfig, parse_resolution
 from .errors import InputError
+from .sampler import SamplerConfig
 
 log = logging.getLogger("front_render")
 
@@ -42,6 +43,9 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
                    "(default: the bundled one)")
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
+    p.add_argument("--views-per-room", type=int, help="sample N cameras per room (default without --cameras: "
+                   f"{SamplerConfig.views_per_room}); the chosen views go to OUT/camera_data.json")
+    p.add_argument("--camera-height", default="1.1,1.6", help="sampler height range in m (default %(default)s)")
 
 
 def _post_args(p: argparse.ArgumentParser) -> None:
@@ -94,14 +98,17 @@ def cmd_inspect(a) -> int:
 
 
 def _render(a):
-    from .render import render_houses
+    from .render import Sampling, render_houses
     from .textures import BUNDLED, TextureLibrary
 
     houses = a.houses.split(",") if a.houses else None
     lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED)
+    lo, hi = (float(v) for v in a.camera_height.split(","))
+    sc = SamplerConfig(views_per_room=a.views_per_room or SamplerConfig.views_per_room, height=(lo, hi), seed=a.seed)
+    sampling = Sampling(sc, force=a.views_per_room is not None)
     t = time.monotonic()
     results = render_houses(a.front, a.future, a.out, _config(a), houses=houses, cameras=a.cameras,
-                            workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib)
+                            workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib, sampler=sampling)
     return results, time.monotonic() - t
 
 

@@ -27,9 +27,18 @@ from .errors import InputError
 from .front3d import load_house, load_model_info, safe_id
 from .jobspec import build_job
 from .layout import Dataset
+from .sampler import SamplerConfig, sample_views
 
 log = logging.getLogger(__name__)
 WORKER = Path(__file__).resolve().parent.parent / "blender_scripts" / "render_house.py"
+
+
+@dataclass
+class Sampling:
+    """Camera sampling: used for houses without camera-file views, or for all houses when `force`."""
+
+    config: SamplerConfig
+    force: bool = False
 
 
 @dataclass
@@ -52,11 +61,17 @@ def list_houses(front: Path, houses: list[str] | None) -> list[str]:
 
 
 def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: list[View] | None,
-                cfg: RenderConfig, ds: Dataset, texture_lib=None, job_extra: dict | None = None) -> Path:
+                cfg: RenderConfig, ds: Dataset, texture_lib=None, job_extra: dict | None = None,
+                sampler: Sampling | None = None, sampled: dict | None = None) -> Path:
     """Load and validate the house, write raw/<house>/job.json. Raises InputError on bad input."""
     scene = load_house(Path(front) / f"{house}.json", future, model_info)
+    if sampler is not None and (sampler.force or not views):
+        views = sample_views(scene, sampler.config, cfg.width / cfg.height)
+        sampled[house] = views
     if not views:
-        raise InputError(Path(front) / f"{house}.json", "cameras", "no camera views for this house")
+        raise InputError(Path(front) / f"{house}.json", "cameras", "no camera views for this house (no camera "
+                         "file entry, and the sampler found no valid view)" if sampler else "no camera views for "
+                         "this house in the camera file")
     if cfg.views_per_house:
         views = views[: cfg.views_per_house]
     raw = ds.raw(house)
@@ -137,7 +152,7 @@ def default_workers() -> int:
 def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
                   cameras: Path | None = None, views: dict[str, list[View]] | None = None, workers: int = 1,
                   retry_failed: bool = False, texture_lib=None, progress: bool = True,
-                  job_extra: dict | None = None) -> list[HouseResult]:
+                  job_extra: dict | None = None, sampler: Sampling | None = None) -> list[HouseResult]:
     """Render every house that has no DONE yet. Returns one result per house."""
     ds = Dataset(Path(out))
     ds.root.mkdir(parents=True, exist_ok=True)
@@ -161,7 +176,9 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             todo.append(h)
     threads = cfg.threads or max(1, (os.cpu_count() or 1) // max(1, workers))
     cfg_w = RenderConfig.from_dict(cfg.as_dict() | {"threads": threads})
-    n_views = sum(len(views.get(h, [])[: cfg.views_per_house or None]) for h in todo)
+    sampled: dict[str, list[View]] = {}
+    per_house = cfg.views_per_house or None
+    n_views = 0 if sampler and sampler.force else sum(len(views.get(h, [])[:per_house]) for h in todo)
     bar = tqdm(total=n_views, unit="view", desc="render", disable=not progress or not todo, mininterval=1.0)
     running: list[_Worker] = []
     queue = list(todo)
@@ -170,12 +187,16 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             while queue and len(running) < workers:
                 h = queue.pop(0)
                 try:
-                    job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib, job_extra)
+                    job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib, job_extra,
+                                      sampler, sampled)
                 except (InputError, ValueError, OSError) as e:
                     log.error("house %s: %s", h, e)
                     failures.record(ds.failures, h, "load", str(e))
                     results.append(HouseResult(h, "failed", reason=str(e)))
                     continue
+                if h in sampled:
+                    bar.total += len(sampled[h][:per_house]) - (0 if sampler.force else len(views.get(h, [])[:per_house]))
+                    bar.refresh()
                 running.append(_Worker(h, job, ds, threads, cfg.timeout_s))
             time.sleep(0.2)
             for w in list(running):
@@ -196,4 +217,17 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             w.proc.kill()
             w.proc.wait()
         bar.close()
+        if sampled:
+            write_sampled_cameras(ds, sampled, cfg)
     return sorted(results, key=lambda r: r.house)
+
+
+def write_sampled_cameras(ds: Dataset, sampled: dict[str, list[View]], cfg: RenderConfig) -> None:
+    """OUT/camera_data.json in the official format, so the run can be repeated with --cameras."""
+    data = json.loads(ds.cameras.read_text()) if ds.cameras.exists() else {}
+    for house, vs in sampled.items():
+        data = {k: v for k, v in data.items() if not k.startswith(f"{house}_")}
+        for v in vs:
+            data[f"{house}_{v.index}.jpg"] = {"scene_file": f"{house}.json",
+                                              "camera": v.as_official(cfg.width / cfg.height)}
+    write_json(ds.cameras, dict(sorted(data.items())), indent=1)

@@ -1,0 +1,167 @@
+"""Camera sampler for houses without official cameras (`--views-per-room N`).
+
+Per room with enough things: positions inside the room's floor polygon at a height in a range, a yaw
+towards one of the room's pieces of furniture (jittered) and a small downward pitch. A candidate is rejected when it stands above or inside furniture, is too
+close to geometry, sees the void (through a window or hole) or sees too few things; the rest are
+scored by how much of the image is furniture and how many pieces it shows. Deterministic by
+(seed, house, room). Ray casts use the stuff meshes and each model's box.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import random
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import categories
+from .cameras import View
+from .conventions import intrinsics, look_at, transform_points
+from .objio import bounds, box_corners
+from .raycast import first_hits
+from .scene import Scene
+
+_BOX_TRIS = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                      [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+
+
+@dataclass
+class SamplerConfig:
+    views_per_room: int = 2
+    height: tuple[float, float] = (1.1, 1.6)
+    pitch_deg: tuple[float, float] = (-22.0, -6.0)
+    fov_y: float = 60.0
+    yaw_jitter_deg: float = 35.0  # around the direction of a random piece of furniture of the room
+    tries_per_view: int = 40
+    min_things_in_room: int = 2
+    min_things_seen: int = 2
+    min_coverage: float = 0.12  # fraction of rays that hit furniture
+    min_clearance: float = 0.35  # m around the camera
+    min_view_distance: float = 0.8  # m, no ray of the view grid may hit closer
+    grid: tuple[int, int] = (20, 15)
+    seed: int = 0
+
+
+@dataclass
+class Geometry:
+    tris: np.ndarray  # (M, 3, 3) world
+    owner: np.ndarray  # (M,) thing index >= 0, -1 void object, -2 - category for stuff
+    room_of_stuff: np.ndarray  # (M,) room id (object array) for stuff triangles, None otherwise
+    boxes: list[np.ndarray]  # per thing: the 8 world corners of its model box
+
+
+def scene_geometry(scene: Scene) -> Geometry:
+    tris, owner, rooms, boxes = [], [], [], []
+    for m in scene.stuff:
+        t = m.vertices[m.faces]
+        tris.append(t)
+        owner.append(np.full(len(t), -2 - m.category_id))
+        rooms += [m.room] * len(t)
+    for k, inst in enumerate(scene.instances):
+        lo, hi = bounds(inst.raw_model)
+        c = transform_points(inst.object_to_world, box_corners(lo, hi))
+        tris.append(c[_BOX_TRIS])
+        boxes.append(c)
+        owner.append(np.full(12, k if k < len(scene.things) else -1))
+        rooms += [None] * 12
+    return Geometry(np.concatenate(tris), np.concatenate(owner), np.array(rooms, dtype=object), boxes)
+
+
+def _rng(seed: int, house: str, room: str) -> random.Random:
+    return random.Random(int.from_bytes(hashlib.sha256(f"{seed}/{house}/{room}".encode()).digest()[:8], "little"))
+
+
+def _floor_points(scene: Scene, room: str):
+    tris = [m.vertices[m.faces] for m in scene.stuff if m.room == room and m.category_id == categories.FLOOR]
+    if not tris:
+        return None
+    t = np.concatenate(tris)
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    return t, area / area.sum() if area.sum() > 0 else None
+
+
+def view_rays(w2c: np.ndarray, fov_y: float, aspect: float, grid: tuple[int, int]) -> np.ndarray:
+    nx, ny = grid
+    ty = math.tan(math.radians(fov_y) / 2)
+    xs = (np.arange(nx) + 0.5) / nx * 2 - 1
+    ys = (np.arange(ny) + 0.5) / ny * 2 - 1
+    gx, gy = np.meshgrid(xs * ty * aspect, ys * ty)
+    d = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)], axis=1)
+    d = d @ w2c[:3, :3]  # camera -> world (R^T applied to row vectors)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def evaluate(geo: Geometry, pos: np.ndarray, w2c: np.ndarray, cfg: SamplerConfig, aspect: float, room: str):
+    """None if the candidate is rejected, else (score, things seen)."""
+    around = np.array([[math.cos(a), 0, math.sin(a)] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
+                      + [[0, 1.0, 0], [0, -1.0, 0]])
+    t, idx = first_hits(pos, around, geo.tris)
+    if not np.isfinite(t[8:]).all() or t[:8].min() < cfg.min_clearance or t[8] < cfg.min_clearance:
+        return None  # no ceiling above or floor below (outside), or too close to a wall or furniture
+    below = idx[9]
+    if geo.owner[below] != -2 - categories.FLOOR or geo.room_of_stuff[below] != room:
+        return None  # standing above furniture, or the floor underneath belongs to another room
+    t, idx = first_hits(pos, view_rays(w2c, cfg.fov_y, aspect, cfg.grid), geo.tris)
+    if not np.all(np.isfinite(t)):
+        return None  # looks out of a window or hole into the void
+    if t.min() < cfg.min_view_distance:
+        return None
+    own = geo.owner[idx]
+    seen = set(own[own >= 0].tolist())
+    coverage = float(np.mean(own >= 0))
+    if len(seen) < cfg.min_things_seen or coverage < cfg.min_coverage:
+        return None
+    # things whose whole box is in the image are the ones shape heads train on
+    K = intrinsics(cfg.fov_y, 2 * aspect, 2.0)  # a unit-height image; only the ratios matter
+    centered = 0
+    for k in seen:
+        pc = transform_points(w2c, geo.boxes[k])
+        if np.all(pc[:, 2] > 0.1):
+            uv = pc @ K.T
+            uv = uv[:, :2] / uv[:, 2:]
+            centered += bool(np.all((uv >= -0.5) & (uv <= [2 * aspect - 0.5, 1.5])))
+    if centered == 0:
+        return None
+    return coverage + 0.1 * min(centered, 5) + 0.02 * min(len(seen), 8), seen
+
+
+def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float) -> list[View]:
+    geo = scene_geometry(scene)
+    views: list[View] = []
+    for room in scene.rooms:
+        in_room = [k for k, t in enumerate(scene.things) if t.room == room.instance_id]
+        floor = _floor_points(scene, room.instance_id)
+        if len(in_room) < cfg.min_things_in_room or floor is None or floor[1] is None:
+            continue
+        tris, weights = floor
+        rng = _rng(cfg.seed, scene.uid, room.instance_id)
+        cands = []
+        for k in range(cfg.views_per_room * cfg.tries_per_view):
+            ti = rng.choices(range(len(tris)), weights=weights)[0]
+            a, b = rng.random(), rng.random()
+            if a + b > 1:
+                a, b = 1 - a, 1 - b
+            p = tris[ti][0] + a * (tris[ti][1] - tris[ti][0]) + b * (tris[ti][2] - tris[ti][0])
+            pos = np.array([p[0], p[1] + rng.uniform(*cfg.height), p[2]])
+            # face a piece of furniture of this room, give or take the jitter
+            aim = geo.boxes[rng.choice(in_room)].mean(0) - pos
+            yaw = math.atan2(aim[0], aim[2]) + math.radians(rng.uniform(-cfg.yaw_jitter_deg, cfg.yaw_jitter_deg))
+            pitch = math.radians(rng.uniform(*cfg.pitch_deg))
+            d = np.array([math.cos(pitch) * math.sin(yaw), math.sin(pitch), math.cos(pitch) * math.cos(yaw)])
+            w2c = look_at(pos, pos + d, [0, 1, 0])
+            r = evaluate(geo, pos, w2c, cfg, aspect, room.instance_id)
+            if r is not None:
+                cands.append((r[0], k, pos, yaw, w2c))
+        chosen: list[tuple] = []
+        for score, k, pos, yaw, w2c in sorted(cands, key=lambda c: (-c[0], c[1])):
+            if any(np.linalg.norm(pos - p) < 0.6 and abs(math.remainder(yaw - y, 2 * math.pi)) < math.radians(30)
+                   for _, _, p, y, _ in chosen):
+                continue
+            chosen.append((score, k, pos, yaw, w2c))
+            if len(chosen) == cfg.views_per_room:
+                break
+        for c in chosen:
+            views.append(View(len(views), cfg.fov_y, c[4], 0.1, 100.0))
+    return views
