@@ -30,6 +30,7 @@ sample: $(DATA)/.done
 render: setup $(DATA)/.done
 	$(BIN)/front-render build --front $(FRONT) --future $(FUTURE) --cameras $(CAMERAS) \
 	  --out $(OUT) $(if $(HOUSES),--houses $(HOUSES)) $(ARGS)
+	$(BIN)/front-render validate $(OUT)
 
 test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

@@ -172,6 +172,27 @@ def cmd_preview(a) -> int:
     return 0
 
 
+def cmd_validate(a) -> int:
+    from .validate import validate
+
+    rep = validate(a.out, a.future, a.iou)
+    for name, r in rep.as_dict().items():
+        status = "ok  " if not r["failed"] else "FAIL"
+        print(f"{status} {name:<18} {r['checked']:>7} checked, {r['failed']} failed")
+        for ex in r["examples"]:
+            print(f"       {ex}")
+    print("validate: " + ("dataset is valid" if rep.ok else "dataset is INVALID"))
+    return 0 if rep.ok else 1
+
+
+def cmd_stats(a) -> int:
+    from .stats import compute, format_table
+
+    s = compute(a.out)
+    print(json.dumps(s, indent=1) if a.json else format_table(s))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="front-render", description=__doc__)
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -202,6 +223,15 @@ def main(argv=None) -> int:
     p.add_argument("out", type=Path)
     p.add_argument("--max", type=int, help="at most N images per split")
     p.set_defaults(fn=cmd_preview)
+    p = sub.add_parser("validate", help="check every file of a dataset against the contract")
+    p.add_argument("out", type=Path)
+    p.add_argument("--future", type=Path, help="3D-FUTURE root for the pose check (default: from dataset_info)")
+    p.add_argument("--iou", type=float, default=0.8, help="minimum pose re-projection IoU (default %(default)s)")
+    p.set_defaults(fn=cmd_validate)
+    p = sub.add_parser("stats", help="dataset statistics per split")
+    p.add_argument("out", type=Path)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(fn=cmd_stats)
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

@@ -252,6 +252,15 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
     return {"counts": counts, "shared_models": shared, "houses": houses}
 
 
+def _resolved_config(meta: dict) -> dict:
+    """The render config plus where the 3D-FUTURE models live (the `model` paths are relative to it)."""
+    cfg = dict(meta["config"])
+    inst = next(iter(meta["instances"]), None)
+    if inst:
+        cfg["future_root"] = str(Path(inst["obj_path"]).parents[1])
+    return cfg
+
+
 def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
     ds = Dataset(Path(out))
     rendered = sorted(p.parent.name for p in ds.raw_root.glob("*/DONE")) if ds.raw_root.is_dir() else []
@@ -262,7 +271,7 @@ def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
         try:
             shards.append(process_house(ds, house, splits[house]))
             if config is None:
-                config = json.loads(ds.raw(house).meta.read_text())["config"]
+                config = _resolved_config(json.loads(ds.raw(house).meta.read_text()))
         except (OSError, ValueError, KeyError) as e:
             log.error("post %s: %s", house, e)
             failures.record(ds.failures, house, "post", f"{type(e).__name__}: {e}")

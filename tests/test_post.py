@@ -19,17 +19,11 @@ from front_render.layout import Dataset
 from . import scenes
 
 pytestmark = pytest.mark.render
-RES = "96x72"
 
 
 @pytest.fixture(scope="module")
-def dataset(sample_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("ds")
-    rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
-               "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", RES,
-               "--samples", "2", "--views-per-house", "4"])
-    assert rc == 0
-    return Dataset(out)
+def dataset(built_dataset):
+    return built_dataset
 
 
 def _load(ds, kind, split):

@@ -1,0 +1,137 @@
+"""validate passes on a good dataset and fails, naming the check, on each kind of corruption;
+stats agree with an independent count."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from front_render import masks
+from front_render.cli import main
+from front_render.exrio import read_depth, write_depth
+from front_render.imageio import rgb_to_id, save_panoptic
+from front_render.stats import compute
+from front_render.validate import validate
+
+pytestmark = pytest.mark.render
+
+
+def test_good_dataset_is_valid(built_dataset):
+    rep = validate(built_dataset.root)
+    assert rep.ok, rep.as_dict()
+    assert all(c.checked > 0 for c in rep.checks.values())
+    assert main(["validate", str(built_dataset.root)]) == 0
+
+
+def _edit_json(ds, kind, fn):
+    p = ds / "annotations" / f"{kind}_test.json"
+    d = json.loads(p.read_text())
+    fn(d)
+    p.write_text(json.dumps(d))
+
+
+def _first_ann(d):
+    return d["annotations"][0]
+
+
+def _shift_pose(d):
+    _first_ann(d)["object_to_camera"][0][3] += 1.0
+
+
+def _wrong_area(d):
+    _first_ann(d)["area"] += 7
+
+
+def _dup_id(d):
+    d["annotations"][1]["id"] = d["annotations"][0]["id"]
+
+
+def _drop_field(d):
+    del _first_ann(d)["bbox3d"]
+
+
+def _shrink_amodal(d):
+    a = _first_ann(d)
+    m = masks.decode(a["segmentation"])
+    ys, xs = np.nonzero(m)
+    m[ys[: len(ys) // 2], xs[: len(xs) // 2]] = False
+    a["segmentation"], a["area"], a["bbox"] = masks.encode(m), int(m.sum()), masks.bbox(m)
+
+
+def _swap_instance_masks(d):
+    img = next(i for i in {x["image_id"] for x in d["annotations"]}
+               if sum(x["image_id"] == i for x in d["annotations"]) >= 2)
+    a, b = [x for x in d["annotations"] if x["image_id"] == img][:2]
+    for k in ("segmentation", "area", "bbox"):
+        a[k], b[k] = b[k], a[k]
+
+
+def _bad_category(d):
+    _first_ann(d)["category_id"] = 36
+
+
+def _corrupt_png(ds):
+    p = next((ds / "panoptic" / "test").glob("*.png"))
+    ids = rgb_to_id(np.array(Image.open(p)))
+    ids[0, 0] = 999
+    save_panoptic(ids, p)
+
+
+def _nan_depth(ds):
+    p = next((ds / "depth" / "test").glob("*.exr"))
+    d = read_depth(p)
+    d[3, 3] = np.nan
+    write_depth(p, d)
+
+
+def _layout_in_front(ds):
+    p = next((ds / "layout_depth" / "test").glob("*.exr"))
+    d = read_depth(p)
+    write_depth(p, d * 0.5)
+
+
+def _missing_image(ds):
+    next((ds / "images" / "test").glob("*.jpg")).unlink()
+
+
+@pytest.mark.parametrize("corrupt, check", [
+    (lambda ds: _edit_json(ds, "instances", _shift_pose), "pose_reprojection"),
+    (lambda ds: _edit_json(ds, "instances", _wrong_area), "rle"),
+    (lambda ds: _edit_json(ds, "instances", _dup_id), "ids"),
+    (lambda ds: _edit_json(ds, "instances", _drop_field), "json_fields"),
+    (lambda ds: _edit_json(ds, "amodal", _shrink_amodal), "modal_in_amodal"),
+    (lambda ds: _edit_json(ds, "instances", _swap_instance_masks), "thing_segments"),
+    (lambda ds: _edit_json(ds, "instances", _bad_category), "categories"),
+    (_corrupt_png, "panoptic"),
+    (_nan_depth, "depth"),
+    (_layout_in_front, "layout_vs_depth"),
+    (_missing_image, "files"),
+])
+def test_each_corruption_is_caught_by_its_check(built_dataset, tmp_path, corrupt, check):
+    ds = tmp_path / "ds"
+    shutil.copytree(built_dataset.root, ds, ignore=shutil.ignore_patterns("raw", "shards"))
+    corrupt(ds)
+    rep = validate(ds)
+    assert not rep.ok
+    assert rep.checks[check].failures, rep.as_dict()
+    assert main(["validate", str(ds)]) == 1
+
+
+def test_stats_agree_with_an_independent_count(built_dataset):
+    s = compute(built_dataset.root)
+    for split in ("train", "test"):
+        inst = json.loads((built_dataset.root / "annotations" / f"instances_{split}.json").read_text())
+        pan = json.loads((built_dataset.root / "annotations" / f"panoptic_{split}.json").read_text())
+        n_png_segments = 0
+        for a in pan["annotations"]:
+            ids = rgb_to_id(np.array(Image.open(built_dataset.root / "panoptic" / split / a["file_name"])))
+            n_png_segments += len(set(np.unique(ids).tolist()) - {0})
+        assert s[split]["panoptic_segments"] == n_png_segments
+        assert s[split]["images"] == len(list((built_dataset.root / "images" / split).glob("*.jpg")))
+        usable = [a for a in inst["annotations"] if a["valid_3d"] and not a["boundary"]]
+        assert s[split]["usable_for_shape"] == len(usable)
+        assert s[split]["unique_models"] == len({a["jid"] for a in inst["annotations"]})
+        assert sum(s[split]["per_category"].values()) == len(inst["annotations"])
+        assert sum(s[split]["occlusion_histogram"]["counts"]) == len(inst["annotations"])
