@@ -193,6 +193,31 @@ def cmd_stats(a) -> int:
     return 0
 
 
+def cmd_export_3d(a) -> int:
+    from .export3d import export_3d
+
+    if not a.all and a.image_id is None:
+        raise ValueError("give an IMAGE_ID or --all")
+    paths = export_3d(a.out, None if a.all else {a.image_id}, a.future)
+    if not paths:
+        raise ValueError(f"no image with id {a.image_id} in {a.out}")
+    print(f"export-3d: wrote {len(paths)} GLB files under {a.out / 'export3d'}")
+    return 0
+
+
+def cmd_export(a) -> int:
+    from .exports import export_cocoa, export_meshrcnn
+
+    if a.format == "meshrcnn":
+        future = a.future or Path(json.loads((a.out / "dataset_info.json").read_text())["config"]["future_root"])
+        paths = export_meshrcnn(a.out, future)
+    else:
+        paths = export_cocoa(a.out)
+    for p in paths:
+        print(f"export {a.format}: {p}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="front-render", description=__doc__)
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -232,6 +257,17 @@ def main(argv=None) -> int:
     p.add_argument("out", type=Path)
     p.add_argument("--json", action="store_true")
     p.set_defaults(fn=cmd_stats)
+    p = sub.add_parser("export-3d", help="GLB per image: stuff points + placed models, camera frame")
+    p.add_argument("out", type=Path)
+    p.add_argument("image_id", type=int, nargs="?")
+    p.add_argument("--all", action="store_true")
+    p.add_argument("--future", type=Path)
+    p.set_defaults(fn=cmd_export_3d)
+    p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style) or cocoa (de-occlusion)")
+    p.add_argument("--format", choices=("meshrcnn", "cocoa"), required=True)
+    p.add_argument("out", type=Path)
+    p.add_argument("--future", type=Path)
+    p.set_defaults(fn=cmd_export)
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

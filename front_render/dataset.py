@@ -1,0 +1,159 @@
+"""Reading a split back for training code: `FrontPanoptic3D(root, split)`.
+
+A sequence of per-image records with paths, K, poses and instances; masks and depth are decoded on
+demand. `.torch()` gives a `torch.utils.data.Dataset` view returning tensors (torch optional).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from . import categories, masks
+from .exrio import read_depth
+from .imageio import rgb_to_id
+from .layout import Dataset
+
+
+@dataclass
+class InstanceRecord:
+    id: int
+    category_id: int
+    bbox: list[float]  # modal, xywh
+    amodal_bbox: list[float]
+    jid: str
+    model: Path | None  # raw_model.obj, when the 3D-FUTURE root is known
+    object_to_camera: np.ndarray
+    boundary: bool
+    valid_3d: bool
+    occlude_rate: float
+    z_center: float
+    _rle: dict = field(repr=False, default_factory=dict)
+    _amodal_rle: dict = field(repr=False, default_factory=dict)
+
+    @property
+    def category(self) -> str:
+        return categories.BY_ID[self.category_id].name
+
+    @property
+    def usable_for_shape(self) -> bool:
+        return self.valid_3d and not self.boundary
+
+    def mask(self) -> np.ndarray:
+        return masks.decode(self._rle)
+
+    def amodal_mask(self) -> np.ndarray:
+        return masks.decode(self._amodal_rle)
+
+
+@dataclass
+class ImageRecord:
+    id: int
+    house_uid: str
+    view_index: int
+    width: int
+    height: int
+    image_path: Path
+    depth_path: Path
+    layout_depth_path: Path
+    panoptic_path: Path
+    K: np.ndarray
+    world_to_camera: np.ndarray
+    camera_to_world: np.ndarray
+    instances: list[InstanceRecord]
+    segments: list[dict]
+
+    def image(self) -> np.ndarray:
+        return np.asarray(Image.open(self.image_path).convert("RGB"))
+
+    def depth(self) -> np.ndarray:
+        return read_depth(self.depth_path)
+
+    def layout_depth(self) -> np.ndarray:
+        return read_depth(self.layout_depth_path)
+
+    def panoptic(self) -> np.ndarray:
+        """Segment id per pixel (0 = void); see `segments` for their categories."""
+        return rgb_to_id(np.asarray(Image.open(self.panoptic_path).convert("RGB")))
+
+
+class FrontPanoptic3D(Sequence):
+    def __init__(self, root: str | Path, split: str = "train", future_root: str | Path | None = None):
+        self.root, self.split = Path(root), split
+        ds = Dataset(self.root)
+        inst = json.loads(ds.annotations("instances", split).read_text())
+        amodal = {a["id"]: a for a in json.loads(ds.annotations("amodal", split).read_text())["annotations"]}
+        pan = {a["image_id"]: a for a in json.loads(ds.annotations("panoptic", split).read_text())["annotations"]}
+        if future_root is None and ds.dataset_info.exists():
+            future_root = json.loads(ds.dataset_info.read_text()).get("config", {}).get("future_root")
+        by_image: dict[int, list[InstanceRecord]] = {}
+        for a in inst["annotations"]:
+            am = amodal[a["id"]]
+            by_image.setdefault(a["image_id"], []).append(InstanceRecord(
+                a["id"], a["category_id"], a["bbox"], am["bbox"], a["jid"],
+                Path(future_root) / a["model"] if future_root else None, np.array(a["object_to_camera"]),
+                a["boundary"], a["valid_3d"], am["occlude_rate"], a["z_center"], a["segmentation"], am["segmentation"]))
+        self.records = []
+        for im in inst["images"]:
+            stem = Path(im["file_name"]).stem
+            self.records.append(ImageRecord(
+                im["id"], im["house_uid"], im["view_index"], im["width"], im["height"],
+                ds.path("images", split, stem), self.root / im["depth_file"], self.root / im["layout_depth_file"],
+                ds.path("panoptic", split, stem), np.array(im["K"]), np.array(im["world_to_camera"]),
+                np.array(im["camera_to_world"]), by_image.get(im["id"], []), pan[im["id"]]["segments_info"]))
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __getitem__(self, i):
+        return self.records[i]
+
+    def torch(self):
+        """A torch Dataset returning one dict of tensors per image."""
+        return _torch_view(self)
+
+
+def _torch_view(base: FrontPanoptic3D):
+    import torch
+
+    class TorchFrontPanoptic3D(torch.utils.data.Dataset):
+        def __len__(self):
+            return len(base)
+
+        def __getitem__(self, i):
+            r = base[i]
+            n = len(r.instances)
+            boxes = torch.tensor([[b[0], b[1], b[0] + b[2], b[1] + b[3]] for b in (x.bbox for x in r.instances)],
+                                 dtype=torch.float32).reshape(n, 4)
+
+            def stack(ms):
+                return torch.from_numpy(np.stack(ms)) if ms else torch.zeros((0, r.height, r.width), dtype=torch.bool)
+
+            return {
+                "image_id": r.id,
+                "image": torch.from_numpy(r.image().copy()).permute(2, 0, 1).float() / 255.0,
+                "depth": torch.from_numpy(r.depth())[None],
+                "layout_depth": torch.from_numpy(r.layout_depth())[None],
+                "panoptic": torch.from_numpy(r.panoptic().astype(np.int64)),
+                "K": torch.from_numpy(r.K).float(),
+                "world_to_camera": torch.from_numpy(r.world_to_camera).float(),
+                "boxes": boxes,
+                "labels": torch.tensor([x.category_id for x in r.instances], dtype=torch.int64),
+                "masks": stack([x.mask() for x in r.instances]),
+                "amodal_masks": stack([x.amodal_mask() for x in r.instances]),
+                "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
+                                                 dtype=torch.float32).reshape(n, 4, 4),
+                "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool),
+            }
+
+        @staticmethod
+        def collate(batch):
+            """Images differ in instance count: keep a list of dicts."""
+            return batch
+
+    return TorchFrontPanoptic3D()

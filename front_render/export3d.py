@@ -1,0 +1,63 @@
+"""`front-render export-3d`: one GLB per image in the camera frame (OpenCV axes) — visible stuff as a
+point cloud coloured by class, every thing's model placed by its object_to_camera."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from PIL import Image
+
+from . import categories, objio
+from .atomic import write_bytes
+from .conventions import transform_points
+from .exrio import read_depth
+from .layout import SPLITS, Dataset
+
+
+def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    z = depth
+    x = (u - K[0, 2]) * z / K[0, 0]
+    y = (v - K[1, 2]) * z / K[1, 1]
+    return np.stack([x, y, z], axis=-1)
+
+
+def image_scene(ds: Dataset, split: str, image: dict, anns: list[dict], future: Path) -> trimesh.Scene:
+    K = np.array(image["K"])
+    depth = read_depth(ds.root / image["depth_file"])
+    stuff = np.array(Image.open(ds.path("panoptic_stuff", split, Path(image["file_name"]).stem)))
+    scene = trimesh.Scene()
+    pts = backproject(depth, K)
+    sel = (depth > 0) & (stuff >= 1) & (stuff <= 3)
+    if sel.any():
+        colors = np.array([categories.BY_ID[categories.STUFF_IDS[s - 1]].color + (255,) for s in stuff[sel]], np.uint8)
+        scene.add_geometry(trimesh.PointCloud(pts[sel], colors=colors), geom_name="stuff")
+    for a in anns:
+        v, t = objio.read_mesh(Path(future) / a["model"])
+        mesh = trimesh.Trimesh(transform_points(np.array(a["object_to_camera"]), v), t, process=False)
+        mesh.visual.face_colors = categories.BY_ID[a["category_id"]].color + (255,)
+        scene.add_geometry(mesh, geom_name=f"instance_{a['id']}")
+    return scene
+
+
+def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None = None) -> list[Path]:
+    ds = Dataset(Path(out))
+    if future is None:
+        future = Path(json.loads(ds.dataset_info.read_text())["config"]["future_root"])
+    written = []
+    for split in SPLITS:
+        d = json.loads(ds.annotations("instances", split).read_text())
+        by_img: dict[int, list] = {}
+        for a in d["annotations"]:
+            by_img.setdefault(a["image_id"], []).append(a)
+        for im in d["images"]:
+            if image_ids is not None and im["id"] not in image_ids:
+                continue
+            p = ds.root / "export3d" / split / f"{Path(im['file_name']).stem}.glb"
+            write_bytes(p, image_scene(ds, split, im, by_img.get(im["id"], []), future).export(file_type="glb"))
+            written.append(p)
+    return written

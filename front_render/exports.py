@@ -1,0 +1,159 @@
+"""Consumer exports derived from the dataset: Mesh R-CNN's Pix3D-style JSON and the COCOA file of the
+de-occlusion code (docs/output_formats.md §3.1, §4, §7.5)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy import io as sio
+from scipy import ndimage
+
+from . import categories, masks, objio
+from .atomic import atomic_path, write_json
+from .imageio import save_gray
+from .layout import SPLITS, Dataset
+
+# OpenCV camera (x right, y down, z forward) -> Mesh R-CNN / Pix3D camera (x left, y up, z forward)
+CV_TO_P3D = np.diag([-1.0, -1.0, 1.0])
+
+
+def normalisation(vertices: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre c (AABB centre) and scale s = 2 * max |v - c|: model.obj = (v - c) / s."""
+    c = (vertices.min(0) + vertices.max(0)) / 2
+    return c, float(2 * np.linalg.norm(vertices - c, axis=1).max())
+
+
+def write_model(raw: Path, folder: Path, voxels: int = 32) -> None:
+    """models/<jid>/model.obj (normalised) and voxel.mat in the frame Mesh R-CNN's read_voxel expects."""
+    import trimesh
+
+    if (folder / "voxel.mat").exists() and (folder / "model.obj").exists():
+        return
+    v, t = objio.read_mesh(raw)
+    c, s = normalisation(v)
+    vn = (v - c) / s
+    with atomic_path(folder / "model.obj") as tmp:
+        with open(tmp, "w") as f:
+            f.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vn)
+            f.writelines(f"f {a + 1} {b + 1} {cc + 1}\n" for a, b, cc in t)
+    mesh = trimesh.Trimesh(vn, t, process=False)
+    pitch = float((vn.max(0) - vn.min(0)).max()) / (voxels - 1)
+    grid = mesh.voxelized(pitch).fill().matrix.astype(np.uint8)  # G[i, j, k] at increasing x, y, z
+    with atomic_path(folder / "voxel.mat") as tmp:
+        sio.savemat(tmp, {"voxel": np.rot90(grid, k=1, axes=(1, 2))})
+
+
+def meshrcnn_pose(object_to_camera: np.ndarray, centre: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """rot_mat, trans_mat mapping normalised-model vertices to the Pix3D camera: cam = R v + t."""
+    denorm = np.eye(4)
+    denorm[:3, :3] *= scale
+    denorm[:3, 3] = centre
+    m = object_to_camera @ denorm
+    return CV_TO_P3D @ m[:3, :3], CV_TO_P3D @ m[:3, 3]
+
+
+def export_meshrcnn(out: Path, future: Path) -> list[Path]:
+    ds = Dataset(Path(out))
+    written = []
+    for split in SPLITS:
+        src = json.loads(ds.annotations("instances", split).read_text())
+        images = {im["id"]: im for im in src["images"]}
+        anns = []
+        for a in src["annotations"]:
+            im = images[a["image_id"]]
+            stem = Path(im["file_name"]).stem
+            raw = Path(future) / a["model"]
+            write_model(raw, ds.root / "models" / a["jid"])
+            c, s = normalisation(objio.read_vertices(raw))
+            R, t = meshrcnn_pose(np.array(a["object_to_camera"]), c, s)
+            mask_rel = f"masks/{split}/{stem}_{a['id']:07d}.png"
+            save_gray(masks.decode(a["segmentation"]).astype(np.uint8) * 255, ds.root / mask_rel)
+            anns.append({"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": 0,
+                         "area": a["area"], "bbox": a["bbox"], "segmentation": mask_rel,
+                         "model": f"models/{a['jid']}/model.obj", "voxel": f"models/{a['jid']}/voxel.mat",
+                         "K": [im["K"][0][0], im["width"] / 2, im["height"] / 2], "rot_mat": R.tolist(),
+                         "trans_mat": t.tolist(), "instance_id": a["id"], "jid": a["jid"],
+                         "boundary": a["boundary"], "valid_3d": a["valid_3d"]})
+        imgs = [{"id": im["id"], "file_name": f"images/{split}/{im['file_name']}", "width": im["width"],
+                 "height": im["height"]} for im in src["images"]]
+        cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
+        p = ds.root / "annotations" / f"meshrcnn_{split}.json"
+        write_json(p, {"images": imgs, "annotations": anns, "categories": cats})
+        written.append(p)
+    return written
+
+
+def outer_polygon(mask: np.ndarray) -> list[float]:
+    """One flat polygon [x1, y1, ...] around the largest component (holes filled), at pixel corners."""
+    lab, n = ndimage.label(ndimage.binary_fill_holes(mask))
+    if n == 0:
+        return []
+    sizes = ndimage.sum(np.ones_like(lab), lab, index=range(1, n + 1))
+    comp = lab == (int(np.argmax(sizes)) + 1)
+    # walk the boundary between the component and the rest along pixel edges (a closed lattice path)
+    p = np.pad(comp, 1)
+    edges = {}
+    h, w = p.shape
+    for y in range(1, h - 1):
+        for x in range(1, w - 1):
+            if not p[y, x]:
+                continue
+            # directed edges with the component on the left-hand side (corners in padded coordinates)
+            if not p[y - 1, x]:
+                edges[(x + 1, y)] = (x, y)
+            if not p[y + 1, x]:
+                edges[(x, y + 1)] = (x + 1, y + 1)
+            if not p[y, x - 1]:
+                edges[(x, y)] = (x, y + 1)
+            if not p[y, x + 1]:
+                edges[(x + 1, y + 1)] = (x + 1, y)
+    start = min(edges, key=lambda q: (q[1], q[0]))
+    path, cur = [start], edges[start]
+    while cur != start and len(path) <= len(edges):
+        path.append(cur)
+        cur = edges[cur]
+    pts = [q for i, q in enumerate(path) if _turns(path, i)]
+    return [float(c) for q in pts for c in (q[0] - 1, q[1] - 1)]
+
+
+def _turns(path, i) -> bool:
+    a, b, c = path[i - 1], path[i], path[(i + 1) % len(path)]
+    return (b[0] - a[0], b[1] - a[1]) != (c[0] - b[0], c[1] - b[1])
+
+
+def export_cocoa(out: Path) -> list[Path]:
+    ds = Dataset(Path(out))
+    written = []
+    for split in SPLITS:
+        src = json.loads(ds.annotations("amodal", split).read_text())
+        by_img: dict[int, list] = {}
+        for a in src["annotations"]:
+            by_img.setdefault(a["image_id"], []).append(a)
+        images, anns = [], []
+        for im in src["images"]:
+            regs = sorted(by_img.get(im["id"], []), key=lambda a: a["z_center"])
+            if not regs:
+                continue
+            vis = [masks.decode(a["visible_mask"]) for a in regs]
+            inv = [masks.decode(a["invisible_mask"]) for a in regs]
+            pairs = [f"{i + 1}-{j + 1}" for i in range(len(regs)) for j in range(len(regs))
+                     if i != j and (vis[i] & inv[j]).any()]
+            regions = []
+            for k, a in enumerate(regs):
+                r = {"name": categories.BY_ID[a["category_id"]].name, "order": k + 1, "isStuff": 0,
+                     "area": a["area"], "occlude_rate": a["occlude_rate"],
+                     "segmentation": outer_polygon(masks.decode(a["segmentation"])),
+                     "visible_mask": a["visible_mask"], "instance_id": a["id"], "category_id": a["category_id"],
+                     "amodal_mask": a["segmentation"]}
+                if a["occlude_rate"] > 0:
+                    r["invisible_mask"] = a["invisible_mask"]
+                regions.append(r)
+            images.append({"id": im["id"], "file_name": im["file_name"], "width": im["width"], "height": im["height"]})
+            anns.append({"id": im["id"], "image_id": im["id"], "size": len(regions), "regions": regions,
+                         "depth_constraint": ",".join(pairs)})
+        p = ds.root / "annotations" / f"cocoa_{split}.json"
+        write_json(p, {"images": images, "annotations": anns})
+        written.append(p)
+    return written

@@ -1,0 +1,147 @@
+"""Consumer exports, 3D export and the Python API, checked in their consumers' conventions."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from pycocotools import mask as mask_utils
+from scipy import io as sio
+from scipy import ndimage
+
+from front_render import masks, objio, raster
+from front_render.dataset import FrontPanoptic3D
+from front_render.export3d import backproject, export_3d
+from front_render.exports import export_cocoa, export_meshrcnn, outer_polygon
+
+pytestmark = pytest.mark.render
+
+
+@pytest.fixture(scope="module")
+def exported(built_dataset, sample_data):
+    export_meshrcnn(built_dataset.root, sample_data / "3D-FUTURE-model")
+    export_cocoa(built_dataset.root)
+    return built_dataset
+
+
+def test_meshrcnn_round_trip_lands_on_masks(exported):
+    root = exported.root
+    for split in ("train", "test"):
+        d = json.loads((root / "annotations" / f"meshrcnn_{split}.json").read_text())
+        amodal = {a["id"]: a for a in json.loads((root / "annotations" / f"amodal_{split}.json").read_text())["annotations"]}
+        imgs = {i["id"]: i for i in d["images"]}
+        assert d["annotations"]
+        for a in d["annotations"]:
+            im = imgs[a["image_id"]]
+            assert (root / im["file_name"]).exists()
+            v, t = objio.read_mesh(root / a["model"])
+            assert np.abs(v).max() <= 0.5 + 1e-6  # (v - c) / (2 r_max)
+            f, px, py = a["K"]
+            assert (px, py) == (im["width"] / 2, im["height"] / 2)
+            # Mesh R-CNN: cam = R v + t in a +X left, +Y up camera; u = px - f X/Z, v = py - f Y/Z
+            m = np.eye(4)
+            m[:3, :3], m[:3, 3] = a["rot_mat"], a["trans_mat"]
+            K = np.array([[-f, 0, px - 0.5], [0, -f, py - 0.5], [0, 0, 1]])  # -0.5: pixel centres at integers
+            sil = raster.silhouette(v, t, m, K, im["width"], im["height"])
+            full = masks.decode(amodal[a["id"]]["segmentation"])
+            assert (sil & full).sum() / (sil | full).sum() >= 0.9
+            from PIL import Image
+
+            png = np.array(Image.open(root / a["segmentation"]))
+            assert set(np.unique(png)) <= {0, 255}
+            np.testing.assert_array_equal(png == 255, masks.decode(amodal[a["id"]]["visible_mask"]))
+            vox = np.rot90(sio.loadmat(root / a["voxel"])["voxel"], k=3, axes=(1, 2))  # as read_voxel does
+            ext = v.max(0) - v.min(0)
+            occ = np.argwhere(vox)
+            vext = occ.max(0) - occ.min(0) + 1
+            np.testing.assert_allclose(vext / vext.max(), ext / ext.max(), atol=0.1)
+
+
+def test_cocoa_file_reads_like_the_deocclusion_code(exported):
+    root = exported.root
+    for split in ("train", "test"):
+        d = json.loads((root / "annotations" / f"cocoa_{split}.json").read_text())
+        assert len(d["images"]) == len(d["annotations"]) > 0
+        for im, ann in zip(d["images"], d["annotations"], strict=True):  # paired by position
+            assert ann["image_id"] == im["id"] and ann["size"] == len(ann["regions"])
+            regs = ann["regions"]
+            assert sorted(r["order"] for r in regs) == list(range(1, len(regs) + 1))
+            for r in regs:
+                assert isinstance(r["segmentation"], list) and len(r["segmentation"]) >= 6
+                poly = mask_utils.decode(mask_utils.merge(mask_utils.frPyObjects([r["segmentation"]], im["height"],
+                                                                                  im["width"]))).astype(bool)
+                full = masks.decode(r["amodal_mask"])
+                lab, n = ndimage.label(ndimage.binary_fill_holes(full))
+                biggest = lab == (np.argmax(np.bincount(lab.ravel())[1:]) + 1)
+                np.testing.assert_array_equal(poly, biggest)
+                vis = masks.decode(r["visible_mask"])
+                assert not (vis & ~full).any()
+            for pair in filter(None, ann["depth_constraint"].split(",")):
+                a, b = (int(x) - 1 for x in pair.split("-"))
+                vis_a = masks.decode(regs[a]["visible_mask"])
+                inv_b = masks.decode(regs[b]["invisible_mask"])
+                assert (vis_a & inv_b).any()
+
+
+def test_outer_polygon_of_an_l_shape():
+    m = np.zeros((6, 6), bool)
+    m[1:5, 1:3] = True
+    m[3:5, 3:5] = True
+    poly = outer_polygon(m)
+    assert len(poly) == 12  # six corners
+    back = mask_utils.decode(mask_utils.merge(mask_utils.frPyObjects([poly], 6, 6))).astype(bool)
+    np.testing.assert_array_equal(back, m)
+
+
+def test_glb_has_points_and_meshes_aligned(built_dataset, sample_data):
+    paths = export_3d(built_dataset.root, None, sample_data / "3D-FUTURE-model")
+    assert paths
+    root = built_dataset.root
+    d = json.loads((root / "annotations" / "instances_test.json").read_text())
+    im = d["images"][0]
+    glb = next(p for p in paths if p.stem == im["file_name"][:-4])
+    scene = trimesh.load(glb)
+    geoms = scene.dump() if hasattr(scene, "dump") else [scene]
+    clouds = [g for g in geoms if isinstance(g, trimesh.PointCloud)]
+    meshes = [g for g in geoms if isinstance(g, trimesh.Trimesh)]
+    anns = [a for a in d["annotations"] if a["image_id"] == im["id"]]
+    assert len(clouds) == 1 and len(clouds[0].vertices) > 100 and len(meshes) == len(anns)
+    from front_render.exrio import read_depth
+
+    pts = backproject(read_depth(root / im["depth_file"]), np.array(im["K"]))
+    for a in anns:
+        sel = masks.decode(a["segmentation"])
+        lo, hi = None, None
+        for mesh in meshes:
+            c = pts[sel].mean(0)
+            if np.all(c >= mesh.bounds[0] - 0.05) and np.all(c <= mesh.bounds[1] + 0.05):
+                lo, hi = mesh.bounds
+        assert lo is not None, a["id"]
+        inside = np.all((pts[sel] >= lo - 0.02) & (pts[sel] <= hi + 0.02), axis=1)
+        assert inside.mean() > 0.95
+
+
+def test_python_api_and_torch_view(built_dataset):
+    import torch
+
+    ds = FrontPanoptic3D(built_dataset.root, "train")
+    inst = json.loads((built_dataset.root / "annotations" / "instances_train.json").read_text())
+    assert len(ds) == len(inst["images"]) > 0
+    r = ds[0]
+    assert r.image().shape == (r.height, r.width, 3) and r.depth().shape == (r.height, r.width)
+    ids = r.panoptic()
+    for x in r.instances:
+        seg = next(s for s in r.segments if s.get("instance_id") == x.id)
+        np.testing.assert_array_equal(x.mask(), ids == seg["id"])
+        assert not (x.mask() & ~x.amodal_mask()).any()
+        assert x.model is not None and x.model.exists()
+    tv = ds.torch()
+    loader = torch.utils.data.DataLoader(tv, batch_size=2, collate_fn=tv.collate)
+    batch = next(iter(loader))
+    b = batch[0]
+    n = len(ds[0].instances)
+    assert b["image"].shape == (3, r.height, r.width) and b["image"].dtype == torch.float32
+    assert b["masks"].shape == (n, r.height, r.width) and b["masks"].dtype == torch.bool
+    assert b["boxes"].shape == (n, 4) and torch.all(b["boxes"][:, 2:] >= b["boxes"][:, :2])
+    assert b["object_to_camera"].shape == (n, 4, 4)
+    np.testing.assert_allclose(b["K"].numpy(), r.K, rtol=1e-6)
