@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from front_render.config import RenderConfig, parse_resolution
 from front_render.exrio import read_passes
@@ -22,8 +23,9 @@ from front_render.layout import Dataset
 from front_render.render import render_houses
 from front_render.textures import TextureLibrary
 
-SETTINGS = [  # (samples, adaptive threshold, denoise)
-    (8, 0.0, True), (16, 0.0, True), (32, 0.02, True), (64, 0.02, True), (128, 0.01, True), (64, 0.02, False),
+SETTINGS = [  # (samples, adaptive threshold, denoise, max / diffuse bounces)
+    (8, 0.0, True, 4, 3), (16, 0.0, True, 4, 3), (32, 0.02, True, 4, 3), (64, 0.02, True, 4, 3),
+    (128, 0.01, True, 4, 3), (64, 0.02, False, 4, 3), (16, 0.0, True, 8, 6), (32, 0.02, True, 8, 6),
 ]
 REFERENCE = dict(samples=1024, adaptive_threshold=0.0, denoise=True, max_bounces=12, diffuse_bounces=8)
 
@@ -64,16 +66,23 @@ def main() -> None:
         base = dict(width=w, height=h, views_per_house=a.views)
         ref, ref_s = render_set(a.data, tmp / "ref", views, RenderConfig(**base, **REFERENCE))
         rows = []
-        for spp, thr, den in SETTINGS:
-            imgs, s = render_set(a.data, tmp / f"s{spp}_{thr}_{den}", views,
-                                 RenderConfig(**base, samples=spp, adaptive_threshold=thr, denoise=den))
+        strips = [np.concatenate([ref[k] for k in sorted(ref)], axis=1)]
+        for spp, thr, den, mb, db in SETTINGS:
+            imgs, s = render_set(a.data, tmp / f"s{spp}_{thr}_{den}_{mb}", views,
+                                 RenderConfig(**base, samples=spp, adaptive_threshold=thr, denoise=den,
+                                              max_bounces=mb, diffuse_bounces=db))
             p = [psnr(imgs[k], ref[k]) for k in ref]
-            rows.append({"samples": spp, "adaptive_threshold": thr, "denoise": den, "s_per_view": round(s, 2),
+            rows.append({"samples": spp, "adaptive_threshold": thr, "denoise": den, "max_bounces": mb,
+                         "diffuse_bounces": db, "s_per_view": round(s, 2),
                          "psnr_mean": round(float(np.mean(p)), 2), "psnr_min": round(float(np.min(p)), 2)})
+            strips.append(np.concatenate([imgs[k] for k in sorted(ref)], axis=1))
             print(json.dumps(rows[-1]), flush=True)
+        # one row per setting (first row: the reference), to look at blotches and fireflies
+        Image.fromarray(np.concatenate(strips, axis=0)).save(a.out.with_suffix(".png"))
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps({"resolution": a.resolution, "reference": REFERENCE | {"s_per_view": ref_s},
-                                     "views": len(ref), "rows": rows}, indent=1))
+                                     "views": len(ref), "rows": rows,
+                                     "image": str(a.out.with_suffix(".png"))}, indent=1))
         print(f"reference: {ref_s:.1f} s/view; wrote {a.out}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -196,7 +196,7 @@ def main(job_path):
     job = json.loads(Path(job_path).read_text())
     cfg = job["config"]
     out = Path(job["out_dir"])
-    warnings = []
+    warnings = list(job.get("warnings", []))
     t0 = time.perf_counter()
     sc = setup_scene(cfg, warnings)
     stuff = add_stuff(sc, job, warnings)

@@ -35,6 +35,9 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("cpu", "gpu"), default=d.device)
     p.add_argument("--workers", type=int, default=1, help="parallel Blender processes (default %(default)s)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local process pool, or one Ray task per house (OUT on a shared filesystem)")
+    p.add_argument("--ray-address", help="Ray cluster address (default: start a local one)")
     p.add_argument("--threads", type=int, default=0, help="threads per worker (default: cores / workers)")
     p.add_argument("--light-energy", type=float, default=d.light_energy, help="camera point light, W")
     p.add_argument("--ambient", type=float, default=d.ambient, help="world ambient strength")
@@ -108,7 +111,8 @@ def _render(a):
     sampling = Sampling(sc, force=a.views_per_room is not None)
     t = time.monotonic()
     results = render_houses(a.front, a.future, a.out, _config(a), houses=houses, cameras=a.cameras,
-                            workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib, sampler=sampling)
+                            workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib, sampler=sampling,
+                            executor=a.executor, ray_address=a.ray_address)
     return results, time.monotonic() - t
 
 
@@ -141,7 +145,10 @@ def _print_post_summary(s) -> None:
 
 
 def cmd_render(a) -> int:
+    from .report import write_run_report
+
     results, secs = _render(a)
+    write_run_report(a.out, results, secs)
     _print_render_summary(results, secs)
     return 1 if any(r.status == "failed" for r in results) else 0
 
@@ -156,9 +163,12 @@ def cmd_post(a) -> int:
 
 def cmd_build(a) -> int:
     from .post import run_post
+    from .report import write_run_report
 
     results, secs = _render(a)
+    t = time.monotonic()
     s = run_post(a.out, _post_options(a))
+    write_run_report(a.out, results, secs, s, time.monotonic() - t)
     _print_render_summary(results, secs)
     _print_post_summary(s)
     return 1 if s["failed"] or any(r.status == "failed" for r in results) else 0

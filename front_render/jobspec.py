@@ -84,11 +84,15 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
             entry["loop_uvs"] = m.uvs[m.faces.ravel()].round(5).ravel().tolist()
         stuff.append(entry)
 
-    models, instances, corners = {}, [], {}
+    models, instances, corners, warnings = {}, [], {}, []
     for pass_index, inst in enumerate(scene.instances, start=1):
         is_thing = pass_index <= len(scene.things)
+        try:
+            lo, hi = bounds(inst.raw_model)
+        except (OSError, ValueError, IndexError) as e:  # an OBJ we cannot read costs this instance only
+            warnings.append(f"{inst.instance_key}: model {inst.jid} unreadable ({e}); skipped")
+            continue
         models.setdefault(inst.jid, {"obj": str(inst.raw_model), "texture": str(inst.texture)})
-        lo, hi = bounds(inst.raw_model)
         corners[pass_index] = transform_points(inst.object_to_world, box_corners(lo, hi))
         instances.append({
             "pass_index": pass_index if is_thing else 0,
@@ -118,4 +122,5 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
         "house": scene.uid, "out_dir": str(out_dir), "config": cfg.as_dict(),
         "stuff": stuff, "models": models, "instances": instances, "views": job_views,
         "stuff_pass_index": {str(c): stuff_pass_index(c) for c in categories.STUFF_IDS},
+        "warnings": warnings,
     }

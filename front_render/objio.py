@@ -13,10 +13,13 @@ def read_vertices(path: Path) -> np.ndarray:
     """(N, 3) float64 of the `v` lines; raises ValueError naming the file when there are none."""
     rows = []
     with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
+        for n, line in enumerate(f, 1):
             if line.startswith("v ") or line.startswith("v\t"):
-                parts = line.split()
-                rows.append((float(parts[1]), float(parts[2]), float(parts[3])))
+                try:
+                    parts = line.split()
+                    rows.append((float(parts[1]), float(parts[2]), float(parts[3])))
+                except (ValueError, IndexError):
+                    raise ValueError(f"{path}: line {n}: malformed vertex {line.strip()[:60]!r}") from None
     if not rows:
         raise ValueError(f"{path}: no vertices")
     v = np.array(rows)
@@ -37,16 +40,18 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 @lru_cache(maxsize=512)
 def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles (fan-triangulated, 0-based) of an OBJ."""
-    verts, tris = [], []
+    verts = read_vertices(path)
+    tris = []
     with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            if line.startswith("v "):
-                p = line.split()
-                verts.append((float(p[1]), float(p[2]), float(p[3])))
-            elif line.startswith("f "):
-                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+        for n, line in enumerate(f, 1):
+            if line.startswith("f "):
+                try:
+                    idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                except ValueError:
+                    raise ValueError(f"{path}: line {n}: malformed face {line.strip()[:60]!r}") from None
                 idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
                 tris += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
-    if not verts or not tris:
-        raise ValueError(f"{path}: no vertices or faces")
-    return np.array(verts), np.array(tris, dtype=np.int64)
+    t = np.array(tris, dtype=np.int64).reshape(-1, 3)
+    if len(t) == 0 or t.min() < 0 or t.max() >= len(verts):
+        raise ValueError(f"{path}: no faces, or a face index outside 1..{len(verts)}")
+    return verts, t

@@ -7,10 +7,12 @@ it goes to failures.jsonl and the others finish.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -50,6 +52,7 @@ class HouseResult:
     peak_rss_mb: float = 0.0
     reason: str = ""
     timing: dict = field(default_factory=dict)
+    stage: str = "render"  # where a failure happened: load | render
 
 
 def list_houses(front: Path, houses: list[str] | None) -> list[str]:
@@ -96,6 +99,16 @@ def tail(path: Path, n: int = 3000) -> str:
         return ""
 
 
+def _die_with_parent() -> None:
+    """Linux: the worker gets SIGKILL when its parent dies, so a killed run leaves no Blender behind."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class _Worker:
     """One Blender subprocess rendering one house."""
 
@@ -106,7 +119,8 @@ class _Worker:
         self.logf = open(self.raw.log, "wb")
         self.t0 = time.monotonic()
         self.proc = subprocess.Popen([sys.executable, str(WORKER), str(job)], stdout=self.logf,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                     preexec_fn=_die_with_parent)
         self.views_seen = 0
         self.rss_kb = 0
 
@@ -135,6 +149,11 @@ class _Worker:
             return self._finish("Blender worker exited without writing DONE", usage, elapsed)
         return self._finish("", usage, elapsed)
 
+    def wait(self, poll_s: float = 0.5) -> HouseResult:
+        while (res := self.poll()) is None:
+            time.sleep(poll_s)
+        return res
+
     def _finish(self, reason: str, usage, elapsed: float) -> HouseResult:
         self.logf.close()
         rss = usage.ru_maxrss / 1024.0
@@ -152,7 +171,8 @@ def default_workers() -> int:
 def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
                   cameras: Path | None = None, views: dict[str, list[View]] | None = None, workers: int = 1,
                   retry_failed: bool = False, texture_lib=None, progress: bool = True,
-                  job_extra: dict | None = None, sampler: Sampling | None = None) -> list[HouseResult]:
+                  job_extra: dict | None = None, sampler: Sampling | None = None, executor: str = "local",
+                  ray_address: str | None = None) -> list[HouseResult]:
     """Render every house that has no DONE yet. Returns one result per house."""
     ds = Dataset(Path(out))
     ds.root.mkdir(parents=True, exist_ok=True)
@@ -180,23 +200,49 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
     per_house = cfg.views_per_house or None
     n_views = 0 if sampler and sampler.force else sum(len(views.get(h, [])[:per_house]) for h in todo)
     bar = tqdm(total=n_views, unit="view", desc="render", disable=not progress or not todo, mininterval=1.0)
+
+    def prepare(h: str) -> Path | HouseResult:
+        try:
+            job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib, job_extra,
+                              sampler, sampled)
+        except (InputError, ValueError, OSError) as e:
+            return HouseResult(h, "failed", reason=str(e), stage="load")
+        if h in sampled:
+            bar.total += len(sampled[h][:per_house]) - (0 if sampler.force else len(views.get(h, [])[:per_house]))
+            bar.refresh()
+        return job
+
+    def finished(res: HouseResult) -> None:
+        if res.status == "failed":
+            log_tail = tail(ds.raw(res.house).log) if res.stage == "render" else ""
+            log.error("house %s failed (%s): %s", res.house, res.stage, res.reason)
+            failures.record(ds.failures, res.house, res.stage, res.reason, log_tail)
+        results.append(res)
+
+    try:
+        if executor == "ray":
+            _run_ray(todo, prepare, finished, ds, threads, cfg, bar, ray_address)
+        else:
+            _run_local(todo, prepare, finished, ds, threads, cfg, bar, workers)
+    finally:
+        bar.close()
+        if sampled:
+            write_sampled_cameras(ds, sampled, cfg)
+    return sorted(results, key=lambda r: r.house)
+
+
+def _run_local(todo, prepare, finished, ds, threads, cfg, bar, workers) -> None:
+    """N Blender processes at a time on this machine, polled for progress, timeouts and exits."""
     running: list[_Worker] = []
     queue = list(todo)
     try:
         while queue or running:
             while queue and len(running) < workers:
                 h = queue.pop(0)
-                try:
-                    job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib, job_extra,
-                                      sampler, sampled)
-                except (InputError, ValueError, OSError) as e:
-                    log.error("house %s: %s", h, e)
-                    failures.record(ds.failures, h, "load", str(e))
-                    results.append(HouseResult(h, "failed", reason=str(e)))
+                job = prepare(h)
+                if isinstance(job, HouseResult):
+                    finished(job)
                     continue
-                if h in sampled:
-                    bar.total += len(sampled[h][:per_house]) - (0 if sampler.force else len(views.get(h, [])[:per_house]))
-                    bar.refresh()
                 running.append(_Worker(h, job, ds, threads, cfg.timeout_s))
             time.sleep(0.2)
             for w in list(running):
@@ -205,21 +251,52 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
                     bar.update(seen - w.views_seen)
                     w.views_seen = seen
                 res = w.poll()
-                if res is None:
-                    continue
-                running.remove(w)
-                if res.status == "failed":
-                    log.error("house %s failed: %s (log: %s)", w.house, res.reason, w.raw.log)
-                    failures.record(ds.failures, w.house, "render", res.reason, tail(w.raw.log))
-                results.append(res)
+                if res is not None:
+                    running.remove(w)
+                    finished(res)
     finally:
         for w in running:  # interrupted: leave no orphan Blender behind
             w.proc.kill()
             w.proc.wait()
-        bar.close()
-        if sampled:
-            write_sampled_cameras(ds, sampled, cfg)
-    return sorted(results, key=lambda r: r.house)
+
+
+def ray_render_house(house: str, job: str, root: str, threads: int, timeout: float) -> dict:
+    """One Ray task: one house in a fresh Blender process on whichever node runs the task. A retried task
+    (after the loss of its node) starts the house from scratch."""
+    ds = Dataset(Path(root))
+    raw = ds.raw(house)
+    for p in raw.root.iterdir():
+        if p.name != raw.job.name:
+            p.unlink()
+    return dataclasses.asdict(_Worker(house, Path(job), ds, threads, timeout).wait())
+
+
+def _run_ray(todo, prepare, finished, ds, threads, cfg, bar, address) -> None:
+    """One Ray task per house (num_cpus = threads, num_gpus = 1 with --device gpu), retried on worker loss.
+    OUT must be on a filesystem every node sees."""
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(ray_render_house).options(num_cpus=threads, num_gpus=1 if cfg.device == "gpu" else 0,
+                                                max_retries=2, name="front-render-house")
+    futures = {}
+    for h in todo:
+        job = prepare(h)
+        if isinstance(job, HouseResult):
+            finished(job)
+            continue
+        futures[task.remote(h, str(job), str(ds.root), threads, cfg.timeout_s)] = h
+    while futures:
+        done, _ = ray.wait(list(futures), num_returns=1)
+        for f in done:
+            h = futures.pop(f)
+            try:
+                res = HouseResult(**ray.get(f))
+            except ray.exceptions.RayError as e:
+                res = HouseResult(h, "failed", reason=f"Ray task failed: {type(e).__name__}: {str(e)[:500]}")
+            bar.update(res.views)
+            finished(res)
 
 
 def write_sampled_cameras(ds: Dataset, sampled: dict[str, list[View]], cfg: RenderConfig) -> None:

@@ -1,0 +1,36 @@
+"""OUT/run_report.json: what a run did, machine-readable (houses, views, instances, time, memory)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+from .atomic import write_json
+from .layout import Dataset
+
+
+def write_run_report(out: Path, results, render_s: float, post_summary: dict | None = None,
+                     post_s: float = 0.0) -> dict:
+    ok = [r for r in results if r.status == "ok"]
+    views = sum(r.views for r in ok)
+    stages = {"build": 0.0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
+    for r in ok:
+        for k in stages:
+            stages[k] += r.timing.get(k, 0.0)
+    stages["post"] = post_s
+    report = {
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "houses": {s: sum(r.status == s for r in results) for s in ("ok", "failed", "skipped")},
+        "views_rendered": views,
+        "wall_s": round(render_s + post_s, 3),
+        "render_wall_s": round(render_s, 3),
+        "views_per_minute": round(views / render_s * 60, 3) if render_s > 0 and views else 0.0,
+        "stage_s": {k: round(v, 3) for k, v in stages.items()},
+        "per_house": [dataclasses.asdict(r) for r in results],
+    }
+    if post_summary:
+        report["dataset"] = post_summary["counts"]
+        report["instances"] = sum(c["instances"] for c in post_summary["counts"].values())
+    write_json(Dataset(Path(out)).run_report, report, indent=1)
+    return report
