@@ -108,7 +108,8 @@ def _render(a):
     lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED)
     lo, hi = (float(v) for v in a.camera_height.split(","))
     sc = SamplerConfig(views_per_room=a.views_per_room or SamplerConfig.views_per_room, height=(lo, hi), seed=a.seed)
-    sampling = Sampling(sc, force=a.views_per_room is not None)
+    # without --cameras every house is sampled; with it, only when --views-per-room asks for it
+    sampling = Sampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
     t = time.monotonic()
     results = render_houses(a.front, a.future, a.out, _config(a), houses=houses, cameras=a.cameras,
                             workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib, sampler=sampling,

@@ -49,21 +49,24 @@ class Geometry:
     tris: np.ndarray  # (M, 3, 3) world
     owner: np.ndarray  # (M,) thing index >= 0, -1 void object, -2 - category for stuff
     room_of_stuff: np.ndarray  # (M,) room id (object array) for stuff triangles, None otherwise
-    boxes: list[np.ndarray]  # per thing: the 8 world corners of its model box
+    boxes: dict[int, np.ndarray]  # thing index -> the 8 world corners of its model box
 
 
 def scene_geometry(scene: Scene) -> Geometry:
-    tris, owner, rooms, boxes = [], [], [], []
+    tris, owner, rooms, boxes = [], [], [], {}
     for m in scene.stuff:
         t = m.vertices[m.faces]
         tris.append(t)
         owner.append(np.full(len(t), -2 - m.category_id))
         rooms += [m.room] * len(t)
     for k, inst in enumerate(scene.instances):
-        lo, hi = bounds(inst.raw_model)
+        try:
+            lo, hi = bounds(inst.raw_model)
+        except (OSError, ValueError):
+            continue  # unreadable model: the job spec skips it too
         c = transform_points(inst.object_to_world, box_corners(lo, hi))
         tris.append(c[_BOX_TRIS])
-        boxes.append(c)
+        boxes[k] = c
         owner.append(np.full(12, k if k < len(scene.things) else -1))
         rooms += [None] * 12
     return Geometry(np.concatenate(tris), np.concatenate(owner), np.array(rooms, dtype=object), boxes)
@@ -131,7 +134,7 @@ def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float) -> list[View]:
     geo = scene_geometry(scene)
     views: list[View] = []
     for room in scene.rooms:
-        in_room = [k for k, t in enumerate(scene.things) if t.room == room.instance_id]
+        in_room = [k for k, t in enumerate(scene.things) if t.room == room.instance_id and k in geo.boxes]
         floor = _floor_points(scene, room.instance_id)
         if len(in_room) < cfg.min_things_in_room or floor is None or floor[1] is None:
             continue
