@@ -11,7 +11,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup render test bench quality lint sample
+.PHONY: setup render test bench quality exposure lint sample
 
 setup: $(STAMP)
 
@@ -37,6 +37,9 @@ test: setup
 
 bench: setup $(DATA)/.done
 	$(BIN)/python bench/bench_render.py --data $(DATA) $(ARGS)
+
+exposure: setup $(DATA)/.done
+	$(BIN)/python bench/exposure.py --data $(DATA) $(ARGS)
 
 quality: setup $(DATA)/.done
 	$(BIN)/python bench/quality.py --data $(DATA) $(ARGS)

@@ -78,19 +78,24 @@ def setup_scene(cfg, warnings):
     return sc
 
 
-def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None):
+def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emission=0.0):
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     nt = mat.node_tree
     bsdf = nt.nodes["Principled BSDF"]
     bsdf.inputs["Base Color"].default_value = (*color, 1.0)
     bsdf.inputs["Roughness"].default_value = 0.7
+    if emission:
+        bsdf.inputs["Emission Color"].default_value = (*color, 1.0)
+        bsdf.inputs["Emission Strength"].default_value = emission
     if texture:
         try:
             img = bpy.data.images.load(texture, check_existing=True)
             tex = nt.nodes.new("ShaderNodeTexImage")
             tex.image = img
             nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+            if emission:
+                nt.links.new(tex.outputs["Color"], bsdf.inputs["Emission Color"])
         except RuntimeError as e:
             if warnings is not None:
                 warnings.append(f"texture {texture} unreadable ({e}); plain colour used")
@@ -152,7 +157,7 @@ def import_model(jid, spec, warnings):
     if tex is None:
         warnings.append(f"model {jid}: no texture.png; plain colour used")
     ob.data.materials.clear()
-    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings))
+    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings, emission=spec["emission"]))
     for poly in ob.data.polygons:
         poly.material_index = 0
     return ob

@@ -41,6 +41,7 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0, help="threads per worker (default: cores / workers)")
     p.add_argument("--light-energy", type=float, default=d.light_energy, help="camera point light, W")
     p.add_argument("--ambient", type=float, default=d.ambient, help="world ambient strength")
+    p.add_argument("--emissive-lamps", action="store_true", help="pendant and ceiling lamps emit light")
     p.add_argument("--timeout", type=float, default=d.timeout_s, help="seconds per house")
     p.add_argument("--retry-failed", action="store_true", help="retry houses listed in failures.jsonl")
     p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
@@ -63,7 +64,8 @@ def _config(a) -> RenderConfig:
     return RenderConfig(width=w, height=h, samples=a.samples, adaptive_threshold=a.adaptive_threshold,
                         denoise=not a.no_denoise, max_bounces=a.max_bounces, filter_width=a.filter_width,
                         views_per_house=a.views_per_house, seed=a.seed, device=a.device, threads=a.threads,
-                        light_energy=a.light_energy, ambient=a.ambient, timeout_s=a.timeout)
+                        light_energy=a.light_energy, ambient=a.ambient, emissive_lamps=a.emissive_lamps,
+                        timeout_s=a.timeout)
 
 
 def cmd_sample(a) -> int:

@@ -29,6 +29,8 @@ class RenderConfig:
     light_energy: float = 80.0  # W, point light mounted on the camera
     light_radius: float = 0.15  # m, soft shadows
     ambient: float = 0.15  # world background strength (a weak grey ambient term); 0 = black
+    emissive_lamps: bool = False  # pendant / ceiling lamps glow (off: the camera light alone exposes well)
+    lamp_strength: float = 4.0
     views_per_house: int | None = None  # the first N views of each house
     timeout_s: float = 3600.0  # per house
 

@@ -18,6 +18,7 @@ from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object
 from .objio import bounds, box_corners
 from .scene import Scene
 
+LAMPS = (33, 34)  # Pendant Lamp, Ceiling Lamp
 STUFF_PASS_BASE = 30000  # pass_index of wall/floor/ceiling = base + category id; things are 1..N
 
 
@@ -92,7 +93,10 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
         except (OSError, ValueError, IndexError) as e:  # an OBJ we cannot read costs this instance only
             warnings.append(f"{inst.instance_key}: model {inst.jid} unreadable ({e}); skipped")
             continue
-        models.setdefault(inst.jid, {"obj": str(inst.raw_model), "texture": str(inst.texture)})
+        model = models.setdefault(inst.jid, {"obj": str(inst.raw_model), "texture": str(inst.texture),
+                                             "emission": 0.0})
+        if cfg.emissive_lamps and inst.category_id in LAMPS:
+            model["emission"] = cfg.lamp_strength
         corners[pass_index] = transform_points(inst.object_to_world, box_corners(lo, hi))
         instances.append({
             "pass_index": pass_index if is_thing else 0,
