@@ -168,8 +168,7 @@ def add_instances(sc, job, warnings):
     for jid, spec in job["models"].items():
         ob = import_model(jid, spec, warnings)
         if ob is not None:
-            sc.collection.objects.unlink(ob) if ob.name in sc.collection.objects else None
-            for coll in list(ob.users_collection):
+            for coll in list(ob.users_collection):  # linked again below, once per instance
                 coll.objects.unlink(ob)
             base[jid] = ob
     used = set()

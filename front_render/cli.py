@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .config import RenderConfig, parse_resolution
 from .errors import InputError
+from .render import default_workers
 from .sampler import SamplerConfig
 
 log = logging.getLogger("front_render")
@@ -34,7 +35,8 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views-per-house", type=int, help="render only the first N views of each house")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("cpu", "gpu"), default=d.device)
-    p.add_argument("--workers", type=int, default=1, help="parallel Blender processes (default %(default)s)")
+    p.add_argument("--workers", type=int, default=default_workers(),
+                   help="parallel Blender processes (default: cores / 4, here %(default)s)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local process pool, or one Ray task per house (OUT on a shared filesystem)")
     p.add_argument("--ray-address", help="Ray cluster address (default: start a local one)")

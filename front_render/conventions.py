@@ -23,6 +23,7 @@ CONVENTIONS = {
     "placement": "world = R(q) (scale * v_raw) + pos, q = [x, y, z, w], v_raw from raw_model.obj",
     "object_to_camera": "world_to_camera @ object_to_world; maps raw_model.obj coordinates to the camera",
     "fov": "official camera fov is the vertical field of view in degrees, kept at any resolution",
+    "rgb": "Cycles linear radiance -> extended Reinhard tone curve (white 4.0) -> sRGB OETF -> JPEG q95",
     "depth": "planar z along the optical axis, metres, float32 EXR channel Z, 0 = no surface",
     "depth_mm": "uint16 PNG, millimetres, 0 = no surface, clipped at 65.535 m",
     "layout_depth": "planar z of wall/floor/ceiling only, same encoding as depth",

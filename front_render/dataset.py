@@ -86,9 +86,9 @@ class FrontPanoptic3D(Sequence):
     def __init__(self, root: str | Path, split: str = "train", future_root: str | Path | None = None):
         self.root, self.split = Path(root), split
         ds = Dataset(self.root)
-        inst = json.loads(ds.annotations("instances", split).read_text())
-        amodal = {a["id"]: a for a in json.loads(ds.annotations("amodal", split).read_text())["annotations"]}
-        pan = {a["image_id"]: a for a in json.loads(ds.annotations("panoptic", split).read_text())["annotations"]}
+        inst = ds.load("instances", split)
+        amodal = {a["id"]: a for a in ds.load("amodal", split)["annotations"]}
+        pan = {a["image_id"]: a for a in ds.load("panoptic", split)["annotations"]}
         if future_root is None and ds.dataset_info.exists():
             future_root = json.loads(ds.dataset_info.read_text()).get("config", {}).get("future_root")
         by_image: dict[int, list[InstanceRecord]] = {}

@@ -14,7 +14,7 @@ from . import categories, objio
 from .atomic import write_bytes
 from .conventions import transform_points
 from .exrio import read_depth
-from .layout import SPLITS, Dataset
+from .layout import SPLITS, Dataset, by_image
 
 
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -50,10 +50,8 @@ def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None 
         future = Path(json.loads(ds.dataset_info.read_text())["config"]["future_root"])
     written = []
     for split in SPLITS:
-        d = json.loads(ds.annotations("instances", split).read_text())
-        by_img: dict[int, list] = {}
-        for a in d["annotations"]:
-            by_img.setdefault(a["image_id"], []).append(a)
+        d = ds.load("instances", split)
+        by_img = by_image(d["annotations"])
         for im in d["images"]:
             if image_ids is not None and im["id"] not in image_ids:
                 continue

@@ -3,7 +3,6 @@ de-occlusion code (docs/output_formats.md §3.1, §4, §7.5)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +12,7 @@ from scipy import ndimage
 from . import categories, masks, objio
 from .atomic import atomic_path, write_json
 from .imageio import save_gray
-from .layout import SPLITS, Dataset
+from .layout import SPLITS, Dataset, by_image
 
 # OpenCV camera (x right, y down, z forward) -> Mesh R-CNN / Pix3D camera (x left, y up, z forward)
 CV_TO_P3D = np.diag([-1.0, -1.0, 1.0])
@@ -58,7 +57,7 @@ def export_meshrcnn(out: Path, future: Path) -> list[Path]:
     ds = Dataset(Path(out))
     written = []
     for split in SPLITS:
-        src = json.loads(ds.annotations("instances", split).read_text())
+        src = ds.load("instances", split)
         images = {im["id"]: im for im in src["images"]}
         anns = []
         for a in src["annotations"]:
@@ -127,10 +126,8 @@ def export_cocoa(out: Path) -> list[Path]:
     ds = Dataset(Path(out))
     written = []
     for split in SPLITS:
-        src = json.loads(ds.annotations("amodal", split).read_text())
-        by_img: dict[int, list] = {}
-        for a in src["annotations"]:
-            by_img.setdefault(a["image_id"], []).append(a)
+        src = ds.load("amodal", split)
+        by_img = by_image(src["annotations"])
         images, anns = [], []
         for im in src["images"]:
             regs = sorted(by_img.get(im["id"], []), key=lambda a: a["z_center"])

@@ -11,8 +11,18 @@ from .atomic import atomic_path
 from .exrio import write_depth
 
 
+TONE_WHITE = 4.0  # linear radiance that maps to white; see tonemap()
+
+
+def tonemap(rgb: np.ndarray, white: float = TONE_WHITE) -> np.ndarray:
+    """Extended Reinhard per channel: a soft shoulder, so surfaces close to the camera-mounted light roll
+    off instead of clipping while the far end of a room keeps its brightness."""
+    x = np.maximum(rgb, 0.0)
+    return x * (1.0 + x / (white * white)) / (1.0 + x)
+
+
 def linear_to_srgb(rgb: np.ndarray) -> np.ndarray:
-    """Blender's 'Standard' view transform: clip to [0, 1], then the sRGB OETF."""
+    """Clip to [0, 1], then the sRGB OETF (Blender's 'Standard' view transform)."""
     c = np.clip(rgb, 0.0, 1.0)
     s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
     return np.round(s * 255.0).astype(np.uint8)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,6 +84,9 @@ class Dataset:
         """kind: instances | amodal | panoptic"""
         return self.root / "annotations" / f"{kind}_{split}.json"
 
+    def load(self, kind: str, split: str) -> dict:
+        return json.loads(self.annotations(kind, split).read_text())
+
     # per-view files; `rel` gives the path relative to the dataset root as stored in the JSON
     def rel(self, kind: str, split: str, s: str) -> str:
         ext = {"images": "jpg", "depth": "exr", "depth_mm": "png", "layout_depth": "exr", "panoptic": "png",
@@ -92,3 +97,11 @@ class Dataset:
         return self.root / self.rel(kind, split, s)
 
     VIEW_KINDS = ("images", "depth", "depth_mm", "layout_depth", "panoptic", "panoptic_stuff")
+
+
+def by_image(annotations: list[dict]) -> dict[int, list[dict]]:
+    """image_id -> its annotations, in file order."""
+    out: dict[int, list[dict]] = defaultdict(list)
+    for a in annotations:
+        out[a["image_id"]].append(a)
+    return out

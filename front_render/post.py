@@ -21,7 +21,7 @@ from .atomic import write_json
 from .conventions import CONVENTIONS, camera_to_world
 from .exrio import read_passes
 from .geometry import instance_3d
-from .imageio import linear_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic
+from .imageio import linear_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic, tonemap
 from .jobspec import STUFF_PASS_BASE
 from .layout import SPLITS, Dataset, stem
 from .objio import read_vertices
@@ -78,7 +78,7 @@ def process_view(ds: Dataset, meta: dict, view: dict, split: str) -> dict:
     index = beauty["IndexOB"]
     depth = _depth(beauty["Depth"], view["far"])
     layout_depth = _depth(layout["Depth"], view["far"])
-    save_jpeg(linear_to_srgb(beauty["Combined"][..., :3]), ds.path("images", split, s))
+    save_jpeg(linear_to_srgb(tonemap(beauty["Combined"][..., :3])), ds.path("images", split, s))
     save_depth(depth, ds.path("depth", split, s), ds.path("depth_mm", split, s))
     save_depth(layout_depth, ds.path("layout_depth", split, s))
 

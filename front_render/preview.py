@@ -16,7 +16,7 @@ from . import categories, masks
 from .atomic import write_bytes
 from .exrio import read_depth
 from .imageio import rgb_to_id, save_pil
-from .layout import SPLITS, Dataset
+from .layout import SPLITS, Dataset, by_image
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
 _RAMP = np.array([[0.05, 0.03, 0.25], [0.15, 0.25, 0.55], [0.1, 0.5, 0.6], [0.3, 0.7, 0.45], [0.75, 0.85, 0.25],
@@ -86,10 +86,7 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
         if not p.exists():
             continue
         pan = json.loads(p.read_text())
-        amodal = json.loads(ds.annotations("amodal", split).read_text())
-        by_img: dict[int, list] = {}
-        for a in amodal["annotations"]:
-            by_img.setdefault(a["image_id"], []).append(a)
+        by_img = by_image(ds.load("amodal", split)["annotations"])
         pan_by = {a["image_id"]: a for a in pan["annotations"]}
         for image in pan["images"][:max_images]:
             sheet = contact_sheet(ds, split, image, pan_by[image["id"]], by_img.get(image["id"], []))

@@ -122,7 +122,6 @@ class _Worker:
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                      preexec_fn=_die_with_parent)
         self.views_seen = 0
-        self.rss_kb = 0
 
     def views_done(self) -> int:
         try:
@@ -165,6 +164,8 @@ class _Worker:
 
 
 def default_workers() -> int:
+    """One Blender process per 4 cores: Cycles scales well to 4 threads, and more processes overlap the
+    single-threaded parts (start-up, import, writing)."""
     return max(1, (os.cpu_count() or 1) // 4)
 
 

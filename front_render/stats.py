@@ -21,8 +21,8 @@ def compute(out: Path) -> dict:
         if not p.exists():
             continue
         inst = json.loads(p.read_text())
-        amod = json.loads(ds.annotations("amodal", split).read_text())
-        pan = json.loads(ds.annotations("panoptic", split).read_text())
+        amod = ds.load("amodal", split)
+        pan = ds.load("panoptic", split)
         anns = inst["annotations"]
         per_cat = {}
         for a in anns:

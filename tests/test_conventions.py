@@ -46,3 +46,14 @@ def test_blender_camera_looks_along_opencv_z(conventions):
     # Blender cameras look down their local -Z; that must be the OpenCV +z axis mapped into Blender
     np.testing.assert_allclose(-m[:3, 2], FRONT_TO_BLENDER[:3, :3] @ c2w[:3, 2], atol=1e-12)
     np.testing.assert_allclose(m[:3, 3], FRONT_TO_BLENDER[:3, :3] @ np.array(c["camera"]["pos"]), atol=1e-12)
+
+
+def test_tone_curve_is_monotonic_with_white_at_one():
+    from front_render.imageio import TONE_WHITE, linear_to_srgb, tonemap
+
+    x = np.linspace(0, 10, 1001)
+    y = tonemap(x)
+    assert np.all(np.diff(y) > 0) and y[0] == 0
+    assert abs(float(tonemap(np.array(TONE_WHITE))) - 1.0) < 1e-12
+    assert abs(float(tonemap(np.array(0.01))) - 0.01) < 2e-4  # linear in the shadows
+    assert linear_to_srgb(np.array([0.0, 1.0, 2.0])).tolist() == [0, 255, 255]
