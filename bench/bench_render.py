@@ -43,6 +43,7 @@ def main() -> None:
     ap.add_argument("--resolution", default="640x480")
     ap.add_argument("--samples", type=int, default=RenderConfig.samples)
     ap.add_argument("--views", type=int, default=2, help="views per house")
+    ap.add_argument("--repeat", type=int, default=3, help="alternate bare/full runs this often; keep the fastest")
     ap.add_argument("--out", type=Path, default=Path("bench/results/render.json"))
     a = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -50,22 +51,31 @@ def main() -> None:
     cfg = RenderConfig(width=w, height=h, samples=a.samples, views_per_house=a.views)
     tmp = Path(tempfile.mkdtemp(prefix="fr-bench-"))
     try:
-        bare = run(a.data, tmp / "bare", cfg, bare=True)
-        full = run(a.data, tmp / "full", cfg, bare=False)
-        t = time.perf_counter()
-        run_post(tmp / "full", SplitOptions(), progress=False)
-        post_s = time.perf_counter() - t
+        bares, fulls, posts = [], [], []
+        for i in range(a.repeat):  # alternating, so drift of the machine hits both modes alike
+            bares.append(run(a.data, tmp / f"bare{i}", cfg, bare=True))
+            fulls.append(run(a.data, tmp / f"full{i}", cfg, bare=False))
+            t = time.perf_counter()
+            run_post(tmp / f"full{i}", SplitOptions(), progress=False)
+            posts.append(time.perf_counter() - t)
+        bare = min(bares, key=lambda r: r["beauty"])
+        k = min(range(a.repeat), key=lambda i: fulls[i]["worker_wall"] + posts[i])
+        full, post_s = fulls[k], posts[k]
         n = full["views"]
         base = bare["beauty"] / n
         stage = (full["worker_wall"] + post_s) / n
-        extra = {
+        extra = {  # each measured on its own in the fastest full run; the beauty delta is mostly machine noise
             "scene build": full["build"] / n, "layout pass": full["layout"] / n, "amodal passes": full["amodal"] / n,
             "beauty EXR write + passes": (full["beauty"] - bare["beauty"]) / n,
             "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["layout"]
                                           - full["amodal"]) / n,
             "post": post_s / n,
         }
-        report = {"resolution": a.resolution, "samples": a.samples, "views": n,
+        measured = sum(v for k, v in extra.items() if k != "beauty EXR write + passes")
+        report = {"resolution": a.resolution, "samples": a.samples, "views": n, "repeat": a.repeat,
+                  "measured_extras_pct_of_bare": round(100 * measured / base, 2),
+                  "bare_runs_beauty_s_per_view": [round(b["beauty"] / n, 3) for b in bares],
+                  "full_runs_stage_s_per_view": [round((f["worker_wall"] + p) / n, 3) for f, p in zip(fulls, posts, strict=True)],
                   "bare_beauty_s_per_view": round(base, 3), "render_stage_s_per_view": round(stage, 3),
                   "ratio": round(stage / base, 4), "overhead_pct": round(100 * (stage / base - 1), 2),
                   "breakdown_s_per_view": {k: round(v, 3) for k, v in extra.items()},

@@ -64,7 +64,7 @@ def setup_scene(cfg, warnings):
     sc.view_settings.look = "None"
     st = sc.render.image_settings
     st.media_type = "MULTI_LAYER_IMAGE"
-    st.color_depth = "32"
+    st.color_depth = "16"  # half-float RGB; Blender keeps Depth and Object Index float32 regardless
     st.exr_codec = "ZIP"
     vl = sc.view_layers[0]
     vl.use_pass_z = True

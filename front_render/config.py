@@ -10,13 +10,15 @@ from dataclasses import dataclass
 class RenderConfig:
     width: int = 640
     height: int = 480
-    # Beauty samples: 64 spp + OIDN measured visually clean on the sample houses (bench/quality.py).
-    samples: int = 64
-    adaptive_threshold: float = 0.02
+    # Measured by bench/quality.py against a 1024-spp, 12-bounce reference (bench/results/quality.json):
+    # bounces, not samples, limit the error. 16 spp + OIDN with 8/6 bounces: PSNR 42.1 dB (min 41.5),
+    # 3.1 s/view at 320x240; 128 spp with 4/3 bounces: 40.1 dB (min 33.8) at 18.5 s/view.
+    samples: int = 16
+    adaptive_threshold: float = 0.0  # adaptive sampling saves nothing at 16 spp
     denoise: bool = True
     denoiser: str = "OPENIMAGEDENOISE"
-    max_bounces: int = 4
-    diffuse_bounces: int = 3
+    max_bounces: int = 8
+    diffuse_bounces: int = 6
     glossy_bounces: int = 1
     transmission_bounces: int = 0
     # Pixel filter width in pixels. 0.01 puts every camera ray through the pixel centre, so depth,
@@ -26,7 +28,10 @@ class RenderConfig:
     threads: int = 0  # 0 = let the executor split the cores between workers
     device: str = "cpu"  # cpu | gpu (OptiX/CUDA/HIP when present, else CPU with a warning)
     seed: int = 0
-    light_energy: float = 80.0  # W, point light mounted on the camera
+    # W, point light mounted on the camera. bench/exposure.py over the sample houses' 21 official views
+    # (with the tone curve of imageio.tonemap): 180 W gives mean sRGB brightness 117.5 (per image
+    # 82-145) with at most 0.07 % clipped pixels; 90 W gives 90.7 (61-114).
+    light_energy: float = 180.0
     light_radius: float = 0.15  # m, soft shadows
     ambient: float = 0.15  # world background strength (a weak grey ambient term); 0 = black
     emissive_lamps: bool = False  # pendant / ceiling lamps glow (off: the camera light alone exposes well)
