@@ -78,11 +78,11 @@ def main() -> None:
             strips.append(np.concatenate([imgs[k] for k in sorted(ref)], axis=1))
             print(json.dumps(rows[-1]), flush=True)
         # one row per setting (first row: the reference), to look at blotches and fireflies
-        Image.fromarray(np.concatenate(strips, axis=0)).save(a.out.with_suffix(".png"))
+        Image.fromarray(np.concatenate(strips, axis=0)).save(a.out.with_suffix(".jpg"))
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps({"resolution": a.resolution, "reference": REFERENCE | {"s_per_view": ref_s},
                                      "views": len(ref), "rows": rows,
-                                     "image": str(a.out.with_suffix(".png"))}, indent=1))
+                                     "image": str(a.out.with_suffix(".jpg"))}, indent=1))
         print(f"reference: {ref_s:.1f} s/view; wrote {a.out}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

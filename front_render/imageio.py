@@ -10,7 +10,6 @@ from PIL import Image
 from .atomic import atomic_path
 from .exrio import write_depth
 
-
 TONE_WHITE = 4.0  # linear radiance that maps to white; see tonemap()
 
 
