@@ -67,6 +67,16 @@ def _depth(z: np.ndarray, far: float) -> np.ndarray:
     return z.astype(np.float32)
 
 
+def amodal_masks(raw, view: dict) -> dict[int, np.ndarray]:
+    """pass index -> full silhouette, from the view's amodal passes (one EXR per group)."""
+    out = {}
+    for g, members in enumerate(view["amodal_groups"]):
+        ids = read_passes(raw.amodal(view["index"], g))["IndexOB"]
+        for m in members:
+            out[m] = ids == m
+    return out
+
+
 def process_view(ds: Dataset, meta: dict, view: dict, split: str) -> dict:
     raw = ds.raw(meta["house"])
     cfg = meta["config"]
@@ -82,11 +92,7 @@ def process_view(ds: Dataset, meta: dict, view: dict, split: str) -> dict:
     save_depth(depth, ds.path("depth", split, s), ds.path("depth_mm", split, s))
     save_depth(layout_depth, ds.path("layout_depth", split, s))
 
-    amodal: dict[int, np.ndarray] = {}
-    for g, members in enumerate(view["amodal_groups"]):
-        ids = read_passes(raw.amodal(k, g))["IndexOB"]
-        for m in members:
-            amodal[m] = ids == m
+    amodal = amodal_masks(raw, view)
 
     K = np.array(view["K"])
     w2c = np.array(view["world_to_camera"])

@@ -118,9 +118,8 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, iou_min):
         c["ids"](a["id"] in amodal_by_id, lambda a=a: f"annotation {a['id']} missing from amodal_{split}")
     for a in amod["annotations"]:
         _types(a, AMODAL_KEYS, f"amodal_{split} annotation {a.get('id')}", c["json_fields"])
-    depth_cache = {}
     for im in images.values():
-        depth_cache[im["id"]] = _image_files(ds, split, im, c)
+        _image_files(ds, split, im, c)
     for a in inst_by_id.values():
         im = images.get(a["image_id"])
         if im is None:
@@ -179,23 +178,23 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, iou_min):
                                     lambda a=a: f"annotation {a['id']}: panoptic segment != instance mask")
 
 
-def _image_files(ds, split, im, c):
+def _image_files(ds, split, im, c) -> None:
+    """Every per-view file opens; the depth pair is read once and checked."""
     stem = Path(im["file_name"]).stem
+    depths = []
     for kind in ds.VIEW_KINDS:
         p = ds.path(kind, split, stem)
         try:
             if p.suffix == ".exr":
-                read_depth(p)
+                depths.append(read_depth(p))  # depth, then layout_depth
             else:
                 Image.open(p).verify()
             c["files"](True, str)
         except (OSError, KeyError, SyntaxError) as e:
             c["files"](False, lambda p=p, e=e: f"{p}: {e}")
-    try:
-        d = read_depth(ds.root / im["depth_file"])
-        lay = read_depth(ds.root / im["layout_depth_file"])
-    except (OSError, KeyError):
-        return None
+    if len(depths) != 2:
+        return
+    d, lay = depths
     ok = c["depth"](d.shape == (im["height"], im["width"]) and bool(np.all(np.isfinite(d)) and np.all(d >= 0)),
                     lambda: f"{im['depth_file']}: depth not finite, negative or wrong shape")
     c["depth"](bool(np.all(np.isfinite(lay)) and np.all(lay >= 0)), lambda: f"{im['layout_depth_file']}: not finite or < 0")
@@ -204,7 +203,6 @@ def _image_files(ds, split, im, c):
         bad = int((lay[both] < d[both] - 0.01).sum())
         c["layout_vs_depth"](bad == 0, lambda: f"{im['layout_depth_file']}: {bad} pixels where layout depth is in "
                              "front of the modal depth by more than 1 cm")
-    return d
 
 
 def _rle(rle, ann, im, chk, where):

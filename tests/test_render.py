@@ -9,6 +9,7 @@ from front_render import masks, objio, raster
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
 from front_render.layout import Dataset
+from front_render.post import amodal_masks
 from front_render.render import render_houses
 
 from . import scenes
@@ -61,13 +62,7 @@ def test_box_lands_where_K_and_pose_say(box):
 
 
 def _amodal(raw, meta, view=0):
-    out = {}
-    v = meta["views"][view]
-    for g, members in enumerate(v["amodal_groups"]):
-        ids = read_passes(raw.amodal(view, g))["IndexOB"]
-        for m in members:
-            out[m] = ids == m
-    return out
+    return amodal_masks(raw, meta["views"][view])
 
 
 def test_l_sofa_is_not_mirrored(box):
