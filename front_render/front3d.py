@@ -221,6 +221,8 @@ def _stuff_mesh(r: _Reader, m, muid, room, materials, warnings) -> StuffMesh | N
     if len(faces) == 0 or n == 0:
         warnings.add("empty_mesh", f"{p}: no faces")
         return None
+    if not np.all(np.isfinite(faces)):
+        raise InputError(r.file, f"{p}.faces", "non-finite face index")
     fi = faces.astype(np.int64)
     if np.any(fi != faces) or fi.min() < 0 or fi.max() >= n:
         raise InputError(r.file, f"{p}.faces", f"face index outside 0..{n - 1} or not an integer")

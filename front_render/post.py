@@ -278,8 +278,8 @@ def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
             shards.append(process_house(ds, house, splits[house]))
             if config is None:
                 config = _resolved_config(json.loads(ds.raw(house).meta.read_text()))
-        except (OSError, ValueError, KeyError) as e:
-            log.error("post %s: %s", house, e)
+        except Exception as e:  # one bad house never stops the dataset
+            log.error("post %s: %s: %s", house, type(e).__name__, e)
             failures.record(ds.failures, house, "post", f"{type(e).__name__}: {e}")
             failed.append(house)
     summary = merge(ds, shards, opt, config)

@@ -208,6 +208,9 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
                               sampler, sampled)
         except (InputError, ValueError, OSError) as e:
             return HouseResult(h, "failed", reason=str(e), stage="load")
+        except Exception as e:  # a bug or an input we did not foresee must still cost one house only
+            log.exception("house %s: unexpected error while loading", h)
+            return HouseResult(h, "failed", reason=f"unexpected {type(e).__name__}: {e}", stage="load")
         if h in sampled:
             bar.total += len(sampled[h][:per_house]) - (0 if sampler.force else len(views.get(h, [])[:per_house]))
             bar.refresh()
