@@ -72,9 +72,8 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
         views = sample_views(scene, sampler.config, cfg.width / cfg.height)
         sampled[house] = views
     if not views:
-        raise InputError(Path(front) / f"{house}.json", "cameras", "no camera views for this house (no camera "
-                         "file entry, and the sampler found no valid view)" if sampler else "no camera views for "
-                         "this house in the camera file")
+        why = "the camera sampler found no valid view" if sampler else "the camera file has no entry for it"
+        raise InputError(Path(front) / f"{house}.json", "cameras", f"no camera views for this house: {why}")
     if cfg.views_per_house:
         views = views[: cfg.views_per_house]
     raw = ds.raw(house)

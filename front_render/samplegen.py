@@ -67,10 +67,6 @@ def write_model(folder: Path, boxes, color, rng: random.Random) -> list[float]:
     return (hi - lo).round(6).tolist()
 
 
-def _quad(a, b, c, d):
-    return [a, b, c, d]
-
-
 def wall_pieces(length: float, height: float, openings: list[tuple[float, float, float, float]]):
     """Rectangles (s0, s1, y0, y1) covering a wall of `length` x `height` minus the openings."""
     pieces, s = [], 0.0
@@ -88,8 +84,10 @@ def wall_pieces(length: float, height: float, openings: list[tuple[float, float,
 
 
 class _MeshBuilder:
-    def __init__(self, house: dict, rng: random.Random):
-        self.house, self.rng = house, rng
+    """Appends layout meshes to a house in the real flat-array format."""
+
+    def __init__(self, house: dict):
+        self.house = house
 
     def add(self, uid: str, mtype: str, quads: list[list[tuple]], material: str, uv_axes=(0, 1),
             junk_normal=False, as_strings=False, null_uv=False) -> str:
@@ -148,7 +146,7 @@ def _reveal(x0, x1, z0, z1, y0, y1, axis):
     return sides
 
 
-def make_house(rng: random.Random, models: dict, shared_pool: dict, index: int, n_houses: int) -> tuple[dict, list]:
+def make_house(rng: random.Random, models: dict) -> tuple[dict, list]:
     uid = _uuid(rng)
     house = {"uid": uid, "design_version": "0.1", "code_version": "0.4", "north_vector": [0, 1, 0],
              "furniture": [], "mesh": [], "material": [], "extension": {"door": [], "outdoor": "", "pano": {},
@@ -162,7 +160,7 @@ def make_house(rng: random.Random, models: dict, shared_pool: dict, index: int, 
         mats[name] = f"sge/{_uuid(rng)}/{rng.randrange(100, 999)}"
         house["material"].append({"uid": mats[name], "aid": [], "jid": "", "texture": "", "normaltexture": "",
                                   "color": list(col), "contentType": ["material", name]})
-    mb = _MeshBuilder(house, rng)
+    mb = _MeshBuilder(house)
     n_rooms = rng.choice((2, 3))
     room_types = rng.sample(sorted(ROOM_PLANS), n_rooms)
     height = rng.choice((2.6, 2.7, 2.8))
@@ -244,7 +242,7 @@ def make_house(rng: random.Random, models: dict, shared_pool: dict, index: int, 
             child_mesh(mb.add(_uuid(rng).upper(), "Cabinet", boxq + top + front + side, mats["cabinet"],
                               as_strings=True, null_uv=True))
 
-        placed = _furnish(rng, rtype, x0, x1, depth, height, variant_pool=shared_pool)
+        placed = _furnish(rng, rtype, x0, x1, depth, height)
         for n_child, (cls, variant, pos, yaw) in enumerate(placed):
             fuid = furniture_entry(cls, variant)
             half = math.radians(yaw) / 2
@@ -274,12 +272,12 @@ def _json_category(cls: str, rng: random.Random) -> str:
     return cls.lower() if rng.random() < 0.3 else cls
 
 
-def _furnish(rng, rtype, x0, x1, depth, height, variant_pool):
+def _furnish(rng, rtype, x0, x1, depth, height):
     w = x1 - x0
     cx, cz = (x0 + x1) / 2, depth / 2
     out = []
     for cls, where in ROOM_PLANS[rtype]:
-        v = variant_pool.get(cls, rng.randrange(2))
+        v = rng.randrange(2)
         if where == "back":
             out.append((cls, v, (cx + rng.uniform(-0.3, 0.3), 0, 0.55 if cls != "Double Bed" else 1.1), 0))
         elif where == "back-left":
@@ -335,10 +333,7 @@ def generate(out: Path, n_houses: int = 3, seed: int = 0) -> list[str]:
             info.append({"model_id": jid, "super-category": sup, "category": info_name, "style": "Modern",
                          "theme": None, "material": "Wood"})
     write_json(future / "model_info.json", info)
-    houses = []
-    for i in range(n_houses):
-        house, cams = make_house(rng, models, {}, i, n_houses)
-        houses.append((house, cams))
+    houses = [make_house(rng, models) for _ in range(n_houses)]
     # The last house by uid (the default test house) reuses the earlier houses' Ceiling Lamp model so the
     # disjoint-split logic has a shared model to invalidate.
     houses.sort(key=lambda hc: hc[0]["uid"])
