@@ -151,3 +151,14 @@ def test_timeout_kills_the_worker(tmp_path):
     (r,) = render_houses(front, future, out, cfg, cameras=cams, progress=False)
     assert r.status == "failed" and "timeout" in r.reason
     assert not Dataset(out).raw("box-house").done.exists()
+
+
+def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
+    raw, meta, _ = box
+    raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out", device="gpu")
+    if any("rendering on the CPU" in w for w in meta2["warnings"]):  # no GPU here: same pixels as the CPU run
+        a, b = read_passes(raw.beauty(0)), read_passes(raw2.beauty(0))
+        np.testing.assert_array_equal(a["IndexOB"], b["IndexOB"])
+        np.testing.assert_array_equal(a["Depth"], b["Depth"])
+    else:
+        assert "device" in raw2.log.read_text()
