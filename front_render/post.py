@@ -19,7 +19,9 @@ from tqdm import tqdm
 from . import __version__, categories, failures, masks
 from .atomic import write_json
 from .conventions import CONVENTIONS, camera_to_world
+from .errors import InputError
 from .exrio import read_passes
+from .front3d import read_json
 from .geometry import instance_3d
 from .imageio import linear_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic, tonemap
 from .jobspec import STUFF_PASS_BASE
@@ -42,11 +44,15 @@ def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
     """Houses in uid order: first N train, last M test; default last 10 % (at least one) test."""
     houses = sorted(houses)
     if opt.splits_file:
-        data = json.loads(Path(opt.splits_file).read_text())
+        data = read_json(Path(opt.splits_file))
         out = {}
         for split in SPLITS:
-            for h in data.get(split, []):
-                out[h] = split
+            listed = data.get(split, []) if isinstance(data, dict) else None
+            if not isinstance(listed, list) or not all(isinstance(h, str) for h in listed):
+                raise InputError(opt.splits_file, f"$.{split}", "expected a list of house uids")
+            for h in listed:
+                if out.setdefault(h, split) != split:
+                    raise InputError(opt.splits_file, f"$.{split}", f"house {h} is listed in two splits")
         return {h: s for h, s in out.items() if h in set(houses)}
     n = len(houses)
     if opt.train_houses is None and opt.test_houses is None:

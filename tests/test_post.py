@@ -178,3 +178,18 @@ def test_split_assignment():
     assert assign_splits(["a"], SplitOptions()) == {"a": "test"}
     with pytest.raises(ValueError):
         assign_splits(houses, SplitOptions(train_houses=15, test_houses=10))
+
+
+def test_splits_file(tmp_path):
+    from front_render.errors import InputError
+    from front_render.post import SplitOptions, assign_splits
+
+    f = tmp_path / "splits.json"
+    f.write_text(json.dumps({"train": ["a", "b"], "test": ["c"]}))
+    assert assign_splits(["a", "b", "c", "d"], SplitOptions(splits_file=f)) == {"a": "train", "b": "train", "c": "test"}
+    f.write_text(json.dumps({"train": ["a"], "test": ["a"]}))
+    with pytest.raises(InputError, match="two splits"):
+        assign_splits(["a"], SplitOptions(splits_file=f))
+    f.write_text(json.dumps({"train": "a"}))
+    with pytest.raises(InputError, match=r"\$\.train"):
+        assign_splits(["a"], SplitOptions(splits_file=f))
