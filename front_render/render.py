@@ -120,13 +120,19 @@ class _Worker:
         self.proc = subprocess.Popen([sys.executable, str(WORKER), str(job)], stdout=self.logf,
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                                      preexec_fn=_die_with_parent)
-        self.views_seen = 0
+        self._log_pos = 0
 
-    def views_done(self) -> int:
+    def new_views(self) -> int:
+        """Views finished since the last call, read from where the previous call stopped in the log."""
         try:
-            return tail(self.raw.log, 1 << 20).count("front-render: view done")
+            with open(self.raw.log, "rb") as f:
+                f.seek(self._log_pos)
+                chunk = f.read()
         except OSError:
             return 0
+        end = chunk.rfind(b"\n") + 1  # whole lines only; a half-written marker is counted next time
+        self._log_pos += end
+        return chunk[:end].count(b"front-render: view done")
 
     def poll(self) -> HouseResult | None:
         pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
@@ -211,7 +217,7 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             log.exception("house %s: unexpected error while loading", h)
             return HouseResult(h, "failed", reason=f"unexpected {type(e).__name__}: {e}", stage="load")
         if h in sampled:
-            bar.total += len(sampled[h][:per_house]) - (0 if sampler.force else len(views.get(h, [])[:per_house]))
+            bar.total += len(sampled[h][:per_house])  # a sampled house had no views counted in the total
             bar.refresh()
         return job
 
@@ -249,10 +255,8 @@ def _run_local(todo, prepare, finished, ds, threads, cfg, bar, workers) -> None:
                 running.append(_Worker(h, job, ds, threads, cfg.timeout_s))
             time.sleep(0.2)
             for w in list(running):
-                seen = w.views_done()
-                if seen > w.views_seen:
-                    bar.update(seen - w.views_seen)
-                    w.views_seen = seen
+                if n := w.new_views():
+                    bar.update(n)
                 res = w.poll()
                 if res is not None:
                     running.remove(w)
