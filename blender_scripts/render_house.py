@@ -8,12 +8,15 @@ Usage: python render_house.py JOB.json
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
 
 import bpy
 from mathutils import Matrix
+
+JOB_FORMAT = 2  # front_render.fingerprint.JOB_FORMAT (this script runs without the package on its path)
 
 
 def say(msg):
@@ -91,6 +94,8 @@ def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emissio
     if texture:
         try:
             img = bpy.data.images.load(texture, check_existing=True)
+            if img.size[0] == 0:  # Blender loads lazily and would render an undecodable file magenta
+                raise RuntimeError("Blender cannot decode it")
             tex = nt.nodes.new("ShaderNodeTexImage")
             tex.image = img
             nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
@@ -153,9 +158,7 @@ def import_model(jid, spec, warnings):
         with bpy.context.temp_override(active_object=ob, selected_editable_objects=new):
             bpy.ops.object.join()
     ob.matrix_world = Matrix.Identity(4)
-    tex = spec["texture"] if os.path.isfile(spec["texture"]) else None
-    if tex is None:
-        warnings.append(f"model {jid}: no texture.png; plain colour used")
+    tex = spec["texture"] or None  # checked in the parent; "" = refused there, with a warning
     ob.data.materials.clear()
     ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings, emission=spec["emission"]))
     for poly in ob.data.polygons:
@@ -196,8 +199,21 @@ def render_to(sc, path):
     return time.perf_counter() - t
 
 
+def write_done(out, job, names):
+    """DONE last: it lists every file of the house with its size and the job's fingerprint, so resume
+    and post can prove the house is complete and was made with the current settings."""
+    files = {n: os.path.getsize(out / n) for n in names}
+    done = {"format": 1, "fingerprint": job["fingerprint"], "settings_fingerprint": job["settings_fingerprint"],
+            "files": files}
+    tmp = out / "DONE.part"
+    tmp.write_text(json.dumps(done))
+    os.replace(tmp, out / "DONE")
+
+
 def main(job_path):
     job = json.loads(Path(job_path).read_text())
+    if job.get("format") != JOB_FORMAT:
+        raise SystemExit(f"job format {job.get('format')} != {JOB_FORMAT}: front-render and this script differ")
     cfg = job["config"]
     out = Path(job["out_dir"])
     warnings = list(job.get("warnings", []))
@@ -205,6 +221,7 @@ def main(job_path):
     sc = setup_scene(cfg, warnings)
     stuff = add_stuff(sc, job, warnings)
     things = add_instances(sc, job, warnings)
+    shutil.rmtree(out / "inputs", ignore_errors=True)  # sanitised model copies: imported, no longer needed
     cam_data = bpy.data.cameras.new("camera")
     cam_data.sensor_fit = "VERTICAL"
     cam = bpy.data.objects.new("camera", cam_data)
@@ -252,7 +269,8 @@ def main(job_path):
             timing["beauty"] += time.perf_counter() - t
             say(f"view done {k}")
             continue
-        timing["beauty"] += render_to(sc, out / f"beauty_{k}.exr")
+        beauty_name, layout_name, *amodal_names = v["files"]
+        timing["beauty"] += render_to(sc, out / beauty_name)
         # layout and amodal: 1 sample, flat emission, no light
         vl.material_override = flat
         light.hide_render = True
@@ -261,14 +279,15 @@ def main(job_path):
         sc.cycles.use_adaptive_sampling = False
         sc.cycles.use_denoising = False
         show(lambda pi, cid, is_stuff: is_stuff and pi > 0)
-        timing["layout"] += render_to(sc, out / f"layout_{k}.exr")
-        for g, members in enumerate(v["amodal_groups"]):
+        timing["layout"] += render_to(sc, out / layout_name)
+        for members, name in zip(v["amodal_groups"], amodal_names, strict=True):
             ms = set(members)
             show(lambda pi, cid, is_stuff, ms=ms: not is_stuff and pi in ms)
-            timing["amodal"] += render_to(sc, out / f"amodal_{k}_{g}.exr")
+            timing["amodal"] += render_to(sc, out / name)
         say(f"view done {k}")
     meta = {
         "house": job["house"], "config": cfg, "blender": bpy.app.version_string,
+        "future_root": job.get("future_root"),
         "views": [{key: v[key] for key in ("index", "fov_y", "near", "far", "K", "world_to_camera", "seed",
                                             "amodal_groups")} for v in job["views"]],
         "instances": [{key: i[key] for key in ("pass_index", "instance_key", "jid", "category_id", "thing",
@@ -279,7 +298,7 @@ def main(job_path):
     tmp = out / "meta.json.part"
     tmp.write_text(json.dumps(meta))
     os.replace(tmp, out / "meta.json")
-    (out / "DONE").write_text("ok\n")
+    write_done(out, job, ["meta.json"] + ([] if bare else [n for v in job["views"] for n in v["files"]]))
     say("house done")
 
 

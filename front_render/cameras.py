@@ -48,6 +48,12 @@ def _vec(file, path, v, n) -> np.ndarray:
     return a
 
 
+def _num(file, path, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise InputError(file, path, f"expected a finite number, got {v!r}")
+    return float(v)
+
+
 def parse_camera(file, key: str, cam: dict, index: int) -> View:
     p = f"$[{key!r}].camera"
     if not isinstance(cam, dict):
@@ -58,7 +64,7 @@ def parse_camera(file, key: str, cam: dict, index: int) -> View:
     fov = cam.get("fov")
     if isinstance(fov, bool) or not isinstance(fov, (int, float)) or not 1.0 <= fov <= 170.0:
         raise InputError(file, f"{p}.fov", f"vertical field of view must be a number in [1, 170] degrees, got {fov!r}")
-    near, far = float(cam.get("near", 0.1)), float(cam.get("far", 1000.0))
+    near, far = _num(file, f"{p}.near", cam.get("near", 0.1)), _num(file, f"{p}.far", cam.get("far", 1000.0))
     if not (0 < near < far and math.isfinite(far)):
         raise InputError(file, f"{p}.near/far", f"need 0 < near < far, got {near}, {far}")
     try:
@@ -68,20 +74,50 @@ def parse_camera(file, key: str, cam: dict, index: int) -> View:
     return View(index, float(fov), w2c, near, far)
 
 
+class CameraFile:
+    """The official camera file, parsed house by house: a bad entry fails its own house only, and only
+    when that house is rendered."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        data = read_json(self.path)
+        if not isinstance(data, dict):
+            raise InputError(path, "$", "expected an object keyed by '<house uid>_<k>.jpg'")
+        self._entries: dict[str, list[tuple[str, int, object]]] = {}
+        self.bad_keys: list[str] = []
+        for key, entry in data.items():
+            m = _KEY.match(key)
+            if m:
+                self._entries.setdefault(m["house"], []).append((key, int(m["k"]), entry))
+            else:
+                self.bad_keys.append(key)
+
+    @property
+    def houses(self) -> set[str]:
+        return set(self._entries)
+
+    def views(self, house: str) -> list[View]:
+        """The house's views sorted by k; [] when it has none; InputError naming the entry when one is bad."""
+        seen: dict[int, str] = {}
+        out = []
+        for key, k, entry in self._entries.get(house, []):
+            if k in seen:
+                raise InputError(self.path, f"$[{key!r}]", f"view index {k} of house {house} is also given by "
+                                 f"{seen[k]!r}; two views would write one image")
+            seen[k] = key
+            if not isinstance(entry, dict):
+                raise InputError(self.path, f"$[{key!r}]", "expected an object with a 'camera' entry")
+            out.append(parse_camera(self.path, key, entry.get("camera", entry), k))
+        if not out:
+            odd = [k for k in self.bad_keys if k.startswith(house)]
+            if odd:
+                raise InputError(self.path, f"$[{odd[0]!r}]", "key must look like '<house uid>_<k>.jpg'")
+        return sorted(out, key=lambda v: v.index)
+
+
 def load_camera_file(path: Path) -> dict[str, list[View]]:
-    """house uid -> views sorted by their index k in `<house>_<k>.jpg`."""
-    data = read_json(Path(path))
-    if not isinstance(data, dict):
-        raise InputError(path, "$", "expected an object keyed by '<house uid>_<k>.jpg'")
-    out: dict[str, list[View]] = {}
-    for key, entry in data.items():
-        m = _KEY.match(key)
-        if not m:
-            raise InputError(path, f"$[{key!r}]", "key must look like '<house uid>_<k>.jpg'")
-        if not isinstance(entry, dict):
-            raise InputError(path, f"$[{key!r}]", "expected an object with a 'camera' entry")
-        cam = entry.get("camera", entry)
-        out.setdefault(m["house"], []).append(parse_camera(path, key, cam, int(m["k"])))
-    for views in out.values():
-        views.sort(key=lambda v: v.index)
-    return out
+    """house uid -> views sorted by their index k in `<house>_<k>.jpg` (every entry must be good)."""
+    cams = CameraFile(path)
+    if cams.bad_keys:
+        raise InputError(path, f"$[{cams.bad_keys[0]!r}]", "key must look like '<house uid>_<k>.jpg'")
+    return {h: cams.views(h) for h in sorted(cams.houses)}

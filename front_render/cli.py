@@ -9,12 +9,57 @@ import sys
 import time
 from pathlib import Path
 
-from .config import RenderConfig, parse_resolution
+from .config import MAX_SIDE, RenderConfig, parse_resolution
 from .errors import InputError
+from .layout import Dataset
+from .lock import LockedError
 from .render import default_workers
 from .sampler import SamplerConfig
 
 log = logging.getLogger("front_render")
+
+
+def _int_at_least(lo: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be >= {lo}, got {v}")
+        return v
+    return parse
+
+
+def _number(lo: float, strict: bool = False):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (v > lo if strict else v >= lo) or v != v or v == float("inf"):
+            raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {lo} and finite, got {text}")
+        return v
+    return parse
+
+
+def _height_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI in metres (e.g. 1.1,1.6), got {text!r}") from None
+    if not 0 < lo <= hi < 100:
+        raise argparse.ArgumentTypeError(f"need 0 < LO <= HI (metres), got {text}")
+    return lo, hi
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = parse_resolution(text)
+        RenderConfig(width=w, height=h)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--resolution: ")) from None
+    return w, h
 
 
 def _render_args(p: argparse.ArgumentParser) -> None:
@@ -24,50 +69,65 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cameras", type=Path, help="official camera file (camera_data.json)")
     p.add_argument("--houses", help="comma-separated house uids (default: every house in --front)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--resolution", default=f"{d.width}x{d.height}", help="WxH (default %(default)s)")
-    p.add_argument("--samples", type=int, default=d.samples, help="beauty samples per pixel (default %(default)s)")
-    p.add_argument("--adaptive-threshold", type=float, default=d.adaptive_threshold,
+    p.add_argument("--resolution", type=_resolution, default=(d.width, d.height), metavar="WxH",
+                   help=f"WxH, at most {MAX_SIDE} a side (default {d.width}x{d.height})")
+    p.add_argument("--samples", type=_int_at_least(1), default=d.samples,
+                   help="beauty samples per pixel (default %(default)s)")
+    p.add_argument("--adaptive-threshold", type=_number(0), default=d.adaptive_threshold,
                    help="Cycles adaptive-sampling noise threshold, 0 = off (default %(default)s)")
     p.add_argument("--no-denoise", action="store_true", help="disable the OIDN denoiser")
-    p.add_argument("--max-bounces", type=int, default=d.max_bounces, help="(default %(default)s)")
-    p.add_argument("--filter-width", type=float, default=d.filter_width,
+    p.add_argument("--max-bounces", type=_int_at_least(0), default=d.max_bounces, help="(default %(default)s)")
+    p.add_argument("--filter-width", type=_number(0, strict=True), default=d.filter_width,
                    help="pixel filter width in px; 0.01 = GT exactly at pixel centres (default %(default)s)")
-    p.add_argument("--views-per-house", type=int, help="render only the first N views of each house")
+    p.add_argument("--views-per-house", type=_int_at_least(1), help="render only the first N views of each house")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", choices=("cpu", "gpu"), default=d.device)
-    p.add_argument("--workers", type=int, default=default_workers(),
+    p.add_argument("--workers", type=_int_at_least(1), default=default_workers(),
                    help="parallel Blender processes (default: cores / 4, here %(default)s)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local process pool, or one Ray task per house (OUT on a shared filesystem)")
     p.add_argument("--ray-address", help="Ray cluster address (default: start a local one)")
-    p.add_argument("--threads", type=int, default=0, help="threads per worker (default: cores / workers)")
-    p.add_argument("--light-energy", type=float, default=d.light_energy, help="camera point light, W")
-    p.add_argument("--ambient", type=float, default=d.ambient, help="world ambient strength")
+    p.add_argument("--threads", type=_int_at_least(0), default=0, help="threads per worker (default: cores / workers)")
+    p.add_argument("--light-energy", type=_number(0), default=d.light_energy, help="camera point light, W")
+    p.add_argument("--ambient", type=_number(0), default=d.ambient, help="world ambient strength")
     p.add_argument("--emissive-lamps", action="store_true", help="pendant and ceiling lamps emit light")
-    p.add_argument("--timeout", type=float, default=d.timeout_s, help="seconds per house")
+    p.add_argument("--timeout", type=_number(0, strict=True), default=d.timeout_s, help="seconds per house")
     p.add_argument("--retry-failed", action="store_true", help="retry houses listed in failures.jsonl")
+    p.add_argument("--rerender-changed", action="store_true",
+                   help="re-render houses of OUT that were made with other settings or inputs (default: refuse)")
+    p.add_argument("--allow-missing-models", action="store_true",
+                   help="render houses even when more than half of their furniture models are missing")
+    p.add_argument("--max-model-faces", type=_int_at_least(1), default=d.max_model_faces,
+                   help="larger OBJs are skipped with a warning (default %(default)s)")
+    p.add_argument("--max-texture-pixels", type=_int_at_least(1), default=d.max_texture_pixels,
+                   help="larger textures fall back to a plain colour with a warning (default %(default)s)")
     p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
                    "(default: the bundled one)")
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
-    p.add_argument("--views-per-room", type=int, help="sample N cameras per room (default without --cameras: "
+    p.add_argument("--views-per-room", type=_int_at_least(1), help="sample N cameras per room (default without --cameras: "
                    f"{SamplerConfig.views_per_room}); the chosen views go to OUT/camera_data.json")
-    p.add_argument("--camera-height", default="1.1,1.6", help="sampler height range in m (default %(default)s)")
+    p.add_argument("--camera-height", type=_height_range, default=(1.1, 1.6), metavar="LO,HI",
+                   help="sampler height range in m (default 1.1,1.6)")
 
 
 def _post_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--train-houses", type=int, help="the first N houses (uid order) are train")
-    p.add_argument("--test-houses", type=int, help="the last M houses are test")
-    p.add_argument("--splits", type=Path, help="JSON {train: [uids], test: [uids]}")
+    p.add_argument("--train-houses", type=_int_at_least(0), help="the first N houses (uid order) are train")
+    p.add_argument("--test-houses", type=_int_at_least(0), help="the last M houses are test")
+    p.add_argument("--splits", type=Path, help="JSON {train: [uids], test: [uids]}; every house of OUT must be "
+                   "listed, and only those")
+    p.add_argument("--splits-subset", action="store_true",
+                   help="with --splits: houses of OUT that are not listed are left out (their files removed)")
     p.add_argument("--keep-empty", action="store_true", help="keep images without a usable thing")
 
 
 def _config(a) -> RenderConfig:
-    w, h = parse_resolution(a.resolution)
+    w, h = a.resolution
     return RenderConfig(width=w, height=h, samples=a.samples, adaptive_threshold=a.adaptive_threshold,
                         denoise=not a.no_denoise, max_bounces=a.max_bounces, filter_width=a.filter_width,
                         views_per_house=a.views_per_house, seed=a.seed, device=a.device, threads=a.threads,
                         light_energy=a.light_energy, ambient=a.ambient, emissive_lamps=a.emissive_lamps,
-                        timeout_s=a.timeout)
+                        timeout_s=a.timeout, max_model_faces=a.max_model_faces,
+                        max_texture_pixels=a.max_texture_pixels, allow_missing_models=a.allow_missing_models)
 
 
 def cmd_sample(a) -> int:
@@ -108,35 +168,51 @@ def _render(a):
     from .render import Sampling, render_houses
     from .textures import BUNDLED, TextureLibrary
 
-    houses = a.houses.split(",") if a.houses else None
-    lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED)
-    lo, hi = (float(v) for v in a.camera_height.split(","))
-    sc = SamplerConfig(views_per_room=a.views_per_room or SamplerConfig.views_per_room, height=(lo, hi), seed=a.seed)
+    houses = [h for h in a.houses.split(",") if h] if a.houses else None
+    if a.houses is not None and not houses:
+        raise ValueError("--houses: no house uid given")
+    if a.textures is not None and not a.textures.is_dir():
+        raise InputError(a.textures, "--textures", "not a directory")
+    cfg = _config(a)
+    lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED, cfg.max_texture_pixels)
+    sc = SamplerConfig(views_per_room=a.views_per_room or SamplerConfig.views_per_room, height=a.camera_height,
+                       seed=a.seed)
     # without --cameras every house is sampled; with it, only when --views-per-room asks for it
     sampling = Sampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
     t = time.monotonic()
-    results = render_houses(a.front, a.future, a.out, _config(a), houses=houses, cameras=a.cameras,
+    results = render_houses(a.front, a.future, a.out, cfg, houses=houses, cameras=a.cameras,
                             workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib, sampler=sampling,
-                            executor=a.executor, ray_address=a.ray_address)
-    return results, time.monotonic() - t
+                            executor=a.executor, ray_address=a.ray_address, rerender_changed=a.rerender_changed)
+    return results, time.monotonic() - t, (lib.warnings if lib else [])
 
 
-def _print_render_summary(results, seconds) -> None:
+def _print_render_summary(results, seconds, run_warnings=()) -> None:
     ok = [r for r in results if r.status == "ok"]
     failed = [r for r in results if r.status == "failed"]
+    earlier = [r for r in failed if r.stage == "earlier"]
     skipped = [r for r in results if r.status == "skipped"]
     views = sum(r.views for r in ok)
     rate = f", {views / seconds * 60:.1f} views/min" if seconds > 0 and views else ""
-    print(f"render: {len(ok)} houses ok, {len(failed)} failed, {len(skipped)} skipped; {views} views in "
-          f"{seconds:.1f}s{rate}")
+    print(f"render: {len(ok)} houses ok, {len(failed)} failed" + (f" ({len(earlier)} in an earlier run)" if earlier
+          else "") + f", {len(skipped)} already done; {views} views in {seconds:.1f}s{rate}")
     for r in failed:
         print(f"  FAILED {r.house}: {r.reason}")
+    warned = [r for r in ok if r.warnings]
+    if warned or run_warnings:
+        print(f"render warnings: {len(warned)} houses, e.g. " + "; ".join(
+            [f"{r.house}: {r.warnings[0]}" for r in warned[:3]] + list(run_warnings)[:3]))
 
 
 def _post_options(a):
     from .post import SplitOptions
 
-    return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty)
+    if a.splits_subset and not a.splits:
+        raise ValueError("--splits-subset: only with --splits")
+    return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset)
+
+
+def _post_failed(s) -> bool:
+    return bool(s["failed"] or s["errors"])
 
 
 def _print_post_summary(s) -> None:
@@ -145,16 +221,20 @@ def _print_post_summary(s) -> None:
         print(f"post {sp:<5}: {len(s['houses'][sp])} houses, {n['images']} images kept, {n['dropped']} dropped, "
               f"{n['instances']} instances (modal+amodal), {n['usable_for_shape']} usable for shape")
     print(f"post: {len(s['shared_models'])} models shared between train and test (invalid on train)")
-    for h in s["failed"]:
-        print(f"  FAILED post {h}")
+    for f in s["failed"]:
+        print(f"  MISSING {f['house']}: {f['reason']}")
+    for e in s["errors"]:
+        print(f"  ERROR {e}")
 
 
 def cmd_render(a) -> int:
+    from .lock import OutLock
     from .report import write_run_report
 
-    results, secs = _render(a)
-    write_run_report(a.out, results, secs)
-    _print_render_summary(results, secs)
+    with OutLock(a.out):
+        results, secs, warns = _render(a)
+        write_run_report(a.out, results, secs, run_warnings=warns)
+    _print_render_summary(results, secs, warns)
     return 1 if any(r.status == "failed" for r in results) else 0
 
 
@@ -163,25 +243,29 @@ def cmd_post(a) -> int:
 
     s = run_post(a.out, _post_options(a))
     _print_post_summary(s)
-    return 1 if s["failed"] else 0
+    return 1 if _post_failed(s) else 0
 
 
 def cmd_build(a) -> int:
+    from .lock import OutLock
     from .post import run_post
     from .report import write_run_report
 
-    results, secs = _render(a)
-    t = time.monotonic()
-    s = run_post(a.out, _post_options(a))
-    write_run_report(a.out, results, secs, s, time.monotonic() - t)
-    _print_render_summary(results, secs)
+    opt = _post_options(a)
+    with OutLock(a.out):  # one writer from the first render to the last annotation file
+        results, secs, warns = _render(a)
+        t = time.monotonic()
+        s = run_post(a.out, opt)
+        write_run_report(a.out, results, secs, s, time.monotonic() - t, run_warnings=warns)
+    _print_render_summary(results, secs, warns)
     _print_post_summary(s)
-    return 1 if s["failed"] or any(r.status == "failed" for r in results) else 0
+    return 1 if _post_failed(s) or any(r.status == "failed" for r in results) else 0
 
 
 def cmd_preview(a) -> int:
     from .preview import write_preview
 
+    Dataset(a.out).require()
     index = write_preview(a.out, a.max)
     print(f"preview: {index}")
     return 0
@@ -203,6 +287,7 @@ def cmd_validate(a) -> int:
 def cmd_stats(a) -> int:
     from .stats import compute, format_table
 
+    Dataset(a.out).require()
     s = compute(a.out)
     print(json.dumps(s, indent=1) if a.json else format_table(s))
     return 0
@@ -211,6 +296,7 @@ def cmd_stats(a) -> int:
 def cmd_export_3d(a) -> int:
     from .export3d import export_3d
 
+    Dataset(a.out).require()
     if not a.all and a.image_id is None:
         raise ValueError("give an IMAGE_ID or --all")
     paths = export_3d(a.out, None if a.all else {a.image_id}, a.future)
@@ -223,6 +309,7 @@ def cmd_export_3d(a) -> int:
 def cmd_export(a) -> int:
     from .exports import export_cocoa, export_meshrcnn
 
+    Dataset(a.out).require()
     if a.format == "meshrcnn":
         future = a.future or Path(json.loads((a.out / "dataset_info.json").read_text())["config"]["future_root"])
         paths = export_meshrcnn(a.out, future)
@@ -296,6 +383,9 @@ def main(argv=None) -> int:
     except OSError as e:
         log.error("%s: %s", type(e).__name__, e)
         return 3
+    except LockedError as e:
+        log.error("%s", e)
+        return 2
     except KeyboardInterrupt:
         log.error("interrupted")
         return 130

@@ -5,6 +5,10 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+MIN_SIDE, MAX_SIDE = 8, 8192
+# Settings that change how a run is executed but not one pixel or annotation of its output.
+NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
+
 
 @dataclass
 class RenderConfig:
@@ -38,17 +42,36 @@ class RenderConfig:
     lamp_strength: float = 4.0
     views_per_house: int | None = None  # the first N views of each house
     timeout_s: float = 3600.0  # per house
+    # Input bounds: generous for real 3D-FUTURE (its largest raw models have well under 1M faces and
+    # its textures are at most 4096²), small enough that one bad file cannot take a worker's memory.
+    max_model_faces: int = 2_000_000
+    max_texture_pixels: int = 8192 * 8192
+    allow_missing_models: bool = False  # accept houses where more than half the furniture models are absent
 
     def __post_init__(self):
-        if self.width < 8 or self.height < 8:
-            raise ValueError(f"resolution {self.width}x{self.height} is too small")
-        if self.samples < 1:
-            raise ValueError("samples must be >= 1")
+        if not (MIN_SIDE <= self.width <= MAX_SIDE and MIN_SIDE <= self.height <= MAX_SIDE):
+            raise ValueError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
+        for name, lo in (("samples", 1), ("max_bounces", 0), ("diffuse_bounces", 0), ("threads", 0),
+                         ("max_model_faces", 1), ("max_texture_pixels", 1)):
+            if getattr(self, name) < lo:
+                raise ValueError(f"--{name.replace('_', '-')}: must be >= {lo}, got {getattr(self, name)}")
+        for name in ("filter_width", "timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"--{name.replace('_s', '').replace('_', '-')}: must be > 0, got {getattr(self, name)}")
+        for name in ("light_energy", "ambient", "adaptive_threshold", "lamp_strength"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"--{name.replace('_', '-')}: must be >= 0, got {getattr(self, name)}")
+        if self.views_per_house is not None and self.views_per_house < 1:
+            raise ValueError(f"--views-per-house: must be >= 1, got {self.views_per_house}")
         if self.device not in ("cpu", "gpu"):
-            raise ValueError(f"device must be cpu or gpu, not {self.device!r}")
+            raise ValueError(f"--device: must be cpu or gpu, not {self.device!r}")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def output_settings(self) -> dict:
+        """What the fingerprint covers: every field that can change the dataset's bytes."""
+        return {k: v for k, v in self.as_dict().items() if k not in NOT_IN_FINGERPRINT}
 
     @classmethod
     def from_dict(cls, d: dict) -> RenderConfig:
@@ -60,5 +83,5 @@ def parse_resolution(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise ValueError(f"resolution must look like 640x480, not {text!r}") from None
+        raise ValueError(f"--resolution: must look like 640x480, not {text!r}") from None
     return w, h

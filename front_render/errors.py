@@ -7,3 +7,7 @@ class InputError(ValueError):
     def __init__(self, file: str, field: str, problem: str):
         self.file, self.field, self.problem = str(file), field, problem
         super().__init__(f"{file}: {field}: {problem}")
+
+
+class SettingsChangedError(InputError):
+    """OUT holds houses rendered with other settings than this run's (or than each other)."""

@@ -20,6 +20,11 @@ def record(path: Path, house: str, stage: str, reason: str, log_tail: str = "") 
         os.close(fd)
 
 
+def record_once(path: Path, house: str, stage: str, reason: str) -> None:
+    if not any(f.get("house") == house and f.get("reason") == reason for f in read(path)):
+        record(path, house, stage, reason)
+
+
 def read(path: Path) -> list[dict]:
     if not Path(path).exists():
         return []

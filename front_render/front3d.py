@@ -95,7 +95,9 @@ class _Reader:
         return out
 
 
-def load_house(house_json: Path, future_root: Path, model_info: dict | None = None) -> Scene:
+def load_house(house_json: Path, future_root: Path, model_info: dict | None = None,
+               expect_uid: str | None = None) -> Scene:
+    """`expect_uid`: the id the house is rendered under (its file name); `$.uid` must equal it."""
     house_json = Path(house_json)
     future_root = Path(future_root)
     data = read_json(house_json)
@@ -103,6 +105,9 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
     if not isinstance(data, dict):
         raise InputError(house_json, "$", f"expected an object, got {type(data).__name__}")
     uid = safe_id(r.get(data, "uid", "$", str), house_json, "$.uid")
+    if expect_uid is not None and uid != expect_uid:
+        raise InputError(house_json, "$.uid", f"uid {uid!r} differs from the file name {expect_uid!r}.json; "
+                         "rename the file or fix the uid (a house id must be unique and stable)")
     warnings = Warnings()
     model_info = model_info or {}
 
@@ -136,6 +141,7 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
     void: list[Instance] = []
     mesh_room: dict[str, str] = {}
     keys: set[str] = set()
+    refs = 0
     for ri, room in enumerate(r.get(scene, "room", "$.scene", list)):
         rp = f"$.scene.room[{ri}]"
         if not isinstance(room, dict):
@@ -149,12 +155,15 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
                 raise InputError(house_json, cp, "expected an object")
             ref = r.get(child, "ref", cp, str)
             if ref in furniture:
+                refs += fur_is_valid(furniture[ref])
                 inst = _instance(r, child, cp, rid, furniture[ref], future_root, model_info, warnings)
                 if inst is None:
                     continue
                 key = inst.instance_key
+                n = 1
                 while inst.instance_key in keys:
-                    inst.instance_key = f"{key}#{ci}"
+                    inst.instance_key = f"{key}#{ci}" if n == 1 else f"{key}#{ci}.{n}"
+                    n += 1
                     warnings.add("duplicate_instance_key", f"{cp}: key {key} reused")
                 keys.add(inst.instance_key)
                 (things if inst.category_id else void).append(inst)
@@ -168,9 +177,21 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
         mesh = _stuff_mesh(r, m, muid, mesh_room.get(muid), materials, warnings)
         if mesh is not None:
             stuff.append(mesh)
-    s = Scene(uid, house_json, rooms, stuff, things, void, warnings)
+    s = Scene(uid, house_json, rooms, stuff, things, void, warnings, furniture_refs=refs)
     log.debug("loaded %s: %d things, %d void, %d stuff meshes", uid, len(things), len(void), len(stuff))
     return s
+
+
+def fur_is_valid(fur: dict) -> bool:
+    return fur.get("valid") is not False
+
+
+def _inside(path: Path, root: Path) -> bool:
+    """`path` resolves (symlinks followed) to a place inside `root`."""
+    try:
+        return path.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError):
+        return False
 
 
 def _instance(r: _Reader, child, cp, rid, fur, future_root, model_info, warnings) -> Instance | None:
@@ -182,6 +203,9 @@ def _instance(r: _Reader, child, cp, rid, fur, future_root, model_info, warnings
     model_dir = future_root / jid
     if not (model_dir / "raw_model.obj").is_file():
         warnings.add("missing_model", f"{fp}: no {jid}/raw_model.obj under the 3D-FUTURE root")
+        return None
+    if not all(_inside(p, future_root) for p in (model_dir, model_dir / "raw_model.obj", model_dir / "texture.png")):
+        warnings.add("missing_model", f"{fp}: {jid} links to a place outside the 3D-FUTURE root; skipped")
         return None
     pos = r.numbers(child, "pos", cp, 3)
     rot = r.numbers(child, "rot", cp, 4)

@@ -15,8 +15,13 @@ from . import categories
 from .cameras import View
 from .config import RenderConfig
 from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object_matrix, transform_points
-from .objio import bounds, box_corners
-from .scene import Scene
+from .fingerprint import JOB_FORMAT
+from .layout import RawHouse
+from .objio import bounds, box_corners, count_faces, without_mtllib
+from .scene import Instance, Scene
+from .textures import image_problem
+
+INPUTS = "inputs"  # raw/<house>/inputs/: sanitised model copies the worker imports, then deletes
 
 LAMPS = (33, 34)  # Pendant Lamp, Ceiling Lamp
 STUFF_PASS_BASE = 30000  # pass_index of wall/floor/ceiling = base + category id; things are 1..N
@@ -66,6 +71,29 @@ def amodal_groups(boxes: dict[int, list[float]]) -> list[list[int]]:
     return [sorted(g) for g in groups]
 
 
+def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> dict | str:
+    """What the worker imports for one 3D-FUTURE model, or why it is refused. The OBJ is imported from
+    a copy without `mtllib` when it has one, so Blender reads nothing outside the model folder."""
+    try:
+        data = inst.raw_model.read_bytes()
+    except OSError as e:
+        return f"unreadable ({e})"
+    faces = count_faces(data)
+    if faces > cfg.max_model_faces:
+        return f"has {faces} faces, more than the limit of {cfg.max_model_faces} (--max-model-faces)"
+    obj = inst.raw_model
+    clean = without_mtllib(data)
+    if clean is not None:
+        obj = out_dir / INPUTS / f"{inst.jid}.obj"
+        obj.parent.mkdir(parents=True, exist_ok=True)
+        obj.write_bytes(clean)
+    spec = {"obj": str(obj), "texture": str(inst.texture), "emission": 0.0}
+    problem = image_problem(inst.texture, cfg.max_texture_pixels)
+    if problem:
+        spec.update(texture="", texture_problem=True, why=problem)
+    return spec
+
+
 def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
               stuff_materials: dict | None = None) -> dict:
     """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "loop_uvs": (3T, 2)}."""
@@ -86,15 +114,26 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
         stuff.append(entry)
 
     models, instances, corners, warnings = {}, [], {}, []
+    refused: dict[str, str] = {}
     for pass_index, inst in enumerate(scene.instances, start=1):
         is_thing = pass_index <= len(scene.things)
+        if inst.jid not in models and inst.jid not in refused:
+            spec = model_spec(inst, cfg, Path(out_dir))
+            if isinstance(spec, str):
+                refused[inst.jid] = spec
+            else:
+                models[inst.jid] = spec
+                if spec.pop("texture_problem", None):
+                    warnings.append(f"model {inst.jid}: texture.png {spec.pop('why')}; plain colour used")
+        if inst.jid in refused:  # an OBJ we cannot or will not read costs its instances only
+            warnings.append(f"{inst.instance_key}: model {inst.jid} {refused[inst.jid]}; skipped")
+            continue
         try:
             lo, hi = bounds(inst.raw_model)
-        except (OSError, ValueError, IndexError) as e:  # an OBJ we cannot read costs this instance only
+        except (OSError, ValueError, IndexError) as e:
             warnings.append(f"{inst.instance_key}: model {inst.jid} unreadable ({e}); skipped")
             continue
-        model = models.setdefault(inst.jid, {"obj": str(inst.raw_model), "texture": str(inst.texture),
-                                             "emission": 0.0})
+        model = models[inst.jid]
         if cfg.emissive_lamps and inst.category_id in LAMPS:
             model["emission"] = cfg.lamp_strength
         corners[pass_index] = transform_points(inst.object_to_world, box_corners(lo, hi))
@@ -106,6 +145,7 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
             "model": f"{inst.jid}/raw_model.obj", "obj_path": str(inst.raw_model),
         })
 
+    raw = RawHouse(Path(out_dir))
     job_views = []
     for v in views:
         K = v.K(w, h)
@@ -122,8 +162,9 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
             "seed": view_seed(cfg.seed, scene.uid, v.index),
             "amodal_groups": amodal_groups(boxes),
         })
+        job_views[-1]["files"] = raw.view_files(job_views[-1])  # beauty, layout, then one per amodal group
     return {
-        "house": scene.uid, "out_dir": str(out_dir), "config": cfg.as_dict(),
+        "format": JOB_FORMAT, "house": scene.uid, "out_dir": str(out_dir), "config": cfg.as_dict(),
         "stuff": stuff, "models": models, "instances": instances, "views": job_views,
         "stuff_pass_index": {str(c): stuff_pass_index(c) for c in categories.STUFF_IDS},
         "warnings": warnings,

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import json
+import shutil
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
 SPLITS = ("train", "test")
+DONE_FORMAT = 1
+
+
+class NotADatasetError(ValueError):
+    """A reader command was pointed at a folder that holds no dataset."""
 
 
 def stem(house: str, view_index: int) -> str:
@@ -45,13 +51,76 @@ class RawHouse:
     def amodal(self, view: int, group: int) -> Path:
         return self.root / f"amodal_{view}_{group}.exr"
 
+    def view_files(self, view: dict) -> list[str]:
+        """Names of the raw files one view of a job / meta produces (the Blender script writes these)."""
+        k = view["index"]
+        return [self.beauty(k).name, self.layout(k).name] + [self.amodal(k, g).name
+                                                               for g in range(len(view["amodal_groups"]))]
+
+    def read_done(self) -> dict | None:
+        try:
+            d = json.loads(self.done.read_text())
+        except (OSError, ValueError):
+            return None
+        return d if isinstance(d, dict) else None
+
+    def verify(self, fingerprint: str | None = None) -> str | None:
+        """None when DONE proves a complete render (with `fingerprint`, when given), else why not."""
+        if not self.done.exists():
+            return "not rendered"
+        d = self.read_done()
+        if d is None or d.get("format") != DONE_FORMAT or not isinstance(d.get("files"), dict):
+            return "DONE does not list the house's files (written by an older or foreign run)"
+        if fingerprint is not None and d.get("fingerprint") != fingerprint:
+            return "rendered with other settings or inputs"
+        for name, size in d["files"].items():
+            p = self.root / name
+            if not p.is_file() or p.stat().st_size != size:
+                return f"{name} is missing or has another size than DONE records"
+        try:
+            meta = json.loads(self.meta.read_text())
+            expected = {n for v in meta["views"] for n in self.view_files(v)} | {self.meta.name}
+        except (OSError, ValueError, KeyError, TypeError):
+            return "meta.json is unreadable"
+        if missing := sorted(expected - set(d["files"])):
+            return f"DONE does not cover {len(missing)} files, e.g. {missing[0]}"
+        return None
+
 
 @dataclass(frozen=True)
 class Dataset:
     root: Path
 
     def raw(self, house: str) -> RawHouse:
+        _check_name(house)
         return RawHouse(self.root / "raw" / house)
+
+    def reset_raw(self, house: str, keep: tuple[str, ...] = ()) -> RawHouse:
+        """Empty OUT/raw/<house> (all but `keep`). The only place that deletes a folder: it refuses
+        anything that is not a real directory strictly inside OUT/raw."""
+        raw = self.raw(house)
+        if raw.root.is_symlink() or (raw.root.exists() and raw.root.resolve().parent != self.raw_root.resolve()):
+            raise ValueError(f"{raw.root}: not a plain folder inside {self.raw_root}; refusing to delete it")
+        if raw.root.is_dir():
+            for p in raw.root.iterdir():
+                if p.name in keep:
+                    continue
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
+        raw.root.mkdir(parents=True, exist_ok=True)
+        return raw
+
+    @property
+    def settings(self) -> Path:
+        return self.root / "settings.json"
+
+    def require(self, what: str = "dataset_info.json") -> None:
+        """Readers: fail clearly (instead of writing an empty skeleton) when OUT holds no dataset."""
+        if not (self.root / what).is_file():
+            raise NotADatasetError(f"{self.root}: not a front-render dataset (no {what}); check the path, or "
+                                   "build one with `front-render build`")
 
     @property
     def raw_root(self) -> Path:
@@ -96,7 +165,17 @@ class Dataset:
     def path(self, kind: str, split: str, s: str) -> Path:
         return self.root / self.rel(kind, split, s)
 
+    def remove_view_files(self, split: str, s: str) -> None:
+        for kind in self.VIEW_KINDS:
+            self.path(kind, split, s).unlink(missing_ok=True)
+
     VIEW_KINDS = ("images", "depth", "depth_mm", "layout_depth", "panoptic", "panoptic_stuff")
+
+
+def _check_name(house: str) -> None:
+    """House ids become folder names: the loader checks them; this is the last line of defence."""
+    if not house or "/" in house or "\\" in house or house.startswith(".") or house != Path(house).name:
+        raise ValueError(f"unsafe house id {house!r}")
 
 
 def by_image(annotations: list[dict]) -> dict[int, list[dict]]:

@@ -2,10 +2,25 @@
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+
+_MTLLIB = re.compile(rb"^[ \t]*mtllib\b[^\n]*", re.M)
+_FACE = re.compile(rb"^[ \t]*f[ \t]", re.M)
+
+
+def count_faces(data: bytes) -> int:
+    return len(_FACE.findall(data))
+
+
+def without_mtllib(data: bytes) -> bytes | None:
+    """The OBJ with its `mtllib` lines commented out, or None when it has none. Materials come from
+    texture.png alone, so an importer must never follow an mtllib (it may point anywhere)."""
+    out, n = _MTLLIB.subn(b"# mtllib ignored by front-render", data)
+    return out if n else None
 
 
 @lru_cache(maxsize=512)

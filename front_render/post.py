@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,13 +20,14 @@ from tqdm import tqdm
 from . import __version__, categories, failures, masks
 from .atomic import write_json
 from .conventions import CONVENTIONS, camera_to_world
-from .errors import InputError
+from .errors import InputError, SettingsChangedError
 from .exrio import read_passes
 from .front3d import read_json
 from .geometry import instance_3d
 from .imageio import linear_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic, tonemap
 from .jobspec import STUFF_PASS_BASE
-from .layout import SPLITS, Dataset, stem
+from .layout import SPLITS, Dataset, NotADatasetError, stem
+from .lock import OutLock
 from .objio import read_vertices
 
 log = logging.getLogger(__name__)
@@ -38,23 +40,20 @@ class SplitOptions:
     test_houses: int | None = None
     splits_file: Path | None = None
     keep_empty: bool = False
+    subset: bool = False  # --splits may leave houses of OUT out; their files are removed
 
 
 def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
-    """Houses in uid order: first N train, last M test; default last 10 % (at least one) test."""
+    """Houses in uid order: first N train, last M test; default last 10 % (at least one) test.
+    `houses` is every house OUT was asked to hold (failed ones included), so a failure never
+    reshuffles the others between splits."""
     houses = sorted(houses)
     if opt.splits_file:
-        data = read_json(Path(opt.splits_file))
-        out = {}
-        for split in SPLITS:
-            listed = data.get(split, []) if isinstance(data, dict) else None
-            if not isinstance(listed, list) or not all(isinstance(h, str) for h in listed):
-                raise InputError(opt.splits_file, f"$.{split}", "expected a list of house uids")
-            for h in listed:
-                if out.setdefault(h, split) != split:
-                    raise InputError(opt.splits_file, f"$.{split}", f"house {h} is listed in two splits")
-        return {h: s for h, s in out.items() if h in set(houses)}
+        return _splits_from_file(houses, opt)
     n = len(houses)
+    for name, v in (("--train-houses", opt.train_houses), ("--test-houses", opt.test_houses)):
+        if v is not None and not 0 <= v <= n:
+            raise ValueError(f"{name}: must be in 0..{n} (the houses in OUT), got {v}")
     if opt.train_houses is None and opt.test_houses is None:
         n_test = max(1, round(n * 0.1)) if n else 0
         n_train = n - n_test
@@ -62,9 +61,34 @@ def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
         n_train = opt.train_houses if opt.train_houses is not None else n - (opt.test_houses or 0)
         n_test = opt.test_houses if opt.test_houses is not None else n - n_train
         if n_train + n_test > n:
-            raise ValueError(f"--train-houses {n_train} + --test-houses {n_test} > {n} rendered houses")
+            raise ValueError(f"--train-houses {n_train} + --test-houses {n_test} > the {n} houses in OUT")
     out = {h: "train" for h in houses[:n_train]}
     out.update({h: "test" for h in houses[n - n_test:] if n_test})
+    return out
+
+
+def _splits_from_file(houses: list[str], opt: SplitOptions) -> dict[str, str]:
+    data = read_json(Path(opt.splits_file))
+    if not isinstance(data, dict):
+        raise InputError(opt.splits_file, "$", "expected an object {\"train\": [uids], \"test\": [uids]}")
+    if extra := sorted(set(data) - set(SPLITS) - {"shared_models"}):
+        raise InputError(opt.splits_file, f"$.{extra[0]}", f"unknown split (expected {', '.join(SPLITS)})")
+    known = set(houses)
+    out: dict[str, str] = {}
+    for split in SPLITS:
+        listed = data.get(split, [])
+        if not isinstance(listed, list) or not all(isinstance(h, str) for h in listed):
+            raise InputError(opt.splits_file, f"$.{split}", "expected a list of house uids")
+        for i, h in enumerate(listed):
+            if out.setdefault(h, split) != split:
+                raise InputError(opt.splits_file, f"$.{split}[{i}]", f"house {h} is listed in two splits")
+            if h not in known:
+                raise InputError(opt.splits_file, f"$.{split}[{i}]", f"house {h!r} is not in OUT (never rendered "
+                                 "there); check the uid")
+    unlisted = sorted(known - set(out))
+    if unlisted and not opt.subset:
+        raise InputError(opt.splits_file, "$", f"{len(unlisted)} houses of OUT are in no split (e.g. "
+                         f"{unlisted[0]}); list them, or pass --splits-subset to leave them out of the dataset")
     return out
 
 
@@ -149,7 +173,7 @@ def _scale(o2w: np.ndarray) -> list[float]:
     return np.linalg.norm(o2w[:3, :3], axis=0).round(6).tolist()
 
 
-def _shard_ok(ds: Dataset, house: str, split: str) -> bool:
+def _shard_ok(ds: Dataset, house: str, split: str, done: dict) -> bool:
     p = ds.shard(house)
     if not p.exists() or p.stat().st_mtime < ds.raw(house).done.stat().st_mtime:
         return False
@@ -157,19 +181,21 @@ def _shard_ok(ds: Dataset, house: str, split: str) -> bool:
         shard = json.loads(p.read_text())
     except json.JSONDecodeError:
         return False
-    if shard.get("version") != SHARD_VERSION or shard.get("split") != split:
+    if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
+            or shard.get("fingerprint") != done.get("fingerprint")):
         return False
     return all(ds.path(kind, split, im["stem"]).exists() for im in shard["images"] for kind in ds.VIEW_KINDS)
 
 
 def process_house(ds: Dataset, house: str, split: str) -> dict:
-    if _shard_ok(ds, house, split):
+    done = ds.raw(house).read_done() or {}
+    if _shard_ok(ds, house, split, done):
         return json.loads(ds.shard(house).read_text())
     for other in SPLITS:  # the house moved split: remove its files from the old one
         if other != split:
             _remove_view_files(ds, other, house)
     meta = json.loads(ds.raw(house).meta.read_text())
-    shard = {"version": SHARD_VERSION, "house": house, "split": split,
+    shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
              "images": [process_view(ds, meta, v, split) for v in meta["views"]],
              "render_warnings": meta.get("warnings", [])}
     write_json(ds.shard(house), shard)
@@ -177,11 +203,11 @@ def process_house(ds: Dataset, house: str, split: str) -> dict:
 
 
 def _remove_view_files(ds: Dataset, split: str, house: str) -> None:
-    for kind in ds.VIEW_KINDS:
-        folder = ds.root / kind / split
-        if folder.is_dir():
-            for p in folder.glob(f"{house}_*"):
-                p.unlink()
+    folder = ds.root / "images" / split
+    if folder.is_dir():
+        for p in folder.glob(f"{house}_*.jpg"):
+            if re.fullmatch(rf"{re.escape(house)}_\d+", p.stem):  # not house_b's files for house "house"
+                ds.remove_view_files(split, p.stem)
 
 
 def _categories(things_only: bool) -> list[dict]:
@@ -195,7 +221,8 @@ def _categories(things_only: bool) -> list[dict]:
 GEO_KEYS = ("jid", "model", "object_to_camera", "scale", "bbox3d", "z_center", "depth_extent", "boundary", "valid_3d")
 
 
-def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | None = None) -> dict:
+def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | None = None,
+          settings_fp: str | None = None) -> dict:
     """Global decisions and ids; writes annotations/*, splits.json, dataset_info.json."""
     shards = sorted(shards, key=lambda s: (SPLITS.index(s["split"]), s["house"]))
     jids = {split: {i["jid"] for s in shards if s["split"] == split for im in s["images"] for i in im["instances"]}
@@ -213,8 +240,7 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
             usable = [i for i in im["instances"] if i["valid_3d"] and not i["boundary"]]
             if not usable and not opt.keep_empty:
                 counts[sp]["dropped"] += 1
-                for kind in ds.VIEW_KINDS:
-                    ds.path(kind, sp, im["stem"]).unlink(missing_ok=True)
+                ds.remove_view_files(sp, im["stem"])
                 continue
             img_id += 1
             image = {"id": img_id, "file_name": f"{im['stem']}.jpg", "width": im["width"], "height": im["height"],
@@ -257,7 +283,8 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
         "name": "Panoptic 3D 3D-FRONT", "generator": "front-render", "version": __version__,
         "config": config or {}, "post": {"train_houses": opt.train_houses, "test_houses": opt.test_houses,
                                          "splits_file": str(opt.splits_file) if opt.splits_file else None,
-                                         "keep_empty": opt.keep_empty},
+                                         "keep_empty": opt.keep_empty, "splits_subset": opt.subset},
+        "settings_fingerprint": settings_fp,
         "conventions": CONVENTIONS, "categories": _categories(False), "counts": counts,
         "shared_models": len(shared),
     }, indent=1)
@@ -265,21 +292,59 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
 
 
 def _resolved_config(meta: dict) -> dict:
-    """The render config plus where the 3D-FUTURE models live (the `model` paths are relative to it)."""
+    """The render config plus where the 3D-FUTURE models live (absolute; `model` paths are relative to it)."""
     cfg = dict(meta["config"])
-    inst = next(iter(meta["instances"]), None)
-    if inst:
-        cfg["future_root"] = str(Path(inst["obj_path"]).parents[1])
+    if meta.get("future_root"):
+        cfg["future_root"] = meta["future_root"]
+    elif inst := next(iter(meta["instances"]), None):
+        cfg["future_root"] = str(Path(inst["obj_path"]).resolve().parents[1])
     return cfg
+
+
+def _universe(ds: Dataset) -> tuple[list[str], str | None]:
+    """Every house OUT was asked to hold (recorded by the render stage) and the settings fingerprint."""
+    if ds.settings.exists():
+        s = read_json(ds.settings)
+        if isinstance(s, dict) and isinstance(s.get("houses"), list):
+            return sorted(s["houses"]), s.get("fingerprint")
+        raise InputError(ds.settings, "$.houses", "expected a list of house uids")
+    return sorted(p.name for p in ds.raw_root.iterdir() if p.is_dir()), None
 
 
 def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
     ds = Dataset(Path(out))
-    rendered = sorted(p.parent.name for p in ds.raw_root.glob("*/DONE")) if ds.raw_root.is_dir() else []
-    splits = assign_splits(rendered, opt)
-    shards, failed = [], []
+    if not ds.raw_root.is_dir():
+        raise NotADatasetError(f"{ds.root}: no render output here (no raw/ folder); check the path, or render "
+                               "first with `front-render render` / `build`")
+    with OutLock(ds.root):
+        return _post_locked(ds, opt, progress)
+
+
+def _post_locked(ds: Dataset, opt: SplitOptions, progress: bool) -> dict:
+    houses, settings_fp = _universe(ds)
+    splits = assign_splits(houses, opt)
+    for h in sorted(set(houses) - set(splits)):  # left out on purpose (--splits-subset): no stale files
+        for sp in SPLITS:
+            _remove_view_files(ds, sp, h)
+        ds.shard(h).unlink(missing_ok=True)
+    earlier = {f["house"]: f for f in failures.read(ds.failures)}
+    missing, ready = [], []
+    for h in sorted(splits):
+        why = ds.raw(h).verify()
+        if why is None:
+            ready.append(h)
+        else:
+            if h in earlier:
+                why = f"{earlier[h].get('stage')} failed: {earlier[h].get('reason', '')[:200]}"
+            missing.append({"house": h, "reason": f"no complete render ({why})"})
+    mixed = [h for h in ready if settings_fp and ds.raw(h).read_done().get("settings_fingerprint") != settings_fp]
+    if mixed:
+        raise SettingsChangedError(ds.root, "raw/", f"{len(mixed)} houses (e.g. {mixed[0]}) were rendered with "
+                                   "other settings than the rest; render them again with --rerender-changed, or "
+                                   "leave them out with --splits")
+    shards, failed = [], list(missing)
     config = None
-    for house in tqdm(sorted(splits), desc="post", unit="house", disable=not progress):
+    for house in tqdm(ready, desc="post", unit="house", disable=not progress):
         try:
             shards.append(process_house(ds, house, splits[house]))
             if config is None:
@@ -287,7 +352,11 @@ def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
         except Exception as e:  # one bad house never stops the dataset
             log.error("post %s: %s: %s", house, type(e).__name__, e)
             failures.record(ds.failures, house, "post", f"{type(e).__name__}: {e}")
-            failed.append(house)
-    summary = merge(ds, shards, opt, config)
+            failed.append({"house": house, "reason": f"post failed: {type(e).__name__}: {e}"})
+    summary = merge(ds, shards, opt, config, settings_fp)
     summary["failed"] = failed
+    summary["errors"] = []
+    if not any(c["images"] for c in summary["counts"].values()):
+        summary["errors"].append("the dataset has no image: no view shows a centred thing with a valid model "
+                                 "(are the 3D-FUTURE models there? --keep-empty keeps such views)")
     return summary

@@ -1,7 +1,8 @@
 """The render stage: one Blender worker process per house, in parallel, fault-isolated and resumable.
 
-A house is done when raw/<house>/DONE exists (the worker writes it last). Anything else in a house
-folder is a partial run and is redone from scratch. A crash, a timeout or bad input costs one house:
+A house is done when raw/<house>/DONE (written last by the worker) lists files that are all there,
+with its sizes, and carries this run's fingerprint. Anything else in a house folder is a partial or
+outdated run and is redone from scratch. A crash, a timeout or bad input costs one house:
 it goes to failures.jsonl and the others finish.
 """
 
@@ -11,6 +12,7 @@ import dataclasses
 import json
 import logging
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -21,14 +23,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from . import failures
+from . import failures, fingerprint
 from .atomic import write_json
-from .cameras import View, load_camera_file
+from .cameras import CameraFile, View
 from .config import RenderConfig
-from .errors import InputError
+from .errors import InputError, SettingsChangedError
 from .front3d import load_house, load_model_info, safe_id
-from .jobspec import build_job
+from .jobspec import INPUTS, build_job
 from .layout import Dataset
+from .lock import OutLock
 from .sampler import SamplerConfig, sample_views
 
 log = logging.getLogger(__name__)
@@ -46,28 +49,51 @@ class Sampling:
 @dataclass
 class HouseResult:
     house: str
-    status: str  # ok | failed | skipped
+    status: str  # ok | failed | skipped (complete from an earlier run)
     views: int = 0
     seconds: float = 0.0
     peak_rss_mb: float = 0.0
     reason: str = ""
     timing: dict = field(default_factory=dict)
-    stage: str = "render"  # where a failure happened: load | render
+    stage: str = "render"  # where a failure happened: load | render | earlier (a previous run, not retried)
+    warnings: list[str] = field(default_factory=list)
 
 
-def list_houses(front: Path, houses: list[str] | None) -> list[str]:
+def list_houses(front: Path, houses: list[str] | None) -> tuple[list[str], dict[str, str]]:
+    """(house ids to render, {bad file name: why}). A file's stem is its house id, so it gets the check
+    a uid gets: a file named `..json` must never become the folder name `raw/..`."""
     if houses:
-        return sorted(dict.fromkeys(safe_id(h, "--houses", "house uid") for h in houses))
+        return sorted(dict.fromkeys(safe_id(h, "--houses", "house uid") for h in houses)), {}
     if not Path(front).is_dir():
         raise InputError(front, "--front", "not a directory")
-    return sorted(p.stem for p in Path(front).glob("*.json"))
+    good, bad = [], {}
+    for p in sorted(Path(front).glob("*.json")):
+        try:
+            good.append(safe_id(p.stem, p, "file name"))
+        except InputError as e:
+            bad[p.name] = str(e)
+    if not good and not bad:
+        raise InputError(front, "--front", "no house files (*.json) in this folder")
+    return good, bad
+
+
+def missing_models_error(scene, future: Path) -> InputError | None:
+    """More than half of a house's furniture models absent: almost always a wrong --future."""
+    n, miss = scene.furniture_refs, scene.missing_models
+    if n and miss * 2 > n:
+        return InputError(future, "--future", f"{miss} of {n} furniture models of house {scene.uid} are not "
+                          "under this 3D-FUTURE root; is the path right? (--allow-missing-models renders anyway)")
+    return None
 
 
 def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: list[View] | None,
                 cfg: RenderConfig, ds: Dataset, texture_lib=None, job_extra: dict | None = None,
-                sampler: Sampling | None = None, sampled: dict | None = None) -> Path:
+                sampler: Sampling | None = None, sampled: dict | None = None,
+                fingerprints: tuple[str, str] = ("", "")) -> Path:
     """Load and validate the house, write raw/<house>/job.json. Raises InputError on bad input."""
-    scene = load_house(Path(front) / f"{house}.json", future, model_info)
+    scene = load_house(Path(front) / f"{house}.json", future, model_info, expect_uid=house)
+    if not cfg.allow_missing_models and (err := missing_models_error(scene, Path(future))):
+        raise err
     if sampler is not None and (sampler.force or not views):
         views = sample_views(scene, sampler.config, cfg.width / cfg.height)
         sampled[house] = views
@@ -76,12 +102,11 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
         raise InputError(Path(front) / f"{house}.json", "cameras", f"no camera views for this house: {why}")
     if cfg.views_per_house:
         views = views[: cfg.views_per_house]
-    raw = ds.raw(house)
-    if raw.root.exists():
-        shutil.rmtree(raw.root)  # a partial run: start this house from scratch
-    raw.root.mkdir(parents=True)
+    raw = ds.reset_raw(house)  # a partial or outdated run: start this house from scratch
     materials = texture_lib.assign(scene, cfg.seed) if texture_lib is not None else None
     job = build_job(scene, views, cfg, raw.root, materials)
+    job["settings_fingerprint"], job["fingerprint"] = fingerprints
+    job["future_root"] = str(Path(future).resolve())
     job["loader_warnings"] = scene.warnings.as_dict()
     job.update(job_extra or {})
     write_json(raw.job, job)
@@ -165,7 +190,7 @@ class _Worker:
             return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss, reason=reason)
         meta = json.loads(self.raw.meta.read_text())
         return HouseResult(self.house, "ok", views=len(meta["views"]), seconds=elapsed, peak_rss_mb=rss,
-                           timing=meta.get("timing_s", {}))
+                           timing=meta.get("timing_s", {}), warnings=meta.get("warnings", []))
 
 
 def default_workers() -> int:
@@ -174,43 +199,134 @@ def default_workers() -> int:
     return max(1, (os.cpu_count() or 1) // 4)
 
 
-def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
-                  cameras: Path | None = None, views: dict[str, list[View]] | None = None, workers: int = 1,
-                  retry_failed: bool = False, texture_lib=None, progress: bool = True,
-                  job_extra: dict | None = None, sampler: Sampling | None = None, executor: str = "local",
-                  ray_address: str | None = None) -> list[HouseResult]:
-    """Render every house that has no DONE yet. Returns one result per house."""
-    ds = Dataset(Path(out))
-    ds.root.mkdir(parents=True, exist_ok=True)
-    uids = list_houses(front, houses)
-    if views is None:
-        views = load_camera_file(cameras) if cameras else {}
-    mi_path = Path(future) / "model_info.json"
-    model_info = load_model_info(mi_path if mi_path.exists() else None)
-    failed_before = failures.failed_houses(ds.failures)
+@dataclass
+class Plan:
+    """What a run will do with each selected house, decided before anything is touched."""
+
+    todo: list[str] = field(default_factory=list)
+    done: list[HouseResult] = field(default_factory=list)  # complete, same fingerprint: skipped
+    failed: list[HouseResult] = field(default_factory=list)  # bad file names, failures not retried
+    changed: list[str] = field(default_factory=list)  # complete but made with other settings or inputs
+
+
+def _plan(ds: Dataset, uids: list[str], bad_names: dict[str, str], expected: dict[str, str | None],
+          settings_fp: str, retry_failed: bool) -> Plan:
+    plan = Plan(failed=[HouseResult(n, "failed", reason=r, stage="load") for n, r in bad_names.items()])
+    failed_before = {f["house"]: f for f in failures.read(ds.failures)}
     if retry_failed:
-        failures.forget(ds.failures, failed_before & set(uids))
-        failed_before = set()
-    results: list[HouseResult] = []
-    todo = []
+        failures.forget(ds.failures, set(failed_before) & set(uids))
     for h in uids:
-        if ds.raw(h).done.exists():
-            results.append(HouseResult(h, "skipped", reason="already rendered (DONE)"))
-        elif h in failed_before:
-            results.append(HouseResult(h, "skipped", reason="failed before; use --retry-failed"))
+        raw = ds.raw(h)
+        if raw.done.exists():
+            why = raw.verify()
+            same = expected[h] is not None and raw.read_done().get("fingerprint") == expected[h]
+            if why is None and same:
+                plan.done.append(HouseResult(h, "skipped", reason="already rendered with these settings"))
+            elif why is None:
+                plan.changed.append(h)
+            else:
+                log.warning("house %s: its raw output is not complete (%s); rendering it again", h, why)
+                plan.todo.append(h)
+        elif h in failed_before and not retry_failed:
+            f = failed_before[h]
+            plan.failed.append(HouseResult(h, "failed", stage="earlier", reason=f"failed in an earlier run "
+                                           f"({f.get('stage')}: {f.get('reason', '')[:300]}); --retry-failed retries it"))
         else:
-            todo.append(h)
-    threads = cfg.threads or max(1, (os.cpu_count() or 1) // max(1, workers))
+            plan.todo.append(h)
+    return plan
+
+
+def _stale_houses(ds: Dataset, settings_fp: str) -> list[str]:
+    """Houses in OUT whose complete raw output was made with other settings."""
+    if not ds.raw_root.is_dir():
+        return []
+    out = []
+    for done in sorted(ds.raw_root.glob("*/DONE")):
+        d = ds.raw(done.parent.name).read_done()
+        if d is not None and d.get("settings_fingerprint") != settings_fp:
+            out.append(done.parent.name)
+    return out
+
+
+def _settings_changed(ds: Dataset, settings: dict, houses: list[str]) -> SettingsChangedError:
+    old = json.loads(ds.settings.read_text()).get("settings", {}) if ds.settings.exists() else {}
+    diff = fingerprint.differences(old, settings) if old else []
+    what = "; ".join(diff[:4]) if diff else "the house files or their cameras changed"
+    return SettingsChangedError(ds.root, "--out", f"{len(houses)} houses here (e.g. {houses[0]}) were rendered with "
+                                f"other settings or inputs ({what}); --rerender-changed renders them again with the "
+                                "new ones, or use another --out")
+
+
+def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
+                  cameras: Path | None = None, workers: int = 1, retry_failed: bool = False, texture_lib=None,
+                  progress: bool = True, job_extra: dict | None = None, sampler: Sampling | None = None,
+                  executor: str = "local", ray_address: str | None = None,
+                  rerender_changed: bool = False) -> list[HouseResult]:
+    """Render every selected house that is not complete with these settings. One result per house."""
+    if workers < 1:
+        raise ValueError(f"--workers: must be >= 1, got {workers}")
+    if not Path(future).is_dir():
+        raise InputError(future, "--future", "not a directory")
+    ds = Dataset(Path(out))
+    with OutLock(ds.root):
+        return _render_locked(ds, Path(front), Path(future), cfg, houses, cameras, workers, retry_failed,
+                              texture_lib, progress, job_extra, sampler, executor, ray_address, rerender_changed)
+
+
+def _render_locked(ds, front, future, cfg, houses, cameras, workers, retry_failed, texture_lib, progress,
+                   job_extra, sampler, executor, ray_address, rerender_changed) -> list[HouseResult]:
+    uids, bad_names = list_houses(front, houses)
+    cams = CameraFile(cameras) if cameras else None
+    settings = fingerprint.settings(cfg.output_settings(), texture_lib,
+                                    sampler.config if sampler else None) | {"sampler_force": bool(sampler and sampler.force)}
+    settings_fp = fingerprint.digest(settings)
+
+    def views_of(h: str) -> list[View]:
+        return cams.views(h) if cams is not None else []
+
+    expected: dict[str, str | None] = {}
+    for h in uids:
+        try:
+            key = "sampled" if sampler is not None and sampler.force else fingerprint.views_digest(views_of(h))
+            expected[h] = fingerprint.house_fingerprint(settings_fp, front / f"{h}.json", key)
+        except (InputError, OSError):
+            expected[h] = None  # the house fails when it is loaded, with the full reason
+    plan = _plan(ds, uids, bad_names, expected, settings_fp, retry_failed)
+    stale = sorted(set(_stale_houses(ds, settings_fp)) | set(plan.changed))
+    if stale and not rerender_changed:
+        raise _settings_changed(ds, settings, stale)
+    for h in sorted(set(stale) - set(plan.changed)):
+        log.warning("house %s keeps its older settings (it is not selected); post will refuse it until it is "
+                    "rendered again", h)
+    plan.todo = sorted(plan.todo + plan.changed)
+    known = json.loads(ds.settings.read_text()).get("houses", []) if ds.settings.exists() else []
+    write_json(ds.settings, {"fingerprint": settings_fp, "settings": settings,
+                             "houses": sorted(set(known) | set(uids))}, indent=1)
+
+    mi_path = future / "model_info.json"
+    model_info = load_model_info(mi_path if mi_path.exists() else None)
+    results = plan.done + plan.failed
+    for r in plan.failed:
+        if r.stage == "load":  # bad file names: reported every run, recorded once
+            failures.record_once(ds.failures, r.house, r.stage, r.reason)
+    threads = cfg.threads or max(1, (os.cpu_count() or 1) // workers)
     cfg_w = RenderConfig.from_dict(cfg.as_dict() | {"threads": threads})
     sampled: dict[str, list[View]] = {}
     per_house = cfg.views_per_house or None
-    n_views = 0 if sampler and sampler.force else sum(len(views.get(h, [])[:per_house]) for h in todo)
-    bar = tqdm(total=n_views, unit="view", desc="render", disable=not progress or not todo, mininterval=1.0)
+
+    def n_views(h: str) -> int:
+        try:
+            return len(views_of(h)[:per_house])
+        except InputError:
+            return 0
+
+    total = 0 if sampler and sampler.force else sum(n_views(h) for h in plan.todo)
+    bar = tqdm(total=total, unit="view", desc="render", disable=not progress or not plan.todo, mininterval=1.0)
 
     def prepare(h: str) -> Path | HouseResult:
         try:
-            job = prepare_job(h, front, future, model_info, views.get(h), cfg_w, ds, texture_lib, job_extra,
-                              sampler, sampled)
+            job = prepare_job(h, front, future, model_info, views_of(h), cfg_w, ds, texture_lib, job_extra,
+                              sampler, sampled, (settings_fp, expected[h] or ""))
         except (InputError, ValueError, OSError) as e:
             return HouseResult(h, "failed", reason=str(e), stage="load")
         except Exception as e:  # a bug or an input we did not foresee must still cost one house only
@@ -226,13 +342,14 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
             log_tail = tail(ds.raw(res.house).log) if res.stage == "render" else ""
             log.error("house %s failed (%s): %s", res.house, res.stage, res.reason)
             failures.record(ds.failures, res.house, res.stage, res.reason, log_tail)
+        shutil.rmtree(ds.raw(res.house).root / INPUTS, ignore_errors=True)
         results.append(res)
 
     try:
         if executor == "ray":
-            _run_ray(todo, prepare, finished, ds, threads, cfg, bar, ray_address)
+            _run_ray(plan.todo, prepare, finished, ds, threads, cfg, bar, ray_address)
         else:
-            _run_local(todo, prepare, finished, ds, threads, cfg, bar, workers)
+            _run_local(plan.todo, prepare, finished, ds, threads, cfg, bar, workers)
     finally:
         bar.close()
         if sampled:
@@ -271,10 +388,7 @@ def ray_render_house(house: str, job: str, root: str, threads: int, timeout: flo
     """One Ray task: one house in a fresh Blender process on whichever node runs the task. A retried task
     (after the loss of its node) starts the house from scratch."""
     ds = Dataset(Path(root))
-    raw = ds.raw(house)
-    for p in raw.root.iterdir():
-        if p.name != raw.job.name:
-            p.unlink()
+    ds.reset_raw(house, keep=("job.json", INPUTS))
     return dataclasses.asdict(_Worker(house, Path(job), ds, threads, timeout).wait())
 
 
@@ -310,7 +424,7 @@ def write_sampled_cameras(ds: Dataset, sampled: dict[str, list[View]], cfg: Rend
     """OUT/camera_data.json in the official format, so the run can be repeated with --cameras."""
     data = json.loads(ds.cameras.read_text()) if ds.cameras.exists() else {}
     for house, vs in sampled.items():
-        data = {k: v for k, v in data.items() if not k.startswith(f"{house}_")}
+        data = {k: v for k, v in data.items() if not re.fullmatch(rf"{re.escape(house)}_\d+\.jpg", k)}
         for v in vs:
             data[f"{house}_{v.index}.jpg"] = {"scene_file": f"{house}.json",
                                               "camera": v.as_official(cfg.width / cfg.height)}

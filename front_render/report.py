@@ -11,7 +11,7 @@ from .layout import Dataset
 
 
 def write_run_report(out: Path, results, render_s: float, post_summary: dict | None = None,
-                     post_s: float = 0.0) -> dict:
+                     post_s: float = 0.0, run_warnings=()) -> dict:
     ok = [r for r in results if r.status == "ok"]
     views = sum(r.views for r in ok)
     stages = {"build": 0.0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
@@ -27,10 +27,14 @@ def write_run_report(out: Path, results, render_s: float, post_summary: dict | N
         "render_wall_s": round(render_s, 3),
         "views_per_minute": round(views / render_s * 60, 3) if render_s > 0 and views else 0.0,
         "stage_s": {k: round(v, 3) for k, v in stages.items()},
+        "failed": [{"house": r.house, "stage": r.stage, "reason": r.reason} for r in results if r.status == "failed"],
+        "warnings": list(run_warnings) + [f"{r.house}: {w}" for r in results for w in r.warnings],
         "per_house": [dataclasses.asdict(r) for r in results],
     }
     if post_summary:
         report["dataset"] = post_summary["counts"]
         report["instances"] = sum(c["instances"] for c in post_summary["counts"].values())
+        report["post_failed"] = post_summary["failed"]
+        report["post_errors"] = post_summary["errors"]
     write_json(Dataset(Path(out)).run_report, report, indent=1)
     return report

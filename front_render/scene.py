@@ -79,6 +79,11 @@ class Scene:
     things: list[Instance]
     void: list[Instance]
     warnings: Warnings
+    furniture_refs: int = 0  # room children that reference a valid furniture entry (found or not)
+
+    @property
+    def missing_models(self) -> int:
+        return self.warnings.counts.get("missing_model", 0)
 
     @property
     def instances(self) -> list[Instance]:

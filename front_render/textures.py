@@ -32,17 +32,28 @@ class Texture:
     tile_m: float
 
 
-def _readable(path: Path) -> bool:
+DEFAULT_MAX_PIXELS = 8192 * 8192
+
+
+def image_problem(path: Path, max_pixels: int = DEFAULT_MAX_PIXELS) -> str | None:
+    """None when the file decodes fully as an image of at most `max_pixels`, else what is wrong.
+    Decoded here, in the parent, because Blender loads images lazily and renders a broken one magenta
+    without raising."""
     try:
         with Image.open(path) as im:
-            im.verify()
-        return True
-    except (OSError, SyntaxError, ValueError):
-        return False
+            w, h = im.size
+            if w * h > max_pixels:
+                return f"{w}x{h} pixels is more than the limit of {max_pixels} (--max-texture-pixels)"
+            im.load()
+    except FileNotFoundError:
+        return "file not found"
+    except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as e:
+        return f"not a readable image ({type(e).__name__}: {str(e)[:120]})"
+    return None
 
 
 class TextureLibrary:
-    def __init__(self, root: Path = BUNDLED):
+    def __init__(self, root: Path = BUNDLED, max_pixels: int = DEFAULT_MAX_PIXELS):
         self.root = Path(root)
         self.by_class: dict[str, list[Texture]] = {c: [] for c in CLASS_NAMES.values()}
         self.warnings: list[str] = []
@@ -58,15 +69,19 @@ class TextureLibrary:
             for p in sorted(folder.iterdir()):
                 if p.suffix.lower() not in (".png", ".jpg", ".jpeg"):
                     continue
-                if not _readable(p):
-                    self.warnings.append(f"texture {p} is unreadable; skipped")
-                    log.warning("texture %s is unreadable; skipped", p)
+                if problem := image_problem(p, max_pixels):
+                    self.warnings.append(f"texture {p}: {problem}; skipped")
+                    log.warning("texture %s: %s; skipped", p, problem)
                     continue
                 self.by_class[cls].append(Texture(p.stem, cls, p.resolve(), tile.get((cls, p.name), DEFAULT_TILE_M)))
         for cls, ts in self.by_class.items():
             if not ts:
                 self.warnings.append(f"no usable {cls} textures in {self.root}; plain colours used")
                 log.warning("no usable %s textures in %s; plain colours used", cls, self.root)
+
+    def fingerprint(self) -> list:
+        """What identifies the library's effect on pixels: per class, each texture's name, size and tile."""
+        return [[c, t.path.name, t.path.stat().st_size, t.tile_m] for c, ts in self.by_class.items() for t in ts]
 
     def choose(self, seed: int, house: str, room: str | None, category_id: int) -> Texture | None:
         options = self.by_class.get(CLASS_NAMES.get(category_id, ""), [])

@@ -1,4 +1,8 @@
-"""`front-render validate OUT`: every file against the contract (DESIGN.md §4), one report per check."""
+"""`front-render validate OUT`: every file against the output contract, one report per check.
+
+It must never crash: a malformed file is a failed check with an example, not a traceback, because
+a user asks validate exactly when something looks wrong.
+"""
 
 from __future__ import annotations
 
@@ -22,8 +26,10 @@ ANN_KEYS = {"id": int, "image_id": int, "category_id": int, "segmentation": dict
             "z_center": (int, float), "depth_extent": (int, float), "boundary": bool, "valid_3d": bool}
 AMODAL_KEYS = ANN_KEYS | {"visible_mask": dict, "invisible_mask": dict, "occlude_rate": (int, float)}
 SEGMENT_KEYS = {"id": int, "category_id": int, "area": int, "bbox": list, "iscrowd": int}
-CHECKS = ("files", "json_fields", "categories", "ids", "rle", "panoptic", "thing_segments", "modal_in_amodal",
-          "depth", "layout_vs_depth", "pose_reprojection")
+PANOPTIC_KEYS = {"image_id": int, "file_name": str, "segments_info": list}
+CHECKS = ("files", "structure", "json_fields", "categories", "ids", "rle", "panoptic", "thing_segments",
+          "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "splits", "orphans", "pose_reprojection")
+STUFF_PNG_VALUES = {0, 255} | {categories.stuff_index(c) for c in categories.STUFF_IDS}
 
 
 @dataclass
@@ -31,10 +37,11 @@ class Check:
     checked: int = 0
     failures: list[str] = field(default_factory=list)
 
-    def __call__(self, ok: bool, what: Callable[[], str]) -> bool:
+    def __call__(self, ok: bool, what: Callable[[], str] | str) -> bool:
+        """`what` is a message, or a function making it (so that passing checks cost no formatting)."""
         self.checked += 1
         if not ok:
-            self.failures.append(what())
+            self.failures.append(what if isinstance(what, str) else what())
         return ok
 
 
@@ -51,7 +58,9 @@ class Report:
                 for k, c in self.checks.items()}
 
 
-def _types(obj: dict, spec: dict, where: str, chk: Check) -> bool:
+def _types(obj, spec: dict, where: str, chk: Check) -> bool:
+    if not chk(isinstance(obj, dict), lambda: f"{where}: expected an object, got {type(obj).__name__}"):
+        return False
     ok = True
     for k, t in spec.items():
         ok &= chk(k in obj and isinstance(obj[k], t) and not (t is int and isinstance(obj[k], bool)),
@@ -59,44 +68,73 @@ def _types(obj: dict, spec: dict, where: str, chk: Check) -> bool:
     return ok
 
 
+def _load(path: Path, c: Check):
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        c(False, f"{path}: {type(e).__name__}: {e}")
+        return None
+    c(True, str)
+    return d
+
+
+def _structure(doc, name: str, c: Check) -> bool:
+    """Top level of a COCO file: an object with lists of objects."""
+    if not c(isinstance(doc, dict), lambda: f"{name}: top level is not an object"):
+        return False
+    ok = True
+    for key in ("images", "annotations", "categories"):
+        ok &= c(isinstance(doc.get(key), list) and all(isinstance(x, dict) for x in doc[key]),
+                lambda key=key: f"{name}: ${key} is {type(doc.get(key)).__name__}, not a list of objects")
+    return ok
+
+
 def validate(out: Path, future: Path | None = None, iou_min: float = 0.8) -> Report:
     ds = Dataset(Path(out))
     rep = Report()
     c = rep.checks
-    info = None
-    for p in (ds.dataset_info, ds.splits):
-        try:
-            d = json.loads(p.read_text())
-            c["files"](True, str)
-            info = d if p == ds.dataset_info else info
-        except (OSError, json.JSONDecodeError) as e:
-            c["files"](False, lambda p=p, e=e: f"{p}: {e}")
-    if future is None and info:
-        future = info.get("config", {}).get("future_root")
+    info = _load(ds.dataset_info, c["files"])
+    splits_doc = _load(ds.splits, c["files"])
+    if future is None and isinstance(info, dict) and isinstance(info.get("config"), dict):
+        future = info["config"].get("future_root")
     img_ids, ann_ids = set(), set()
+    per_split: dict[str, dict] = {}
     for split in SPLITS:
         files = {}
         for kind in ("instances", "amodal", "panoptic"):
-            p = ds.annotations(kind, split)
-            try:
-                files[kind] = json.loads(p.read_text())
-                c["files"](True, str)
-            except (OSError, json.JSONDecodeError) as e:
-                c["files"](False, lambda p=p, e=e: f"{p}: {e}")
+            d = _load(ds.annotations(kind, split), c["files"])
+            if d is not None and _structure(d, f"{kind}_{split}.json", c["structure"]):
+                files[kind] = d
         if len(files) < 3:
             continue
-        _split(ds, split, files, rep, img_ids, ann_ids, Path(future) if future else None, iou_min)
+        per_split[split] = files
+        try:
+            _split(ds, split, files, rep, img_ids, ann_ids, Path(future) if future else None, iou_min)
+        except Exception as e:  # the last safety net: a finding, never a traceback
+            c["structure"](False, f"{split}: validation stopped early: {type(e).__name__}: {e}")
+    _check_splits(splits_doc, per_split, c["splits"])
+    _check_orphans(ds, per_split, c["orphans"])
     return rep
+
+
+def _check_categories(split, inst, amod, pan, c: Check) -> None:
+    want_all = [(x.id, x.name) for x in categories.CATEGORIES]
+    want_things = [(x.id, x.name) for x in categories.CATEGORIES if x.isthing]
+    for name, doc, want in (("instances", inst, want_things), ("amodal", amod, want_things), ("panoptic", pan, want_all)):
+        got = [(x.get("id"), x.get("name")) for x in doc["categories"]]
+        odd = next((g for g in got if g not in want), "some are missing")
+        c(got == want, f"{name}_{split}: categories differ from the table (e.g. {odd})")
+    for cat in pan["categories"]:
+        ref = categories.BY_ID.get(cat.get("id"))
+        c(ref is not None and bool(cat.get("isthing")) == ref.isthing,
+          lambda cat=cat: f"panoptic_{split}: category {cat.get('id')} has the wrong isthing")
 
 
 def _split(ds, split, files, rep, img_ids, ann_ids, future, iou_min):
     c = rep.checks
     inst, amod, pan = files["instances"], files["amodal"], files["panoptic"]
     c["ids"](inst["images"] == amod["images"] == pan["images"], lambda: f"{split}: image lists differ between files")
-    for cat in pan["categories"]:
-        ref = categories.BY_ID.get(cat.get("id"))
-        c["categories"](ref is not None and ref.name == cat.get("name") and bool(cat.get("isthing")) == ref.isthing,
-                        lambda cat=cat: f"panoptic_{split}: category {cat} does not match the table")
+    _check_categories(split, inst, amod, pan, c["categories"])
     images = {}
     for im in inst["images"]:
         if not _types(im, IMAGE_KEYS, f"instances_{split} image {im.get('id')}", c["json_fields"]):
@@ -104,101 +142,155 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, iou_min):
         c["ids"](im["id"] >= 1 and im["id"] not in img_ids, lambda im=im: f"image id {im['id']} < 1 or duplicated")
         img_ids.add(im["id"])
         images[im["id"]] = im
-    amodal_by_id = {a.get("id"): a for a in amod["annotations"]}
+    amodal_by_id = {}
+    for a in amod["annotations"]:
+        if _types(a, AMODAL_KEYS, f"amodal_{split} annotation {a.get('id')}", c["json_fields"]):
+            amodal_by_id[a["id"]] = a
     inst_by_id = {}
     for a in inst["annotations"]:
-        if not _types(a, ANN_KEYS, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
-            continue
-        c["ids"](a["id"] >= 1 and a["id"] not in ann_ids, lambda a=a: f"annotation id {a['id']} < 1 or duplicated")
-        c["ids"](a["image_id"] in images, lambda a=a: f"annotation {a['id']}: unknown image_id {a['image_id']}")
-        c["categories"](a["category_id"] in categories.THING_IDS,
-                        lambda a=a: f"annotation {a['id']}: category {a['category_id']} is not a thing")
-        ann_ids.add(a["id"])
-        inst_by_id[a["id"]] = a
-        c["ids"](a["id"] in amodal_by_id, lambda a=a: f"annotation {a['id']} missing from amodal_{split}")
-    for a in amod["annotations"]:
-        _types(a, AMODAL_KEYS, f"amodal_{split} annotation {a.get('id')}", c["json_fields"])
+        if _annotation(a, split, images, amodal_by_id, ann_ids, c):
+            inst_by_id[a["id"]] = a
     for im in images.values():
         _image_files(ds, split, im, c)
     for a in inst_by_id.values():
-        im = images.get(a["image_id"])
-        if im is None:
-            continue
-        m = _rle(a["segmentation"], a, im, c["rle"], f"instances_{split} {a['id']}")
-        am = amodal_by_id.get(a["id"])
-        if am is None or m is None:
-            continue
-        full = _rle(am["segmentation"], am, im, c["rle"], f"amodal_{split} {a['id']}")
-        vis = masks.decode(am["visible_mask"]) if isinstance(am.get("visible_mask"), dict) else None
-        inv = masks.decode(am["invisible_mask"]) if isinstance(am.get("invisible_mask"), dict) else None
-        if full is None or vis is None or inv is None:
-            continue
-        c["modal_in_amodal"](np.array_equal(vis, m), lambda a=a: f"amodal {a['id']}: visible_mask != instance mask")
-        c["modal_in_amodal"](not (vis & ~full).any(), lambda a=a: f"amodal {a['id']}: visible pixels outside amodal")
-        c["modal_in_amodal"](np.array_equal(inv, full & ~vis), lambda a=a: f"amodal {a['id']}: invisible != amodal - visible")
-        if future is not None:
-            try:
-                v, t = objio.read_mesh(Path(future) / a["model"])
-            except (OSError, ValueError) as e:
-                c["pose_reprojection"](False, lambda a=a, e=e: f"annotation {a['id']}: model unreadable: {e}")
-                continue
-            sil = raster.silhouette(v, t, np.array(a["object_to_camera"]), np.array(im["K"]), im["width"], im["height"])
-            iou = (sil & full).sum() / max((sil | full).sum(), 1)
-            c["pose_reprojection"](iou >= iou_min, lambda a=a, iou=iou: f"annotation {a['id']}: pose re-projects "
-                                   f"onto its amodal mask with IoU {iou:.2f} < {iou_min}")
+        _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, iou_min, c)
     for pa in pan["annotations"]:
-        im = images.get(pa.get("image_id"))
-        if im is None:
-            c["ids"](False, lambda pa=pa: f"panoptic_{split}: unknown image_id {pa.get('image_id')}")
-            continue
-        p = ds.root / "panoptic" / split / pa["file_name"]
-        try:
-            ids = rgb_to_id(np.array(Image.open(p).convert("RGB")))
-        except OSError as e:
-            c["files"](False, lambda p=p, e=e: f"{p}: {e}")
-            continue
-        segs = {}
-        for s in pa["segments_info"]:
-            if _types(s, SEGMENT_KEYS, f"panoptic_{split} image {im['id']} segment {s.get('id')}", c["json_fields"]):
-                segs[s["id"]] = s
-        present = set(np.unique(ids).tolist()) - {0}
-        c["panoptic"](present == set(segs), lambda im=im, present=present, segs=segs:
-                      f"panoptic image {im['id']}: PNG ids {sorted(present - set(segs))} not in segments_info, "
-                      f"segments {sorted(set(segs) - present)} not in PNG")
-        for sid, s in segs.items():
-            sm = ids == sid
-            c["panoptic"](int(sm.sum()) == s["area"], lambda im=im, s=s, sm=sm:
-                          f"panoptic image {im['id']} segment {s['id']}: area {s['area']} != {int(sm.sum())} pixels")
-            if "instance_id" in s:
-                a = inst_by_id.get(s["instance_id"])
-                if not c["ids"](a is not None and a["image_id"] == im["id"], lambda s=s: f"segment {s['id']}: "
-                                f"instance_id {s.get('instance_id')} is no instance of this image"):
-                    continue
-                c["thing_segments"](np.array_equal(masks.decode(a["segmentation"]), sm),
-                                    lambda a=a: f"annotation {a['id']}: panoptic segment != instance mask")
+        _panoptic(ds, split, pa, images, inst_by_id, c)
+
+
+def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
+    if not _types(a, ANN_KEYS, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
+        return False
+    c["ids"](a["id"] >= 1 and a["id"] not in ann_ids, lambda: f"annotation id {a['id']} < 1 or duplicated")
+    ann_ids.add(a["id"])
+    c["categories"](a["category_id"] in categories.THING_IDS,
+                    lambda: f"annotation {a['id']}: category {a['category_id']} is not a thing")
+    c["json_fields"](a["model"] == f"{a['jid']}/raw_model.obj",
+                     lambda: f"annotation {a['id']}: model {a['model']!r} is not the model of jid {a['jid']!r}")
+    am = amodal_by_id.get(a["id"])
+    c["ids"](am is not None, lambda: f"annotation {a['id']} missing from amodal_{split}")
+    if am is not None:
+        same = {k: (a[k], am[k]) for k in ("image_id", "category_id", "jid", "valid_3d", "boundary") if a[k] != am[k]}
+        c["ids"](not same, lambda: f"annotation {a['id']}: instances and amodal disagree on {sorted(same)}")
+    return c["ids"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
+
+
+def _masks_and_pose(a, am, im, split, future, iou_min, c) -> None:
+    m = _rle(a["segmentation"], a, im, c["rle"], f"instances_{split} {a['id']}")
+    if am is None or m is None:
+        return
+    full = _rle(am["segmentation"], am, im, c["rle"], f"amodal_{split} {a['id']}")
+    vis = _rle(am["visible_mask"], None, im, c["rle"], f"amodal_{split} {a['id']} visible_mask")
+    inv = _rle(am["invisible_mask"], None, im, c["rle"], f"amodal_{split} {a['id']} invisible_mask")
+    if full is None or vis is None or inv is None:
+        return
+    c["modal_in_amodal"](np.array_equal(vis, m), lambda: f"amodal {a['id']}: visible_mask != instance mask")
+    c["modal_in_amodal"](not (vis & ~full).any(), lambda: f"amodal {a['id']}: visible pixels outside amodal")
+    c["modal_in_amodal"](np.array_equal(inv, full & ~vis), lambda: f"amodal {a['id']}: invisible != amodal - visible")
+    if future is None:
+        return
+    try:
+        v, t = objio.read_mesh(Path(future) / a["model"])
+    except (OSError, ValueError) as e:
+        c["pose_reprojection"](False, f"annotation {a['id']}: model unreadable: {e}")
+        return
+    try:
+        o2c = np.array(a["object_to_camera"], dtype=float).reshape(4, 4)
+        K = np.array(im["K"], dtype=float).reshape(3, 3)
+    except (TypeError, ValueError):
+        c["json_fields"](False, lambda: f"annotation {a['id']}: object_to_camera or K is not a matrix")
+        return
+    sil = raster.silhouette(v, t, o2c, K, im["width"], im["height"])
+    iou = (sil & full).sum() / max((sil | full).sum(), 1)
+    c["pose_reprojection"](iou >= iou_min, lambda: f"annotation {a['id']}: pose re-projects onto its amodal mask "
+                           f"with IoU {iou:.2f} < {iou_min}")
+
+
+def _panoptic(ds, split, pa, images, inst_by_id, c) -> None:
+    if not _types(pa, PANOPTIC_KEYS, f"panoptic_{split} entry {pa.get('image_id')}", c["json_fields"]):
+        return
+    im = images.get(pa["image_id"])
+    if not c["ids"](im is not None, lambda: f"panoptic_{split}: unknown image_id {pa['image_id']}"):
+        return
+    p = ds.root / "panoptic" / split / Path(pa["file_name"]).name
+    try:
+        ids = rgb_to_id(np.array(Image.open(p).convert("RGB")))
+    except (OSError, ValueError) as e:
+        c["files"](False, f"{p}: {e}")
+        return
+    if not c["image_sizes"](ids.shape == (im["height"], im["width"]), lambda: f"{p}: {ids.shape[1]}x{ids.shape[0]} "
+                            f"!= image {im['width']}x{im['height']}"):
+        return
+    segs = {}
+    for s in pa["segments_info"]:
+        if _types(s, SEGMENT_KEYS, f"panoptic_{split} image {im['id']} segment {s.get('id')}", c["json_fields"]):
+            segs[s["id"]] = s
+    present = set(np.unique(ids).tolist()) - {0}
+    c["panoptic"](present == set(segs), lambda: f"panoptic image {im['id']}: PNG ids {sorted(present - set(segs))} "
+                  f"not in segments_info, segments {sorted(set(segs) - present)} not in PNG")
+    for sid, s in segs.items():
+        sm = ids == sid
+        c["panoptic"](int(sm.sum()) == s["area"], lambda s=s, sm=sm: f"panoptic image {im['id']} segment "
+                      f"{s['id']}: area {s['area']} != {int(sm.sum())} pixels")
+        is_thing = "instance_id" in s
+        c["categories"](s["category_id"] in (categories.THING_IDS if is_thing else categories.STUFF_IDS),
+                        lambda s=s, is_thing=is_thing: f"panoptic image {im['id']} segment {s['id']}: category "
+                        f"{s['category_id']} is not a {'thing' if is_thing else 'stuff'} class")
+        if is_thing:
+            a = inst_by_id.get(s["instance_id"])
+            if not c["ids"](a is not None and a["image_id"] == im["id"] and a["category_id"] == s["category_id"],
+                            lambda s=s: f"segment {s['id']}: instance_id {s.get('instance_id')} is no instance of "
+                            "this image with this category"):
+                continue
+            m = _rle(a["segmentation"], None, im, c["rle"], f"annotation {a['id']}")
+            c["thing_segments"](m is not None and np.array_equal(m, sm),
+                                lambda a=a: f"annotation {a['id']}: panoptic segment != instance mask")
+
+
+def _open_image(p: Path, c: Check):
+    try:
+        with Image.open(p) as f:
+            f.load()
+            c(True, str)
+            return f.copy()
+    except (OSError, ValueError, SyntaxError) as e:
+        c(False, f"{p}: {type(e).__name__}: {e}")
+        return None
 
 
 def _image_files(ds, split, im, c) -> None:
-    """Every per-view file opens; the depth pair is read once and checked."""
+    """Every per-view file opens, has the image's size and sane content."""
     stem = Path(im["file_name"]).stem
+    W, H = im["width"], im["height"]
+    size_ok = c["image_sizes"]
+    rgb = _open_image(ds.path("images", split, stem), c["files"])
+    if rgb is not None and size_ok(rgb.size == (W, H), lambda: f"{im['file_name']}: {rgb.size} != {(W, H)}"):
+        arr = np.asarray(rgb.convert("RGB"))
+        c["files"](int(arr.max()) > 8 and float(arr.std()) > 1.0,
+                   lambda: f"images/{split}/{im['file_name']}: image is black or uniform")
+    for kind, values in (("depth_mm", None), ("panoptic_stuff", STUFF_PNG_VALUES)):
+        png = _open_image(ds.path(kind, split, stem), c["files"])
+        if png is not None and size_ok(png.size == (W, H), lambda kind=kind, png=png: f"{kind}/{split}/{stem}.png: "
+                                       f"{png.size} != {(W, H)}") and values is not None:
+            bad = set(np.unique(np.asarray(png)).tolist()) - values
+            c["panoptic"](not bad, lambda bad=bad: f"panoptic_stuff/{split}/{stem}.png: values {sorted(bad)[:5]} "
+                          "are not 0, a stuff index or 255")
     depths = []
-    for kind in ds.VIEW_KINDS:
+    for kind in ("depth", "layout_depth"):
         p = ds.path(kind, split, stem)
         try:
-            if p.suffix == ".exr":
-                depths.append(read_depth(p))  # depth, then layout_depth
-            else:
-                Image.open(p).verify()
-            c["files"](True, str)
-        except (OSError, KeyError, SyntaxError) as e:
-            c["files"](False, lambda p=p, e=e: f"{p}: {e}")
-    if len(depths) != 2:
-        return
-    d, lay = depths
-    ok = c["depth"](d.shape == (im["height"], im["width"]) and bool(np.all(np.isfinite(d)) and np.all(d >= 0)),
-                    lambda: f"{im['depth_file']}: depth not finite, negative or wrong shape")
-    c["depth"](bool(np.all(np.isfinite(lay)) and np.all(lay >= 0)), lambda: f"{im['layout_depth_file']}: not finite or < 0")
-    if ok:
+            d = read_depth(p)
+        except Exception as e:  # OpenEXR raises several types for missing / foreign files
+            c["files"](False, f"{p}: {type(e).__name__}: {e}")
+            continue
+        c["files"](True, str)
+        if size_ok(d.shape == (H, W), lambda p=p, d=d: f"{p}: {d.shape[1]}x{d.shape[0]} != {W}x{H}"):
+            ok = bool(np.all(np.isfinite(d)) and np.all(d >= 0))
+            c["depth"](ok, lambda p=p: f"{p}: depth not finite or negative")
+            c["depth"](bool((d > 0).any()), lambda p=p: f"{p}: depth is 0 everywhere (no surface at all)")
+            depths.append(d if ok else None)
+    if len(depths) == 2 and depths[0] is not None and depths[1] is not None:
+        d, lay = depths
         both = (d > 0) & (lay > 0)
         bad = int((lay[both] < d[both] - 0.01).sum())
         c["layout_vs_depth"](bad == 0, lambda: f"{im['layout_depth_file']}: {bad} pixels where layout depth is in "
@@ -206,14 +298,62 @@ def _image_files(ds, split, im, c) -> None:
 
 
 def _rle(rle, ann, im, chk, where):
+    """Decode a COCO RLE defensively (compressed, str counts, the image's size); None when it is bad."""
+    size = rle.get("size") if isinstance(rle, dict) else None
+    if not chk(isinstance(rle, dict) and isinstance(rle.get("counts"), str) and isinstance(size, list)
+               and len(size) == 2 and all(isinstance(v, int) for v in size),
+               lambda: f"{where}: not a compressed RLE with str counts and an [h, w] size"):
+        return None
+    if not chk(size == [im["height"], im["width"]], lambda: f"{where}: RLE size {size} != image "
+               f"{im['height']}x{im['width']}"):
+        return None
     try:
         m = masks.decode(rle)
     except (TypeError, ValueError, KeyError) as e:
-        msg = f"{where}: RLE does not decode: {e}"
-        chk(False, lambda: msg)
+        chk(False, f"{where}: RLE does not decode: {e}")
         return None
-    chk(list(rle.get("size", [])) == [im["height"], im["width"]], lambda: f"{where}: RLE size {rle.get('size')} != "
-        f"image {im['height']}x{im['width']}")
-    chk(int(m.sum()) == ann["area"], lambda: f"{where}: area {ann['area']} != {int(m.sum())} mask pixels")
-    chk(np.allclose(masks.bbox(m), ann["bbox"]), lambda: f"{where}: bbox {ann['bbox']} != mask bbox {masks.bbox(m)}")
+    if ann is not None:
+        chk(int(m.sum()) == ann["area"], lambda: f"{where}: area {ann['area']} != {int(m.sum())} mask pixels")
+        ok_bbox = isinstance(ann["bbox"], list) and len(ann["bbox"]) == 4 and np.allclose(masks.bbox(m), ann["bbox"])
+        chk(ok_bbox, lambda: f"{where}: bbox {ann['bbox']} != mask bbox {masks.bbox(m)}")
     return m
+
+
+def _check_splits(doc, per_split: dict, c: Check) -> None:
+    """splits.json agrees with the annotations: houses per split, shared models, valid_3d."""
+    if not c(isinstance(doc, dict) and all(isinstance(doc.get(k), list) for k in (*SPLITS, "shared_models")),
+             lambda: "splits.json: expected lists train, test and shared_models"):
+        return
+    c(not set(doc["train"]) & set(doc["test"]), lambda: f"splits.json: houses in both splits: "
+      f"{sorted(set(doc['train']) & set(doc['test']))[:3]}")
+    shared = set(doc["shared_models"])
+    jids = {}
+    for split, files in per_split.items():
+        anns = [a for a in files["instances"]["annotations"] if isinstance(a, dict)]
+        houses = {im.get("house_uid") for im in files["instances"]["images"]}
+        c(houses <= set(doc[split]), lambda houses=houses, split=split: f"splits.json: {split} images come from "
+          f"houses it does not list: {sorted(map(str, houses - set(doc[split])))[:3]}")
+        jids[split] = {a.get("jid") for a in anns}
+        for a in anns:
+            want = not (split == "train" and a.get("jid") in shared)
+            c(a.get("valid_3d") is want, lambda a=a, want=want, split=split: f"{split} annotation {a.get('id')}: "
+              f"valid_3d is {a.get('valid_3d')}, but splits.json says {want} for model {a.get('jid')}")
+    if len(jids) == 2:
+        both = jids["train"] & jids["test"]
+        c(both <= shared, lambda: f"splits.json: models in both splits but not in shared_models: {sorted(both - shared)[:3]}")
+
+
+def _check_orphans(ds: Dataset, per_split: dict, c: Check) -> None:
+    """Per-view files that no image entry refers to (stale files of a dropped view or removed house)."""
+    for kind in ds.VIEW_KINDS:
+        folder = ds.root / kind
+        if not folder.is_dir():
+            continue
+        for sub in sorted(folder.iterdir()):
+            files = per_split.get(sub.name)
+            if sub.name in SPLITS and files is None:
+                continue  # that split's annotation files are broken: already a failure, nothing to compare
+            stems = {Path(im.get("file_name", "")).stem for im in files["instances"]["images"]} if files else set()
+            for p in sorted(sub.iterdir()) if sub.is_dir() else [sub]:
+                c(sub.name in SPLITS and p.stem in stems, lambda p=p: f"{p.relative_to(ds.root)}: no image entry "
+                  "refers to it")

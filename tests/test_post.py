@@ -186,7 +186,15 @@ def test_splits_file(tmp_path):
 
     f = tmp_path / "splits.json"
     f.write_text(json.dumps({"train": ["a", "b"], "test": ["c"]}))
-    assert assign_splits(["a", "b", "c", "d"], SplitOptions(splits_file=f)) == {"a": "train", "b": "train", "c": "test"}
+    assert assign_splits(["a", "b", "c"], SplitOptions(splits_file=f)) == {"a": "train", "b": "train", "c": "test"}
+    # a rendered house the file does not list is an error, unless a subset is asked for explicitly
+    with pytest.raises(InputError, match="in no split.*--splits-subset"):
+        assign_splits(["a", "b", "c", "d"], SplitOptions(splits_file=f))
+    assert assign_splits(["a", "b", "c", "d"], SplitOptions(splits_file=f, subset=True)) == {
+        "a": "train", "b": "train", "c": "test"}
+    # a listed uid that OUT does not hold (a typo) is an error naming it
+    with pytest.raises(InputError, match=r"\$\.test\[0\]: house 'c' is not in OUT"):
+        assign_splits(["a", "b"], SplitOptions(splits_file=f, subset=True))
     f.write_text(json.dumps({"train": ["a"], "test": ["a"]}))
     with pytest.raises(InputError, match="two splits"):
         assign_splits(["a"], SplitOptions(splits_file=f))

@@ -140,7 +140,10 @@ def test_failures_are_isolated_and_rerun_resumes(tmp_path, caplog):
     assert [f["house"] for f in fails] == ["broken-house"] and "malformed JSON" in fails[0]["reason"]
     done = Dataset(out).raw("box-house").done.stat().st_mtime_ns
     res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, progress=False)}
-    assert res["box-house"].status == "skipped" and res["broken-house"].status == "skipped"
+    assert res["box-house"].status == "skipped"
+    # a failure of an earlier run stays a failure (never a silent skip) until it is retried
+    assert res["broken-house"].status == "failed" and res["broken-house"].stage == "earlier"
+    assert "--retry-failed" in res["broken-house"].reason
     assert Dataset(out).raw("box-house").done.stat().st_mtime_ns == done
 
 
