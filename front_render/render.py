@@ -219,8 +219,8 @@ def _plan(ds: Dataset, uids: list[str], bad_names: dict[str, str], expected: dic
         raw = ds.raw(h)
         if raw.done.exists():
             why = raw.verify()
-            same = expected[h] is not None and raw.read_done().get("fingerprint") == expected[h]
-            if why is None and same:
+            same = why is None and expected[h] is not None and raw.read_done()["fingerprint"] == expected[h]
+            if same:
                 plan.done.append(HouseResult(h, "skipped", reason="already rendered with these settings"))
             elif why is None:
                 plan.changed.append(h)
@@ -300,6 +300,7 @@ def _render_locked(ds, front, future, cfg, houses, cameras, workers, retry_faile
                     "rendered again", h)
     plan.todo = sorted(plan.todo + plan.changed)
     known = json.loads(ds.settings.read_text()).get("houses", []) if ds.settings.exists() else []
+    ds.raw_root.mkdir(parents=True, exist_ok=True)
     write_json(ds.settings, {"fingerprint": settings_fp, "settings": settings,
                              "houses": sorted(set(known) | set(uids))}, indent=1)
 

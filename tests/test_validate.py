@@ -119,6 +119,99 @@ def test_each_corruption_is_caught_by_its_check(built_dataset, tmp_path, corrupt
     assert main(["validate", str(ds)]) == 1
 
 
+def _any(ds, kind, split="test", ext="*"):
+    return next((ds / kind / split).glob(ext))
+
+
+def _set(kind, fn):
+    return lambda ds: _edit_json(ds, kind, fn)
+
+
+def _resize(kind, ext):
+    def go(ds):
+        p = _any(ds, kind, ext=ext)
+        Image.open(p).resize((10, 10)).save(p)
+    return go
+
+
+def _black_jpeg(ds):
+    p = _any(ds, "images")
+    w, h = Image.open(p).size
+    Image.new("RGB", (w, h)).save(p)
+
+
+def _small_layout(ds):
+    p = _any(ds, "layout_depth")
+    write_depth(p, read_depth(p)[:10, :10])
+
+
+def _zero_depth(ds):
+    p = _any(ds, "depth")
+    write_depth(p, read_depth(p) * 0)
+
+
+def _int_counts(d):
+    _first_ann(d)["segmentation"]["counts"] = [1, 2, 3]
+
+
+def _stuff_as_thing(d):
+    seg = next(s for a in d["annotations"] for s in a["segments_info"] if "instance_id" not in s)
+    seg["category_id"] = 5
+
+
+def _flip_valid(d):
+    a = _first_ann(d)
+    a["valid_3d"] = not a["valid_3d"]
+
+
+def _wrong_splits(ds):
+    p = ds / "splits.json"
+    d = json.loads(p.read_text())
+    d["test"] = []
+    p.write_text(json.dumps(d))
+
+
+def _orphan(ds):
+    shutil.copy(_any(ds, "images"), ds / "images" / "test" / "zz-stale_0.jpg")
+
+
+def _other_categories(d):
+    d["categories"][0]["id"] = 99
+
+
+# Each is a malformed input that once gave a traceback or passed unnoticed.
+MALFORMED = [
+    (lambda ds: _any(ds, "depth").unlink(), "files"),
+    (_set("instances", lambda d: d.pop("images")), "structure"),
+    (_set("amodal", lambda d: d.__setitem__("annotations", None)), "structure"),
+    (_set("instances", lambda d: d["annotations"].__setitem__(0, 7)), "structure"),
+    (_set("instances", _int_counts), "rle"),
+    (_small_layout, "image_sizes"),
+    (_resize("images", "*.jpg"), "image_sizes"),
+    (_black_jpeg, "files"),
+    (_resize("depth_mm", "*.png"), "image_sizes"),
+    (_resize("panoptic_stuff", "*.png"), "image_sizes"),
+    (_zero_depth, "depth"),
+    (_set("amodal", _other_categories), "categories"),
+    (_set("panoptic", _stuff_as_thing), "categories"),
+    (_set("instances", lambda d: _first_ann(d).__setitem__("model", "other/raw_model.obj")), "json_fields"),
+    (_set("instances", _flip_valid), "splits"),
+    (_orphan, "orphans"),
+    (_wrong_splits, "splits"),
+    (lambda ds: (ds / "dataset_info.json").write_text("{"), "files"),
+]
+
+
+@pytest.mark.parametrize("corrupt, check", MALFORMED)
+def test_malformed_input_is_a_named_failure_never_a_traceback(built_dataset, tmp_path, corrupt, check):
+    ds = tmp_path / "ds"
+    shutil.copytree(built_dataset.root, ds, ignore=shutil.ignore_patterns("raw", "shards"))
+    corrupt(ds)
+    rep = validate(ds)  # must not raise
+    assert rep.checks[check].failures, rep.as_dict()
+    assert main(["validate", str(ds)]) == 1
+
+
 def test_stats_agree_with_an_independent_count(built_dataset):
     s = compute(built_dataset.root)
     for split in ("train", "test"):
