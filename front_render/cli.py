@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 import sys
@@ -168,6 +169,9 @@ def _render(a):
     from .render import Sampling, render_houses
     from .textures import BUNDLED, TextureLibrary
 
+    if importlib.util.find_spec("bpy") is None:
+        raise ValueError('rendering needs Blender\'s Python module: pip install "front-render[render]" '
+                         "(reading, validating and exporting a dataset work without it)")
     houses = [h for h in a.houses.split(",") if h] if a.houses else None
     if a.houses is not None and not houses:
         raise ValueError("--houses: no house uid given")
@@ -311,7 +315,9 @@ def cmd_export(a) -> int:
 
     Dataset(a.out).require()
     if a.format == "meshrcnn":
-        future = a.future or Path(json.loads((a.out / "dataset_info.json").read_text())["config"]["future_root"])
+        future = Dataset(a.out).future_root(a.future)
+        if future is None:
+            raise ValueError(f"{a.out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
         paths = export_meshrcnn(a.out, future)
     else:
         paths = export_cocoa(a.out)
@@ -363,12 +369,12 @@ def main(argv=None) -> int:
     p.add_argument("out", type=Path)
     p.add_argument("image_id", type=int, nargs="?")
     p.add_argument("--all", action="store_true")
-    p.add_argument("--future", type=Path)
+    p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export_3d)
     p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style) or cocoa (de-occlusion)")
     p.add_argument("--format", choices=("meshrcnn", "cocoa"), required=True)
     p.add_argument("out", type=Path)
-    p.add_argument("--future", type=Path)
+    p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export)
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")

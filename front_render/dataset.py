@@ -6,7 +6,6 @@ demand. `.torch()` gives a `torch.utils.data.Dataset` view returning tensors (to
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,14 +82,15 @@ class ImageRecord:
 
 
 class FrontPanoptic3D(Sequence):
-    def __init__(self, root: str | Path, split: str = "train", future_root: str | Path | None = None):
+    def __init__(self, root: str | Path, split: str = "train", future: str | Path | None = None):
+        """`future`: the 3D-FUTURE root for `InstanceRecord.model` (default: the one the build recorded)."""
         self.root, self.split = Path(root), split
         ds = Dataset(self.root)
+        ds.require()
         inst = ds.load("instances", split)
         amodal = {a["id"]: a for a in ds.load("amodal", split)["annotations"]}
         pan = {a["image_id"]: a for a in ds.load("panoptic", split)["annotations"]}
-        if future_root is None and ds.dataset_info.exists():
-            future_root = json.loads(ds.dataset_info.read_text()).get("config", {}).get("future_root")
+        future_root = ds.future_root(future)
         by_image: dict[int, list[InstanceRecord]] = {}
         for a in inst["annotations"]:
             am = amodal[a["id"]]
@@ -113,47 +113,50 @@ class FrontPanoptic3D(Sequence):
     def __getitem__(self, i):
         return self.records[i]
 
-    def torch(self):
-        """A torch Dataset returning one dict of tensors per image."""
-        return _torch_view(self)
+    def torch(self) -> TorchView:
+        """A map-style dataset of tensors for torch.utils.data.DataLoader (any worker start method)."""
+        return TorchView(self)
 
 
-def _torch_view(base: FrontPanoptic3D):
-    import torch
+class TorchView:
+    """One dict of tensors per image. Module-level and holding only picklable state, so DataLoader
+    workers started with spawn or forkserver can receive it; torch is imported only when used."""
 
-    class TorchFrontPanoptic3D(torch.utils.data.Dataset):
-        def __len__(self):
-            return len(base)
+    def __init__(self, base: FrontPanoptic3D):
+        self.base = base
 
-        def __getitem__(self, i):
-            r = base[i]
-            n = len(r.instances)
-            boxes = torch.tensor([[b[0], b[1], b[0] + b[2], b[1] + b[3]] for b in (x.bbox for x in r.instances)],
-                                 dtype=torch.float32).reshape(n, 4)
+    def __len__(self) -> int:
+        return len(self.base)
 
-            def stack(ms):
-                return torch.from_numpy(np.stack(ms)) if ms else torch.zeros((0, r.height, r.width), dtype=torch.bool)
+    def __getitem__(self, i) -> dict:
+        import torch
 
-            return {
-                "image_id": r.id,
-                "image": torch.from_numpy(r.image().copy()).permute(2, 0, 1).float() / 255.0,
-                "depth": torch.from_numpy(r.depth())[None],
-                "layout_depth": torch.from_numpy(r.layout_depth())[None],
-                "panoptic": torch.from_numpy(r.panoptic().astype(np.int64)),
-                "K": torch.from_numpy(r.K).float(),
-                "world_to_camera": torch.from_numpy(r.world_to_camera).float(),
-                "boxes": boxes,
-                "labels": torch.tensor([x.category_id for x in r.instances], dtype=torch.int64),
-                "masks": stack([x.mask() for x in r.instances]),
-                "amodal_masks": stack([x.amodal_mask() for x in r.instances]),
-                "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
-                                                 dtype=torch.float32).reshape(n, 4, 4),
-                "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool),
-            }
+        r = self.base[i]
+        n = len(r.instances)
+        boxes = torch.tensor([[b[0], b[1], b[0] + b[2], b[1] + b[3]] for b in (x.bbox for x in r.instances)],
+                             dtype=torch.float32).reshape(n, 4)
 
-        @staticmethod
-        def collate(batch):
-            """Images differ in instance count: keep a list of dicts."""
-            return batch
+        def stack(ms):
+            return torch.from_numpy(np.stack(ms)) if ms else torch.zeros((0, r.height, r.width), dtype=torch.bool)
 
-    return TorchFrontPanoptic3D()
+        return {
+            "image_id": r.id,
+            "image": torch.from_numpy(r.image().copy()).permute(2, 0, 1).float() / 255.0,
+            "depth": torch.from_numpy(r.depth())[None],
+            "layout_depth": torch.from_numpy(r.layout_depth())[None],
+            "panoptic": torch.from_numpy(r.panoptic().astype(np.int64)),
+            "K": torch.from_numpy(r.K).float(),
+            "world_to_camera": torch.from_numpy(r.world_to_camera).float(),
+            "boxes": boxes,
+            "labels": torch.tensor([x.category_id for x in r.instances], dtype=torch.int64),
+            "masks": stack([x.mask() for x in r.instances]),
+            "amodal_masks": stack([x.amodal_mask() for x in r.instances]),
+            "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
+                                             dtype=torch.float32).reshape(n, 4, 4),
+            "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool),
+        }
+
+    @staticmethod
+    def collate(batch: list[dict]) -> list[dict]:
+        """Images differ in instance count: keep a list of dicts."""
+        return batch

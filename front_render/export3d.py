@@ -3,7 +3,6 @@ point cloud coloured by class, every thing's model placed by its object_to_camer
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -46,8 +45,9 @@ def image_scene(ds: Dataset, split: str, image: dict, anns: list[dict], future: 
 
 def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None = None) -> list[Path]:
     ds = Dataset(Path(out))
+    future = ds.future_root(future)
     if future is None:
-        future = Path(json.loads(ds.dataset_info.read_text())["config"]["future_root"])
+        raise ValueError(f"{ds.dataset_info}: no 3D-FUTURE root recorded; pass --future")
     written = []
     for split in SPLITS:
         d = ds.load("instances", split)

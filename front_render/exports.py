@@ -44,43 +44,67 @@ def write_model(raw: Path, folder: Path, voxels: int = 32) -> None:
         sio.savemat(tmp, {"voxel": np.rot90(grid, k=1, axes=(1, 2))})
 
 
-def meshrcnn_pose(object_to_camera: np.ndarray, centre: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """rot_mat, trans_mat mapping normalised-model vertices to the Pix3D camera: cam = R v + t."""
+def meshrcnn_pose(object_to_camera: np.ndarray, centre: np.ndarray, scale: float,
+                  f: float) -> tuple[np.ndarray, np.ndarray]:
+    """rot_mat, trans_mat mapping normalised-model vertices to the Pix3D camera: cam = R v + t.
+
+    Mesh R-CNN projects with u = W/2 - f X/Z (its mapper overwrites the principal point), while our
+    pixel centres sit at integers (cx = (W-1)/2). Adding Z/(2f) to X and Y in the Pix3D frame moves its
+    projection by exactly half a pixel onto ours; `rot_mat` is a general linear map there, so the fold
+    costs nothing and its masks land on the same pixels as ours."""
     denorm = np.eye(4)
     denorm[:3, :3] *= scale
     denorm[:3, 3] = centre
     m = object_to_camera @ denorm
-    return CV_TO_P3D @ m[:3, :3], CV_TO_P3D @ m[:3, 3]
+    half_pixel = np.array([[1.0, 0.0, 0.5 / f], [0.0, 1.0, 0.5 / f], [0.0, 0.0, 1.0]])
+    A = half_pixel @ CV_TO_P3D
+    return A @ m[:3, :3], A @ m[:3, 3]
+
+
+def _meshrcnn_annotation(ds: Dataset, split: str, a: dict, im: dict, future: Path) -> dict:
+    stem = Path(im["file_name"]).stem
+    raw = Path(future) / a["model"]
+    write_model(raw, ds.root / "models" / a["jid"])
+    c, s = normalisation(objio.read_vertices(raw))
+    f = float(im["K"][0][0])
+    R, t = meshrcnn_pose(np.array(a["object_to_camera"]), c, s, f)
+    mask_rel = f"masks/{split}/{stem}_{a['id']:07d}.png"
+    save_gray(masks.decode(a["segmentation"]).astype(np.uint8) * 255, ds.root / mask_rel)
+    return {"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": 0,
+            "area": a["area"], "bbox": a["bbox"], "segmentation": mask_rel,
+            "model": f"models/{a['jid']}/model.obj", "voxel": f"models/{a['jid']}/voxel.mat",
+            "K": [f, im["width"] / 2, im["height"] / 2], "rot_mat": R.tolist(), "trans_mat": t.tolist(),
+            "instance_id": a["id"], "jid": a["jid"], "boundary": a["boundary"], "valid_3d": a["valid_3d"]}
+
+
+MESHRCNN_FILES = {"train": "meshrcnn_{split}.json", "all": "meshrcnn_{split}_all.json",
+                  "eval1": "meshrcnn_{split}_eval1.json"}
 
 
 def export_meshrcnn(out: Path, future: Path) -> list[Path]:
+    """Per split: `meshrcnn_<split>.json` with only shape-usable things (centred and valid_3d: what the
+    shape losses may see), `_all.json` with every thing (for 2D), and `_eval1.json` with one image entry
+    per usable thing, since Mesh R-CNN's Pix3D evaluator asserts one annotation per image."""
     ds = Dataset(Path(out))
+    cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
     written = []
     for split in SPLITS:
         src = ds.load("instances", split)
         images = {im["id"]: im for im in src["images"]}
-        anns = []
-        for a in src["annotations"]:
-            im = images[a["image_id"]]
-            stem = Path(im["file_name"]).stem
-            raw = Path(future) / a["model"]
-            write_model(raw, ds.root / "models" / a["jid"])
-            c, s = normalisation(objio.read_vertices(raw))
-            R, t = meshrcnn_pose(np.array(a["object_to_camera"]), c, s)
-            mask_rel = f"masks/{split}/{stem}_{a['id']:07d}.png"
-            save_gray(masks.decode(a["segmentation"]).astype(np.uint8) * 255, ds.root / mask_rel)
-            anns.append({"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": 0,
-                         "area": a["area"], "bbox": a["bbox"], "segmentation": mask_rel,
-                         "model": f"models/{a['jid']}/model.obj", "voxel": f"models/{a['jid']}/voxel.mat",
-                         "K": [im["K"][0][0], im["width"] / 2, im["height"] / 2], "rot_mat": R.tolist(),
-                         "trans_mat": t.tolist(), "instance_id": a["id"], "jid": a["jid"],
-                         "boundary": a["boundary"], "valid_3d": a["valid_3d"]})
+        anns = [_meshrcnn_annotation(ds, split, a, images[a["image_id"]], future) for a in src["annotations"]]
+        usable = [a for a in anns if a["valid_3d"] and not a["boundary"]]
         imgs = [{"id": im["id"], "file_name": f"images/{split}/{im['file_name']}", "width": im["width"],
                  "height": im["height"]} for im in src["images"]]
-        cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
-        p = ds.root / "annotations" / f"meshrcnn_{split}.json"
-        write_json(p, {"images": imgs, "annotations": anns, "categories": cats})
-        written.append(p)
+        by_id = {im["id"]: im for im in imgs}
+        eval_imgs, eval_anns = [], []
+        for k, a in enumerate(usable, start=1):  # new image ids, same file: one annotation each
+            eval_imgs.append(by_id[a["image_id"]] | {"id": k, "source_image_id": a["image_id"]})
+            eval_anns.append(a | {"image_id": k})
+        for kind, (im_list, ann_list) in {"train": (imgs, usable), "all": (imgs, anns),
+                                          "eval1": (eval_imgs, eval_anns)}.items():
+            p = ds.root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
+            write_json(p, {"images": im_list, "annotations": ann_list, "categories": cats})
+            written.append(p)
     return written
 
 
@@ -122,6 +146,25 @@ def _turns(path, i) -> bool:
     return (b[0] - a[0], b[1] - a[1]) != (c[0] - b[0], c[1] - b[1])
 
 
+def occlusion_order(regs: list[dict]) -> list[tuple[int, int]]:
+    """(i, j) pairs, i occludes j, as a strict order: the de-occlusion code keeps one pairwise order
+    matrix, so a mutual pair (a chair under a table that also hides the table's leg) is decided by the
+    overlap each way (visible of one over invisible of the other), then by depth (nearer occludes)."""
+    vis = [masks.decode(a["visible_mask"]) for a in regs]
+    inv = [masks.decode(a["invisible_mask"]) for a in regs]
+    out = []
+    for i in range(len(regs)):
+        for j in range(i + 1, len(regs)):
+            ij, ji = int((vis[i] & inv[j]).sum()), int((vis[j] & inv[i]).sum())
+            if ij == ji == 0:
+                continue
+            if ij > ji or (ij == ji and regs[i]["z_center"] <= regs[j]["z_center"]):
+                out.append((i, j))
+            else:
+                out.append((j, i))
+    return sorted(out)
+
+
 def export_cocoa(out: Path) -> list[Path]:
     ds = Dataset(Path(out))
     written = []
@@ -133,10 +176,7 @@ def export_cocoa(out: Path) -> list[Path]:
             regs = sorted(by_img.get(im["id"], []), key=lambda a: a["z_center"])
             if not regs:
                 continue
-            vis = [masks.decode(a["visible_mask"]) for a in regs]
-            inv = [masks.decode(a["invisible_mask"]) for a in regs]
-            pairs = [f"{i + 1}-{j + 1}" for i in range(len(regs)) for j in range(len(regs))
-                     if i != j and (vis[i] & inv[j]).any()]
+            pairs = [f"{i + 1}-{j + 1}" for i, j in occlusion_order(regs)]
             regions = []
             for k, a in enumerate(regs):
                 r = {"name": categories.BY_ID[a["category_id"]].name, "order": k + 1, "isStuff": 0,

@@ -116,6 +116,17 @@ class Dataset:
     def settings(self) -> Path:
         return self.root / "settings.json"
 
+    def future_root(self, override: str | Path | None = None) -> Path | None:
+        """The 3D-FUTURE root the `model` paths are relative to: `override`, else the absolute path the
+        build recorded in dataset_info.json (so a moved or copied dataset still finds its models)."""
+        if override is not None:
+            return Path(override)
+        try:
+            root = json.loads(self.dataset_info.read_text()).get("config", {}).get("future_root")
+        except (OSError, ValueError, AttributeError):
+            return None
+        return Path(root) if isinstance(root, str) else None
+
     def require(self, what: str = "dataset_info.json") -> None:
         """Readers: fail clearly (instead of writing an empty skeleton) when OUT holds no dataset."""
         if not (self.root / what).is_file():
@@ -152,6 +163,11 @@ class Dataset:
     def annotations(self, kind: str, split: str) -> Path:
         """kind: instances | amodal | panoptic"""
         return self.root / "annotations" / f"{kind}_{split}.json"
+
+    @property
+    def panoptic_categories(self) -> Path:
+        """The bare category list panopticapi's converters read (`--categories_json_file`)."""
+        return self.root / "annotations" / "panoptic_categories.json"
 
     def load(self, kind: str, split: str) -> dict:
         return json.loads(self.annotations(kind, split).read_text())

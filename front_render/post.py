@@ -277,6 +277,7 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
                                                   "annotations": f["amodal"], "categories": _categories(True)})
         write_json(ds.annotations("panoptic", sp), {"info": info, "licenses": [], "images": f["images"],
                                                     "annotations": f["panoptic"], "categories": _categories(False)})
+    write_json(ds.panoptic_categories, _categories(False))
     houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
     write_json(ds.splits, {**houses, "shared_models": shared}, indent=1)
     write_json(ds.dataset_info, {

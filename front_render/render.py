@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 
 from tqdm import tqdm
@@ -35,7 +36,7 @@ from .lock import OutLock
 from .sampler import SamplerConfig, sample_views
 
 log = logging.getLogger(__name__)
-WORKER = Path(__file__).resolve().parent.parent / "blender_scripts" / "render_house.py"
+WORKER = Path(str(files("front_render._blender_scripts") / "render_house.py"))
 
 
 @dataclass

@@ -10,6 +10,7 @@ import hashlib
 import json
 import logging
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from . import categories
 from .scene import Scene, StuffMesh
 
 log = logging.getLogger(__name__)
-BUNDLED = Path(__file__).resolve().parent.parent / "textures"
+BUNDLED = Path(str(files("front_render._textures")))  # the repository's textures/, shipped in the wheel
 CLASS_NAMES = {categories.WALL: "wall", categories.FLOOR: "floor", categories.CEILING: "ceiling"}
 DEFAULT_TILE_M = 1.0
 

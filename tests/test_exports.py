@@ -27,7 +27,7 @@ def exported(built_dataset, sample_data):
 def test_meshrcnn_round_trip_lands_on_masks(exported):
     root = exported.root
     for split in ("train", "test"):
-        d = json.loads((root / "annotations" / f"meshrcnn_{split}.json").read_text())
+        d = json.loads((root / "annotations" / f"meshrcnn_{split}_all.json").read_text())
         amodal = {a["id"]: a for a in json.loads((root / "annotations" / f"amodal_{split}.json").read_text())["annotations"]}
         imgs = {i["id"]: i for i in d["images"]}
         assert d["annotations"]
@@ -38,13 +38,14 @@ def test_meshrcnn_round_trip_lands_on_masks(exported):
             assert np.abs(v).max() <= 0.5 + 1e-6  # (v - c) / (2 r_max)
             f, px, py = a["K"]
             assert (px, py) == (im["width"] / 2, im["height"] / 2)
-            # Mesh R-CNN: cam = R v + t in a +X left, +Y up camera; u = px - f X/Z, v = py - f Y/Z
+            # Mesh R-CNN: cam = R v + t in a +X left, +Y up camera; u = px - f X/Z, v = py - f Y/Z with
+            # (px, py) = (W/2, H/2) and u, v read as pixel indices (box2D_to_cuboid3D: X = (W-1-u-px) z/f)
             m = np.eye(4)
             m[:3, :3], m[:3, 3] = a["rot_mat"], a["trans_mat"]
-            K = np.array([[-f, 0, px - 0.5], [0, -f, py - 0.5], [0, 0, 1]])  # -0.5: pixel centres at integers
+            K = np.array([[-f, 0, px], [0, -f, py], [0, 0, 1]])
             sil = raster.silhouette(v, t, m, K, im["width"], im["height"])
             full = masks.decode(amodal[a["id"]]["segmentation"])
-            assert (sil & full).sum() / (sil | full).sum() >= 0.9
+            assert (sil & full).sum() / (sil | full).sum() == 1.0  # the half-pixel fold makes it exact
             from PIL import Image
 
             png = np.array(Image.open(root / a["segmentation"]))

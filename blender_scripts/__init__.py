@@ -1,0 +1,1 @@
+"""The Blender worker script, shipped as package data (it runs under bpy, not imported)."""

@@ -1,0 +1,68 @@
+"""Registering a built dataset with detectron2 (Mesh R-CNN, panoptic-separated) in one call.
+
+detectron2 and Mesh R-CNN are imported only when a register function is called: reading and
+exporting a dataset never needs them. Mesh R-CNN's own `register_pix3d` hard-codes Pix3D's 9
+classes, so these register our 34 with the id maps their code expects.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import categories
+from .exports import MESHRCNN_FILES
+from .layout import SPLITS, Dataset
+
+
+def thing_metadata() -> dict:
+    things = [c for c in categories.CATEGORIES if c.isthing]
+    return {"thing_classes": [c.name for c in things], "thing_colors": [list(c.color) for c in things],
+            "thing_dataset_id_to_contiguous_id": {c.id: k for k, c in enumerate(things)}}
+
+
+def panoptic_separated_metadata() -> dict:
+    """detectron2's separated format: semantic class 0 is "things", stuff classes follow in the order of
+    the values our panoptic_stuff PNGs hold (1..3; 255 = ignore)."""
+    stuff = [categories.BY_ID[c] for c in categories.STUFF_IDS]
+    return thing_metadata() | {
+        "stuff_classes": ["things"] + [c.name for c in stuff],
+        "stuff_colors": [[82, 18, 128]] + [list(c.color) for c in stuff],
+        "stuff_dataset_id_to_contiguous_id": {c.id: categories.stuff_index(c.id) for c in stuff},
+    }
+
+
+def register_meshrcnn(root: str | Path, prefix: str = "front3d_meshrcnn") -> list[str]:
+    """`<prefix>_train` (shape-usable things) and `<prefix>_test` (the one-annotation-per-image file
+    Pix3DEvaluator needs). Run `front-render export --format meshrcnn` first."""
+    from detectron2.data import DatasetCatalog, MetadataCatalog
+    from meshrcnn.data.datasets.pix3d import load_pix3d_json
+
+    root = Path(root).resolve()
+    names = []
+    for split in SPLITS:
+        kind = "train" if split == "train" else "eval1"
+        json_file = root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
+        if not json_file.is_file():
+            raise FileNotFoundError(f"{json_file}: run `front-render export --format meshrcnn {root}` first")
+        name = f"{prefix}_{split}"
+        DatasetCatalog.register(name, lambda j=json_file, n=name: load_pix3d_json(str(j), str(root), n))
+        MetadataCatalog.get(name).set(json_file=str(json_file), image_root=str(root), evaluator_type="pix3d",
+                                      **thing_metadata())
+        names.append(name)
+    return names
+
+
+def register_panoptic_separated(root: str | Path, prefix: str = "front3d_panoptic") -> list[str]:
+    """`<prefix>_<split>_separated` for Panoptic FPN (set INPUT.MASK_FORMAT=bitmask: masks are RLE)."""
+    from detectron2.data.datasets import register_coco_panoptic_separated
+
+    ds = Dataset(Path(root).resolve())
+    ds.require()
+    names = []
+    for split in SPLITS:
+        register_coco_panoptic_separated(
+            f"{prefix}_{split}", panoptic_separated_metadata(), str(ds.root / "images" / split),
+            str(ds.root / "panoptic" / split), str(ds.annotations("panoptic", split)),
+            str(ds.root / "panoptic_stuff" / split), str(ds.annotations("instances", split)))
+        names.append(f"{prefix}_{split}_separated")
+    return names

@@ -1,0 +1,1 @@
+"""The bundled stuff texture library, shipped as package data."""
