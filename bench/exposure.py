@@ -17,8 +17,8 @@ import numpy as np
 
 from front_render.config import RenderConfig, parse_resolution
 from front_render.exrio import read_passes
-from front_render.imageio import linear_to_srgb, tonemap
-from front_render.layout import Dataset
+from front_render.image_files import linear_to_srgb, tonemap
+from front_render.paths import Dataset
 from front_render.render import render_houses
 from front_render.textures import TextureLibrary
 

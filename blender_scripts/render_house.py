@@ -8,7 +8,6 @@ Usage: python render_house.py JOB.json
 import json
 import math
 import os
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix
 
-JOB_FORMAT = 2  # front_render.fingerprint.JOB_FORMAT (this script runs without the package on its path)
+from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, done_record
 
 
 def say(msg):
@@ -122,45 +121,45 @@ def flat_material():
 def add_stuff(sc, job, warnings):
     objs = []
     mats = {}
-    for m in job["stuff"]:
-        verts = [tuple(m["vertices"][i:i + 3]) for i in range(0, len(m["vertices"]), 3)]
-        faces = [tuple(m["faces"][i:i + 3]) for i in range(0, len(m["faces"]), 3)]
-        me = bpy.data.meshes.new(m["uid"])
+    for m in job.stuff:
+        verts = [tuple(m.vertices[i:i + 3]) for i in range(0, len(m.vertices), 3)]
+        faces = [tuple(m.faces[i:i + 3]) for i in range(0, len(m.faces), 3)]
+        me = bpy.data.meshes.new(m.uid)
         me.from_pydata(verts, [], faces)
-        if "loop_uvs" in m:
-            me.uv_layers.new(name="UVMap").data.foreach_set("uv", m["loop_uvs"])
+        if m.loop_uvs is not None:
+            me.uv_layers.new(name="UVMap").data.foreach_set("uv", m.loop_uvs)
         me.validate()
-        key = (m.get("texture"), tuple(m["color"]))
+        key = (m.texture, tuple(m.color))
         if key not in mats:
-            mats[key] = principled(f"stuff{len(mats)}", tuple(m["color"]), m.get("texture"), warnings)
+            mats[key] = principled(f"stuff{len(mats)}", tuple(m.color), m.texture, warnings)
         me.materials.append(mats[key])
-        ob = bpy.data.objects.new(f"{m['type']}:{m['uid']}", me)
-        ob.pass_index = m["pass_index"]
+        ob = bpy.data.objects.new(f"{m.type}:{m.uid}", me)
+        ob.pass_index = m.pass_index
         sc.collection.objects.link(ob)
-        objs.append((ob, m["category_id"]))
+        objs.append((ob, m.category_id))
     return objs
 
 
 def import_model(jid, spec, warnings):
     before = set(bpy.data.objects)
     try:
-        bpy.ops.wm.obj_import(filepath=spec["obj"], forward_axis="Y", up_axis="Z",
+        bpy.ops.wm.obj_import(filepath=spec.obj, forward_axis="Y", up_axis="Z",
                               use_split_objects=False, use_split_groups=False, validate_meshes=True)
     except RuntimeError as e:
-        warnings.append(f"model {jid}: Blender cannot import {spec['obj']}: {e}")
+        warnings.append(f"model {jid}: Blender cannot import {spec.obj}: {e}")
         return None
     new = [o for o in bpy.data.objects if o not in before and o.type == "MESH"]
     if not new:
-        warnings.append(f"model {jid}: {spec['obj']} has no geometry")
+        warnings.append(f"model {jid}: {spec.obj} has no geometry")
         return None
     ob = new[0]
     if len(new) > 1:
         with bpy.context.temp_override(active_object=ob, selected_editable_objects=new):
             bpy.ops.object.join()
     ob.matrix_world = Matrix.Identity(4)
-    tex = spec["texture"] or None  # checked in the parent; "" = refused there, with a warning
+    tex = spec.texture or None  # checked in the parent; "" = refused there, with a warning
     ob.data.materials.clear()
-    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings, emission=spec["emission"]))
+    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings, emission=spec.emission))
     for poly in ob.data.polygons:
         poly.material_index = 0
     return ob
@@ -168,7 +167,7 @@ def import_model(jid, spec, warnings):
 
 def add_instances(sc, job, warnings):
     base = {}
-    for jid, spec in job["models"].items():
+    for jid, spec in job.models.items():
         ob = import_model(jid, spec, warnings)
         if ob is not None:
             for coll in list(ob.users_collection):  # linked again below, once per instance
@@ -176,52 +175,21 @@ def add_instances(sc, job, warnings):
             base[jid] = ob
     used = set()
     objs = []
-    for inst in job["instances"]:
-        src = base.get(inst["jid"])
+    for inst in job.instances:
+        src = base.get(inst.jid)
         if src is None:
             continue
-        ob = src if inst["jid"] not in used else src.copy()  # linked duplicate: shares the mesh
-        used.add(inst["jid"])
-        ob.name = inst["instance_key"]
-        ob.matrix_world = Matrix(inst["matrix_world"])
-        ob.pass_index = inst["pass_index"]
+        ob = src if inst.jid not in used else src.copy()  # linked duplicate: shares the mesh
+        used.add(inst.jid)
+        ob.name = inst.instance_key
+        ob.matrix_world = Matrix(inst.matrix_world)
+        ob.pass_index = inst.pass_index
         sc.collection.objects.link(ob)
         objs.append((ob, inst))
     return objs
 
 
-def render_to(sc, path):
-    tmp = str(path) + ".part.exr"
-    sc.render.filepath = tmp
-    t = time.perf_counter()
-    bpy.ops.render.render(write_still=True)
-    os.replace(tmp, path)
-    return time.perf_counter() - t
-
-
-def write_done(out, job, names):
-    """DONE last: it lists every file of the house with its size and the job's fingerprint, so resume
-    and post can prove the house is complete and was made with the current settings."""
-    files = {n: os.path.getsize(out / n) for n in names}
-    done = {"format": 1, "fingerprint": job["fingerprint"], "settings_fingerprint": job["settings_fingerprint"],
-            "files": files}
-    tmp = out / "DONE.part"
-    tmp.write_text(json.dumps(done))
-    os.replace(tmp, out / "DONE")
-
-
-def main(job_path):
-    job = json.loads(Path(job_path).read_text())
-    if job.get("format") != JOB_FORMAT:
-        raise SystemExit(f"job format {job.get('format')} != {JOB_FORMAT}: front-render and this script differ")
-    cfg = job["config"]
-    out = Path(job["out_dir"])
-    warnings = list(job.get("warnings", []))
-    t0 = time.perf_counter()
-    sc = setup_scene(cfg, warnings)
-    stuff = add_stuff(sc, job, warnings)
-    things = add_instances(sc, job, warnings)
-    shutil.rmtree(out / "inputs", ignore_errors=True)  # sanitised model copies: imported, no longer needed
+def add_camera_and_light(sc, cfg):
     cam_data = bpy.data.cameras.new("camera")
     cam_data.sensor_fit = "VERTICAL"
     cam = bpy.data.objects.new("camera", cam_data)
@@ -233,72 +201,106 @@ def main(job_path):
     light = bpy.data.objects.new("camera_light", light_data)
     light.parent = cam
     sc.collection.objects.link(light)
-    flat = flat_material()
-    vl = sc.view_layers[0]
-    build_s = time.perf_counter() - t0
-    say(f"scene built in {build_s:.2f}s: {len(stuff)} stuff, {len(things)} instances")
+    return cam, light
 
-    def show(visible):
-        for ob, cid in stuff:
+
+def render_to(sc, path):
+    tmp = str(path) + ".part.exr"
+    sc.render.filepath = tmp
+    t = time.perf_counter()
+    bpy.ops.render.render(write_still=True)
+    os.replace(tmp, path)
+    return time.perf_counter() - t
+
+
+class Passes:
+    """The three kinds of render of one view: beauty (full quality), then the 1-sample id passes."""
+
+    def __init__(self, sc, cfg, stuff, things, light):
+        self.sc, self.cfg, self.stuff, self.things, self.light = sc, cfg, stuff, things, light
+        self.flat = flat_material()
+        self.background = sc.world.node_tree.nodes["Background"].inputs["Strength"]
+
+    def show(self, visible):
+        for ob, cid in self.stuff:
             ob.hide_render = not visible(ob.pass_index, cid, True)
-        for ob, inst in things:
-            ob.hide_render = not visible(inst["pass_index"], inst["category_id"], False)
+        for ob, inst in self.things:
+            ob.hide_render = not visible(inst.pass_index, inst.category_id, False)
 
-    timing = {"build": build_s, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
-    bare = job.get("bare", False)  # benchmark baseline: the beauty render alone, no passes, no files
+    def beauty(self):
+        cfg, cy = self.cfg, self.sc.cycles
+        self.show(lambda *_: True)
+        self.sc.view_layers[0].material_override = None
+        self.light.hide_render = False
+        self.background.default_value = cfg["ambient"]
+        cy.samples = cfg["samples"]
+        cy.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
+        cy.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
+        cy.use_denoising = cfg["denoise"]
+
+    def ids(self):
+        """Layout and amodal: 1 sample, flat emission, no light."""
+        cy = self.sc.cycles
+        self.sc.view_layers[0].material_override = self.flat
+        self.light.hide_render = True
+        self.background.default_value = 0.0
+        cy.samples = 1
+        cy.use_adaptive_sampling = False
+        cy.use_denoising = False
+
+
+def render_view(sc, v, cam, passes, out, timing, bare):
+    cam.matrix_world = Matrix(v.camera_matrix_world)
+    cam.data.angle_y = math.radians(v.fov_y)
+    cam.data.clip_start, cam.data.clip_end = v.near, v.far
+    sc.cycles.seed = v.seed
+    passes.beauty()  # RGB + Z + object index from one render
     if bare:
-        vl.use_pass_z = vl.use_pass_object_index = False
-    for v in job["views"]:
-        k = v["index"]
-        cam.matrix_world = Matrix(v["camera_matrix_world"])
-        cam_data.angle_y = math.radians(v["fov_y"])
-        cam_data.clip_start, cam_data.clip_end = v["near"], v["far"]
-        sc.cycles.seed = v["seed"]
-        # beauty: RGB + Z + object index from one render
-        show(lambda *_: True)
-        vl.material_override = None
-        light.hide_render = False
-        sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = cfg["ambient"]
-        sc.cycles.samples = cfg["samples"]
-        sc.cycles.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
-        sc.cycles.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
-        sc.cycles.use_denoising = cfg["denoise"]
-        if bare:
-            t = time.perf_counter()
-            bpy.ops.render.render(write_still=False)
-            timing["beauty"] += time.perf_counter() - t
-            say(f"view done {k}")
-            continue
-        beauty_name, layout_name, *amodal_names = v["files"]
-        timing["beauty"] += render_to(sc, out / beauty_name)
-        # layout and amodal: 1 sample, flat emission, no light
-        vl.material_override = flat
-        light.hide_render = True
-        sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
-        sc.cycles.samples = 1
-        sc.cycles.use_adaptive_sampling = False
-        sc.cycles.use_denoising = False
-        show(lambda pi, cid, is_stuff: is_stuff and pi > 0)
-        timing["layout"] += render_to(sc, out / layout_name)
-        for members, name in zip(v["amodal_groups"], amodal_names, strict=True):
-            ms = set(members)
-            show(lambda pi, cid, is_stuff, ms=ms: not is_stuff and pi in ms)
-            timing["amodal"] += render_to(sc, out / name)
-        say(f"view done {k}")
-    meta = {
-        "house": job["house"], "config": cfg, "blender": bpy.app.version_string,
-        "future_root": job.get("future_root"),
-        "views": [{key: v[key] for key in ("index", "fov_y", "near", "far", "K", "world_to_camera", "seed",
-                                            "amodal_groups")} for v in job["views"]],
-        "instances": [{key: i[key] for key in ("pass_index", "instance_key", "jid", "category_id", "thing",
-                                                "object_to_world", "model", "obj_path")} for _, i in things],
-        "stuff_pass_index": job["stuff_pass_index"],
-        "timing_s": timing, "warnings": warnings,
-    }
-    tmp = out / "meta.json.part"
-    tmp.write_text(json.dumps(meta))
-    os.replace(tmp, out / "meta.json")
-    write_done(out, job, ["meta.json"] + ([] if bare else [n for v in job["views"] for n in v["files"]]))
+        t = time.perf_counter()
+        bpy.ops.render.render(write_still=False)
+        timing["beauty"] += time.perf_counter() - t
+        return
+    beauty_name, layout_name, *amodal_names = v.files
+    timing["beauty"] += render_to(sc, out / beauty_name)
+    passes.ids()
+    passes.show(lambda pi, cid, is_stuff: is_stuff and pi > 0)
+    timing["layout"] += render_to(sc, out / layout_name)
+    for members, name in zip(v.amodal_groups, amodal_names, strict=True):
+        ms = set(members)
+        passes.show(lambda pi, cid, is_stuff, ms=ms: not is_stuff and pi in ms)
+        timing["amodal"] += render_to(sc, out / name)
+
+
+def write_atomic(path, text):
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def main(job_path):
+    job = Job.load(Path(job_path))
+    cfg, out = job.config, Path(job.out_dir)
+    warnings = list(job.warnings)
+    t0 = time.perf_counter()
+    sc = setup_scene(cfg, warnings)
+    stuff = add_stuff(sc, job, warnings)
+    things = add_instances(sc, job, warnings)
+    cam, light = add_camera_and_light(sc, cfg)
+    passes = Passes(sc, cfg, stuff, things, light)
+    timing = {"build": time.perf_counter() - t0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
+    say(f"scene built in {timing['build']:.2f}s: {len(stuff)} stuff, {len(things)} instances")
+    if job.bare:
+        sc.view_layers[0].use_pass_z = sc.view_layers[0].use_pass_object_index = False
+    for v in job.views:
+        render_view(sc, v, cam, passes, out, timing, job.bare)
+        sys.stdout.write(f"{PROGRESS_MARKER} {v.index}\n")
+        sys.stdout.flush()
+    meta = Meta(job.house, cfg, bpy.app.version_string, job.future_root, job.views, [i for _, i in things],
+                timing, warnings)
+    write_atomic(out / job.meta_file, json.dumps(meta.to_dict()))
+    names = [job.meta_file] + ([] if job.bare else [n for v in job.views for n in v.files])
+    done = done_record(job, {n: os.path.getsize(out / n) for n in names})
+    write_atomic(out / job.done_file, json.dumps(done))  # last
     say("house done")
 
 

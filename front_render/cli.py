@@ -10,12 +10,12 @@ import sys
 import time
 from pathlib import Path
 
+from .camera_sampler import SamplerConfig
 from .config import MAX_SIDE, RenderConfig, parse_resolution
 from .errors import InputError
-from .layout import Dataset
 from .lock import LockedError
+from .paths import Dataset
 from .render import default_workers
-from .sampler import SamplerConfig
 
 log = logging.getLogger("front_render")
 
@@ -132,7 +132,7 @@ def _config(a) -> RenderConfig:
 
 
 def cmd_sample(a) -> int:
-    from .samplegen import generate
+    from .sample_houses import generate
 
     uids = generate(a.out, a.houses, a.seed)
     log.info("wrote %d sample houses to %s: %s", len(uids), a.out, ", ".join(uids))
@@ -298,7 +298,7 @@ def cmd_stats(a) -> int:
 
 
 def cmd_export_3d(a) -> int:
-    from .export3d import export_3d
+    from .glb_export import export_3d
 
     Dataset(a.out).require()
     if not a.all and a.image_id is None:
@@ -311,7 +311,7 @@ def cmd_export_3d(a) -> int:
 
 
 def cmd_export(a) -> int:
-    from .exports import export_cocoa, export_meshrcnn
+    from .consumer_exports import export_cocoa, export_meshrcnn
 
     Dataset(a.out).require()
     if a.format == "meshrcnn":

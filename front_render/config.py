@@ -33,7 +33,7 @@ class RenderConfig:
     device: str = "cpu"  # cpu | gpu (OptiX/CUDA/HIP when present, else CPU with a warning)
     seed: int = 0
     # W, point light mounted on the camera. bench/exposure.py over the sample houses' 21 official views
-    # (with the tone curve of imageio.tonemap): 180 W gives mean sRGB brightness 117.5 (per image
+    # (with the tone curve of image_files.tonemap): 180 W gives mean sRGB brightness 117.5 (per image
     # 82-145) with at most 0.07 % clipped pixels; 90 W gives 90.7 (61-114).
     light_energy: float = 180.0
     light_radius: float = 0.15  # m, soft shadows

@@ -15,8 +15,8 @@ from PIL import Image
 
 from . import categories, masks
 from .exrio import read_depth
-from .imageio import rgb_to_id
-from .layout import Dataset
+from .image_files import rgb_to_id
+from .paths import Dataset
 
 
 @dataclass

@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-# Bump when the job / raw contract between jobspec, the Blender script and post changes meaning.
-JOB_FORMAT = 2
+from .raw_contract import FORMAT
 
 
 def digest(obj) -> str:
@@ -34,7 +33,7 @@ def file_digest(path: Path) -> str:
 
 def settings(cfg_settings: dict, texture_lib, sampler_cfg) -> dict:
     """Everything global that shapes the output, as a readable dict (recorded in OUT/settings.json)."""
-    return {"job_format": JOB_FORMAT, "render": cfg_settings,
+    return {"job_format": FORMAT, "render": cfg_settings,
             "textures": texture_lib.fingerprint() if texture_lib is not None else None,
             "sampler": _plain(sampler_cfg) if sampler_cfg is not None else None}
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import categories
-from .exports import MESHRCNN_FILES
-from .layout import SPLITS, Dataset
+from .consumer_exports import MESHRCNN_FILES
+from .paths import SPLITS, Dataset
 
 
 def thing_metadata() -> dict:

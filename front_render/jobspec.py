@@ -11,13 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories
 from .cameras import View
 from .config import RenderConfig
 from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object_matrix, transform_points
-from .fingerprint import JOB_FORMAT
-from .layout import RawHouse
 from .objio import bounds, box_corners, count_faces, without_mtllib
+from .paths import RawHouse
+from .raw_contract import InstanceSpec, Job, ModelSpec, StuffSpec, ViewSpec
 from .scene import Instance, Scene
 from .textures import image_problem
 
@@ -71,9 +70,10 @@ def amodal_groups(boxes: dict[int, list[float]]) -> list[list[int]]:
     return [sorted(g) for g in groups]
 
 
-def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> dict | str:
-    """What the worker imports for one 3D-FUTURE model, or why it is refused. The OBJ is imported from
-    a copy without `mtllib` when it has one, so Blender reads nothing outside the model folder."""
+def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelSpec, str | None] | str:
+    """(what the worker imports for one 3D-FUTURE model, what is wrong with its texture), or why the
+    model is refused. The OBJ is imported from a copy without `mtllib` when it has one, so Blender reads
+    nothing outside the model folder."""
     try:
         data = inst.raw_model.read_bytes()
     except OSError as e:
@@ -87,44 +87,41 @@ def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> dict | str:
         obj = out_dir / INPUTS / f"{inst.jid}.obj"
         obj.parent.mkdir(parents=True, exist_ok=True)
         obj.write_bytes(clean)
-    spec = {"obj": str(obj), "texture": str(inst.texture), "emission": 0.0}
     problem = image_problem(inst.texture, cfg.max_texture_pixels)
-    if problem:
-        spec.update(texture="", texture_problem=True, why=problem)
-    return spec
+    return ModelSpec(str(obj), "" if problem else str(inst.texture)), problem
 
 
-def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
-              stuff_materials: dict | None = None) -> dict:
-    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "loop_uvs": (3T, 2)}."""
-    w, h = cfg.width, cfg.height
-    stuff_materials = stuff_materials or {}
+def _stuff_specs(scene: Scene, stuff_materials: dict) -> list[StuffSpec]:
     c3 = FRONT_TO_BLENDER[:3, :3]
-    stuff = []
+    out = []
     for m in scene.stuff:
-        entry = {"uid": m.uid, "type": m.mesh_type, "category_id": m.category_id,
-                 "pass_index": stuff_pass_index(m.category_id), "color": list(m.color),
-                 "vertices": (m.vertices @ c3.T).round(6).ravel().tolist(), "faces": m.faces.ravel().tolist()}
+        spec = StuffSpec(m.uid, m.mesh_type, m.category_id, stuff_pass_index(m.category_id), list(m.color),
+                         (m.vertices @ c3.T).round(6).ravel().tolist(), m.faces.ravel().tolist())
         tex = stuff_materials.get(m.uid)
         if tex:
-            entry["texture"] = str(tex["texture"])
-            entry["loop_uvs"] = tex["loop_uvs"].round(5).ravel().tolist()
+            spec.texture = str(tex["texture"])
+            spec.loop_uvs = tex["loop_uvs"].round(5).ravel().tolist()
         elif m.uvs is not None:
-            entry["loop_uvs"] = m.uvs[m.faces.ravel()].round(5).ravel().tolist()
-        stuff.append(entry)
+            spec.loop_uvs = m.uvs[m.faces.ravel()].round(5).ravel().tolist()
+        out.append(spec)
+    return out
 
-    models, instances, corners, warnings = {}, [], {}, []
+
+def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: list[str]):
+    """Models to import once each, the instances placing them, and each instance's world box corners."""
+    models: dict[str, ModelSpec] = {}
     refused: dict[str, str] = {}
+    instances, corners = [], {}
     for pass_index, inst in enumerate(scene.instances, start=1):
         is_thing = pass_index <= len(scene.things)
         if inst.jid not in models and inst.jid not in refused:
-            spec = model_spec(inst, cfg, Path(out_dir))
+            spec = model_spec(inst, cfg, out_dir)
             if isinstance(spec, str):
                 refused[inst.jid] = spec
             else:
-                models[inst.jid] = spec
-                if spec.pop("texture_problem", None):
-                    warnings.append(f"model {inst.jid}: texture.png {spec.pop('why')}; plain colour used")
+                models[inst.jid], problem = spec
+                if problem:
+                    warnings.append(f"model {inst.jid}: texture.png {problem}; plain colour used")
         if inst.jid in refused:  # an OBJ we cannot or will not read costs its instances only
             warnings.append(f"{inst.instance_key}: model {inst.jid} {refused[inst.jid]}; skipped")
             continue
@@ -133,39 +130,37 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
         except (OSError, ValueError, IndexError) as e:
             warnings.append(f"{inst.instance_key}: model {inst.jid} unreadable ({e}); skipped")
             continue
-        model = models[inst.jid]
         if cfg.emissive_lamps and inst.category_id in LAMPS:
-            model["emission"] = cfg.lamp_strength
+            models[inst.jid].emission = cfg.lamp_strength
         corners[pass_index] = transform_points(inst.object_to_world, box_corners(lo, hi))
-        instances.append({
-            "pass_index": pass_index if is_thing else 0,
-            "instance_key": inst.instance_key, "jid": inst.jid, "category_id": inst.category_id,
-            "thing": is_thing, "object_to_world": inst.object_to_world.tolist(),
-            "matrix_world": blender_object_matrix(inst.object_to_world).tolist(),
-            "model": f"{inst.jid}/raw_model.obj", "obj_path": str(inst.raw_model),
-        })
+        instances.append(InstanceSpec(
+            pass_index if is_thing else 0, inst.instance_key, inst.jid, inst.category_id, is_thing,
+            inst.object_to_world.tolist(), blender_object_matrix(inst.object_to_world).tolist(),
+            f"{inst.jid}/raw_model.obj", str(inst.raw_model)))
+    return models, instances, corners
 
+
+def _view_spec(v: View, cfg: RenderConfig, house: str, things: list[InstanceSpec], corners: dict,
+               raw: RawHouse) -> ViewSpec:
+    K = v.K(cfg.width, cfg.height)
+    boxes = {}
+    for inst in things:
+        b = projected_box(corners[inst.pass_index], v.world_to_camera, K, cfg.width, cfg.height, v.near)
+        if b is not None:
+            boxes[inst.pass_index] = b
+    groups = amodal_groups(boxes)
+    return ViewSpec(v.index, v.fov_y, v.near, v.far, K.tolist(), v.world_to_camera.tolist(),
+                    blender_camera_matrix(v.world_to_camera).tolist(), view_seed(cfg.seed, house, v.index),
+                    groups, raw.view_files(v.index, len(groups)))
+
+
+def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
+              stuff_materials: dict | None = None) -> Job:
+    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "loop_uvs": (3T, 2)}."""
+    warnings: list[str] = []
+    models, instances, corners = _instance_specs(scene, cfg, Path(out_dir), warnings)
     raw = RawHouse(Path(out_dir))
-    job_views = []
-    for v in views:
-        K = v.K(w, h)
-        boxes = {}
-        for inst in instances:
-            if inst["thing"]:
-                b = projected_box(corners[inst["pass_index"]], v.world_to_camera, K, w, h, v.near)
-                if b is not None:
-                    boxes[inst["pass_index"]] = b
-        job_views.append({
-            "index": v.index, "fov_y": v.fov_y, "near": v.near, "far": v.far, "K": K.tolist(),
-            "world_to_camera": v.world_to_camera.tolist(),
-            "camera_matrix_world": blender_camera_matrix(v.world_to_camera).tolist(),
-            "seed": view_seed(cfg.seed, scene.uid, v.index),
-            "amodal_groups": amodal_groups(boxes),
-        })
-        job_views[-1]["files"] = raw.view_files(job_views[-1])  # beauty, layout, then one per amodal group
-    return {
-        "format": JOB_FORMAT, "house": scene.uid, "out_dir": str(out_dir), "config": cfg.as_dict(),
-        "stuff": stuff, "models": models, "instances": instances, "views": job_views,
-        "stuff_pass_index": {str(c): stuff_pass_index(c) for c in categories.STUFF_IDS},
-        "warnings": warnings,
-    }
+    things = [i for i in instances if i.thing]
+    return Job(scene.uid, str(out_dir), cfg.as_dict(), _stuff_specs(scene, stuff_materials or {}), models,
+               instances, [_view_spec(v, cfg, scene.uid, things, corners, raw) for v in views], warnings,
+               meta_file=raw.meta.name, done_file=raw.done.name)

@@ -19,16 +19,18 @@ from tqdm import tqdm
 
 from . import __version__, categories, failures, masks
 from .atomic import write_json
+from .config import NOT_IN_FINGERPRINT
 from .conventions import CONVENTIONS, camera_to_world
 from .errors import InputError, SettingsChangedError
 from .exrio import read_passes
 from .front3d import read_json
-from .geometry import instance_3d
-from .imageio import linear_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic, tonemap
+from .image_files import beauty_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic
+from .instance3d import instance_3d
 from .jobspec import STUFF_PASS_BASE
-from .layout import SPLITS, Dataset, NotADatasetError, stem
 from .lock import OutLock
 from .objio import read_vertices
+from .paths import SPLITS, Dataset, NotADatasetError, stem
+from .raw_contract import InstanceSpec, Meta, ViewSpec
 
 log = logging.getLogger(__name__)
 SHARD_VERSION = 1
@@ -97,61 +99,53 @@ def _depth(z: np.ndarray, far: float) -> np.ndarray:
     return z.astype(np.float32)
 
 
-def amodal_masks(raw, view: dict) -> dict[int, np.ndarray]:
+def amodal_masks(raw, view: ViewSpec) -> dict[int, np.ndarray]:
     """pass index -> full silhouette, from the view's amodal passes (one EXR per group)."""
     out = {}
-    for g, members in enumerate(view["amodal_groups"]):
-        ids = read_passes(raw.amodal(view["index"], g))["IndexOB"]
+    for members, name in zip(view.amodal_groups, view.files[2:], strict=True):
+        ids = read_passes(raw.root / name)["IndexOB"]
         for m in members:
             out[m] = ids == m
     return out
 
 
-def process_view(ds: Dataset, meta: dict, view: dict, split: str) -> dict:
-    raw = ds.raw(meta["house"])
-    cfg = meta["config"]
-    W, H = cfg["width"], cfg["height"]
-    k = view["index"]
-    s = stem(meta["house"], k)
-    beauty = read_passes(raw.beauty(k))
-    layout = read_passes(raw.layout(k))
+def _thing(inst: InstanceSpec, modal: np.ndarray, full: np.ndarray, view: ViewSpec, W: int, H: int) -> dict:
+    """One thing's shard entry: its masks (modal, amodal, invisible) and its 3D annotation."""
+    verts = read_vertices(Path(inst.obj_path))
+    o2w = np.array(inst.object_to_world)
+    geo = instance_3d(o2w, np.array(view.world_to_camera), np.array(view.K), verts, W, H, view.near)
+    occl = full & ~modal
+    a_area = int(full.sum())
+    return {
+        "pass_index": inst.pass_index, "instance_key": inst.instance_key, "category_id": inst.category_id,
+        "jid": inst.jid, "model": inst.model,
+        "segmentation": masks.encode(modal), "area": int(modal.sum()), "bbox": masks.bbox(modal),
+        "amodal_segmentation": masks.encode(full), "amodal_area": a_area, "amodal_bbox": masks.bbox(full),
+        "invisible_mask": masks.encode(occl), "occlude_rate": round(int(occl.sum()) / max(a_area, 1), 6),
+        "scale": _scale(o2w), **geo,
+    }
+
+
+def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str) -> dict:
+    raw = ds.raw(meta.house)
+    W, H = meta.config["width"], meta.config["height"]
+    s = stem(meta.house, view.index)
+    beauty = read_passes(raw.root / view.files[0])
+    layout = read_passes(raw.root / view.files[1])
     index = beauty["IndexOB"]
-    depth = _depth(beauty["Depth"], view["far"])
-    layout_depth = _depth(layout["Depth"], view["far"])
-    save_jpeg(linear_to_srgb(tonemap(beauty["Combined"][..., :3])), ds.path("images", split, s))
-    save_depth(depth, ds.path("depth", split, s), ds.path("depth_mm", split, s))
-    save_depth(layout_depth, ds.path("layout_depth", split, s))
-
+    save_jpeg(beauty_to_srgb(beauty["Combined"]), ds.path("images", split, s))
+    save_depth(_depth(beauty["Depth"], view.far), ds.path("depth", split, s), ds.path("depth_mm", split, s))
+    save_depth(_depth(layout["Depth"], view.far), ds.path("layout_depth", split, s))
     amodal = amodal_masks(raw, view)
-
-    K = np.array(view["K"])
-    w2c = np.array(view["world_to_camera"])
     instances = []
     pan = np.zeros((H, W), np.uint32)
     sem = np.full((H, W), 255, np.uint8)
-    for inst in meta["instances"]:
-        pi = inst["pass_index"]
-        if not inst["thing"]:
+    for inst in meta.instances:
+        modal = index == inst.pass_index
+        if not inst.thing or not modal.any():  # no visible pixel: no modal mask to give COCO
             continue
-        modal = index == pi
-        area = int(modal.sum())
-        if area == 0:
-            continue
-        full = amodal.get(pi, np.zeros_like(modal))
-        verts = read_vertices(Path(inst["obj_path"]))
-        geo = instance_3d(np.array(inst["object_to_world"]), w2c, K, verts, W, H, view["near"])
-        occl = full & ~modal
-        a_area = int(full.sum())
-        instances.append({
-            "pass_index": pi, "instance_key": inst["instance_key"], "category_id": inst["category_id"],
-            "jid": inst["jid"], "model": inst["model"],
-            "segmentation": masks.encode(modal), "area": area, "bbox": masks.bbox(modal),
-            "amodal_segmentation": masks.encode(full), "amodal_area": a_area, "amodal_bbox": masks.bbox(full),
-            "invisible_mask": masks.encode(occl), "occlude_rate": round(int(occl.sum()) / max(a_area, 1), 6),
-            "modal_outside_amodal": int((modal & ~full).sum()),
-            "scale": _scale(np.array(inst["object_to_world"])), **geo,
-        })
-        pan[modal] = pi
+        instances.append(_thing(inst, modal, amodal.get(inst.pass_index, np.zeros_like(modal)), view, W, H))
+        pan[modal] = inst.pass_index
         sem[modal] = 0
     stuff = []
     for cid in categories.STUFF_IDS:
@@ -162,10 +156,12 @@ def process_view(ds: Dataset, meta: dict, view: dict, split: str) -> dict:
             stuff.append({"id": STUFF_PASS_BASE + cid, "category_id": cid, "area": int(m.sum()), "bbox": masks.bbox(m)})
     save_panoptic(pan, ds.path("panoptic", split, s))
     save_gray(sem, ds.path("panoptic_stuff", split, s))
+    w2c = np.array(view.world_to_camera)
     return {
-        "stem": s, "house_uid": meta["house"], "view_index": k, "width": W, "height": H,
-        "K": K.tolist(), "world_to_camera": w2c.tolist(), "camera_to_world": camera_to_world(w2c).round(9).tolist(),
-        "near": view["near"], "far": view["far"], "instances": instances, "stuff": stuff,
+        "stem": s, "house_uid": meta.house, "view_index": view.index, "width": W, "height": H,
+        "K": view.K, "world_to_camera": view.world_to_camera,
+        "camera_to_world": camera_to_world(w2c).round(9).tolist(),
+        "near": view.near, "far": view.far, "instances": instances, "stuff": stuff,
     }
 
 
@@ -194,10 +190,9 @@ def process_house(ds: Dataset, house: str, split: str) -> dict:
     for other in SPLITS:  # the house moved split: remove its files from the old one
         if other != split:
             _remove_view_files(ds, other, house)
-    meta = json.loads(ds.raw(house).meta.read_text())
+    meta = Meta.load(ds.raw(house).meta)
     shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
-             "images": [process_view(ds, meta, v, split) for v in meta["views"]],
-             "render_warnings": meta.get("warnings", [])}
+             "images": [process_view(ds, meta, v, split) for v in meta.views]}
     write_json(ds.shard(house), shard)
     return shard
 
@@ -292,14 +287,19 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
     return {"counts": counts, "shared_models": shared, "houses": houses}
 
 
-def _resolved_config(meta: dict) -> dict:
-    """The render config plus where the 3D-FUTURE models live (absolute; `model` paths are relative to it)."""
-    cfg = dict(meta["config"])
-    if meta.get("future_root"):
-        cfg["future_root"] = meta["future_root"]
-    elif inst := next(iter(meta["instances"]), None):
-        cfg["future_root"] = str(Path(inst["obj_path"]).resolve().parents[1])
-    return cfg
+def _resolved_config(metas: dict[str, Meta]) -> dict:
+    """The one render config of every house, plus the absolute 3D-FUTURE root the `model` paths are
+    relative to. Houses that differ in anything but how they were run are an error."""
+    configs = {}
+    for h, m in metas.items():
+        out_settings = {k: v for k, v in m.config.items() if k not in NOT_IN_FINGERPRINT}
+        configs.setdefault(json.dumps([out_settings, m.future_root], sort_keys=True), []).append(h)
+    if len(configs) > 1:
+        a, b = (hs[0] for hs in list(configs.values())[:2])
+        raise SettingsChangedError(f"raw/{a}/meta.json", "config", f"differs from raw/{b}/meta.json (other settings "
+                                   "or 3D-FUTURE root); render them again with the same settings")
+    first = next(iter(metas.values()), None)
+    return dict(first.config, future_root=first.future_root) if first else {}
 
 
 def _universe(ds: Dataset) -> tuple[list[str], str | None]:
@@ -343,13 +343,11 @@ def _post_locked(ds: Dataset, opt: SplitOptions, progress: bool) -> dict:
         raise SettingsChangedError(ds.root, "raw/", f"{len(mixed)} houses (e.g. {mixed[0]}) were rendered with "
                                    "other settings than the rest; render them again with --rerender-changed, or "
                                    "leave them out with --splits")
+    config = _resolved_config({h: Meta.load(ds.raw(h).meta) for h in ready})
     shards, failed = [], list(missing)
-    config = None
     for house in tqdm(ready, desc="post", unit="house", disable=not progress):
         try:
             shards.append(process_house(ds, house, splits[house]))
-            if config is None:
-                config = _resolved_config(json.loads(ds.raw(house).meta.read_text()))
         except Exception as e:  # one bad house never stops the dataset
             log.error("post %s: %s: %s", house, type(e).__name__, e)
             failures.record(ds.failures, house, "post", f"{type(e).__name__}: {e}")

@@ -15,8 +15,8 @@ from PIL import Image, ImageDraw
 from . import categories, masks
 from .atomic import write_bytes
 from .exrio import read_depth
-from .imageio import rgb_to_id, save_pil
-from .layout import SPLITS, Dataset, by_image
+from .image_files import rgb_to_id, save_pil
+from .paths import SPLITS, Dataset, by_image
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
 _RAMP = np.array([[0.05, 0.03, 0.25], [0.15, 0.25, 0.55], [0.1, 0.5, 0.6], [0.3, 0.7, 0.45], [0.75, 0.85, 0.25],

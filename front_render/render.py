@@ -26,14 +26,15 @@ from tqdm import tqdm
 
 from . import failures, fingerprint
 from .atomic import write_json
+from .camera_sampler import SamplerConfig, sample_views
 from .cameras import CameraFile, View
 from .config import RenderConfig
 from .errors import InputError, SettingsChangedError
 from .front3d import load_house, load_model_info, safe_id
 from .jobspec import INPUTS, build_job
-from .layout import Dataset
 from .lock import OutLock
-from .sampler import SamplerConfig, sample_views
+from .paths import Dataset
+from .raw_contract import PROGRESS_MARKER, Meta
 
 log = logging.getLogger(__name__)
 WORKER = Path(str(files("front_render._blender_scripts") / "render_house.py"))
@@ -106,11 +107,12 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
     raw = ds.reset_raw(house)  # a partial or outdated run: start this house from scratch
     materials = texture_lib.assign(scene, cfg.seed) if texture_lib is not None else None
     job = build_job(scene, views, cfg, raw.root, materials)
-    job["settings_fingerprint"], job["fingerprint"] = fingerprints
-    job["future_root"] = str(Path(future).resolve())
-    job["loader_warnings"] = scene.warnings.as_dict()
-    job.update(job_extra or {})
-    write_json(raw.job, job)
+    job.settings_fingerprint, job.fingerprint = fingerprints
+    job.future_root = str(Path(future).resolve())
+    job.loader_warnings = scene.warnings.as_dict()
+    for k, v in (job_extra or {}).items():
+        setattr(job, k, v)
+    write_json(raw.job, job.to_dict())
     return raw.job
 
 
@@ -158,7 +160,7 @@ class _Worker:
             return 0
         end = chunk.rfind(b"\n") + 1  # whole lines only; a half-written marker is counted next time
         self._log_pos += end
-        return chunk[:end].count(b"front-render: view done")
+        return chunk[:end].count(PROGRESS_MARKER.encode())
 
     def poll(self) -> HouseResult | None:
         pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
@@ -189,9 +191,9 @@ class _Worker:
         rss = usage.ru_maxrss / 1024.0
         if reason:
             return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss, reason=reason)
-        meta = json.loads(self.raw.meta.read_text())
-        return HouseResult(self.house, "ok", views=len(meta["views"]), seconds=elapsed, peak_rss_mb=rss,
-                           timing=meta.get("timing_s", {}), warnings=meta.get("warnings", []))
+        meta = Meta.load(self.raw.meta)
+        return HouseResult(self.house, "ok", views=len(meta.views), seconds=elapsed, peak_rss_mb=rss,
+                           timing=meta.timing_s, warnings=meta.warnings)
 
 
 def default_workers() -> int:

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from .atomic import write_json
-from .layout import Dataset
+from .paths import Dataset
 
 
 def write_run_report(out: Path, results, render_s: float, post_summary: dict | None = None,

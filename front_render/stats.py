@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import categories
-from .layout import SPLITS, Dataset
+from .paths import SPLITS, Dataset
 
 OCCLUSION_BINS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 

@@ -16,8 +16,8 @@ from PIL import Image
 
 from . import categories, masks, objio, raster
 from .exrio import read_depth
-from .imageio import rgb_to_id
-from .layout import SPLITS, Dataset
+from .image_files import rgb_to_id
+from .paths import SPLITS, Dataset
 
 IMAGE_KEYS = {"id": int, "file_name": str, "width": int, "height": int, "house_uid": str, "view_index": int,
               "K": list, "world_to_camera": list, "camera_to_world": list, "depth_file": str, "layout_depth_file": str}

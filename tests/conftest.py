@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from front_render.samplegen import generate
+from front_render.sample_houses import generate
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -33,7 +33,7 @@ def sample_data(tmp_path_factory) -> Path:
 def built_dataset(sample_data, tmp_path_factory):
     """The sample houses built end to end at tiny resolution: the dataset build CI relies on."""
     from front_render.cli import main
-    from front_render.layout import Dataset
+    from front_render.paths import Dataset
 
     out = tmp_path_factory.mktemp("ds")
     rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),

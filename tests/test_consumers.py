@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from front_render import categories, masks
+from front_render.consumer_exports import export_cocoa, export_meshrcnn
 from front_render.dataset import FrontPanoptic3D
-from front_render.exports import export_cocoa, export_meshrcnn
 from front_render.integrations import panoptic_separated_metadata, thing_metadata
 
 from . import scenes

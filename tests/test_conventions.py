@@ -49,7 +49,7 @@ def test_blender_camera_looks_along_opencv_z(conventions):
 
 
 def test_tone_curve_is_monotonic_with_white_at_one():
-    from front_render.imageio import TONE_WHITE, linear_to_srgb, tonemap
+    from front_render.image_files import TONE_WHITE, linear_to_srgb, tonemap
 
     x = np.linspace(0, 10, 1001)
     y = tonemap(x)

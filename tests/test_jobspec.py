@@ -42,11 +42,32 @@ def test_job_for_a_sample_house(sample_data):
     scene = load_house(house, sample_data / "3D-FUTURE-model", mi)
     views = load_camera_file(sample_data / "camera_data.json")[scene.uid]
     job = build_job(scene, views, RenderConfig(emissive_lamps=True), sample_data)
-    things = [i for i in job["instances"] if i["thing"]]
-    assert [i["pass_index"] for i in things] == list(range(1, len(things) + 1))
-    assert len(job["models"]) == len({i["jid"] for i in job["instances"]}) < len(job["instances"])  # instancing
-    lamps = {i["jid"] for i in things if i["category_id"] in (33, 34)}
-    assert lamps and all((job["models"][j]["emission"] > 0) == (j in lamps) for j in job["models"])
-    assert len({v["seed"] for v in job["views"]}) == len(views)
-    assert job["views"][0]["seed"] == view_seed(0, scene.uid, views[0].index)
-    assert all(v["amodal_groups"] for v in job["views"])
+    things = [i for i in job.instances if i.thing]
+    assert [i.pass_index for i in things] == list(range(1, len(things) + 1))
+    assert len(job.models) == len({i.jid for i in job.instances}) < len(job.instances)  # instancing
+    lamps = {i.jid for i in things if i.category_id in (33, 34)}
+    assert lamps and all((job.models[j].emission > 0) == (j in lamps) for j in job.models)
+    assert len({v.seed for v in job.views}) == len(views)
+    assert job.views[0].seed == view_seed(0, scene.uid, views[0].index)
+    assert all(v.amodal_groups for v in job.views)
+    # the raw file names travel in the job: beauty, layout, one per amodal group
+    assert all(len(v.files) == 2 + len(v.amodal_groups) for v in job.views)
+
+
+def test_job_and_meta_round_trip_and_refuse_another_format(sample_data):
+    import json
+
+    import pytest
+
+    from front_render.raw_contract import ContractError, Job
+
+    house = sorted((sample_data / "3D-FRONT").glob("*.json"))[0]
+    scene = load_house(house, sample_data / "3D-FUTURE-model")
+    views = load_camera_file(sample_data / "camera_data.json")[scene.uid]
+    job = build_job(scene, views, RenderConfig(), sample_data)
+    d = json.loads(json.dumps(job.to_dict()))
+    assert Job.from_dict(d) == job
+    with pytest.raises(ContractError, match="job format 1"):
+        Job.from_dict(d | {"format": 1})
+    with pytest.raises(ContractError, match="fields do not match"):
+        Job.from_dict(d | {"surprise": 1})

@@ -12,7 +12,7 @@ from front_render.cameras import load_camera_file
 from front_render.cli import main
 from front_render.errors import InputError
 from front_render.front3d import load_house, load_model_info
-from front_render.samplegen import generate, write_model
+from front_render.sample_houses import generate, write_model
 from front_render.shapes import table
 
 from .conftest import fixture_path

@@ -15,8 +15,8 @@ import pytest
 from PIL import Image
 
 from front_render.cli import main
-from front_render.layout import Dataset
 from front_render.lock import LOCK_NAME
+from front_render.paths import Dataset
 
 from . import scenes
 

@@ -13,8 +13,8 @@ from pycocotools.cocoeval import COCOeval
 from front_render import masks, objio, raster
 from front_render.cli import main
 from front_render.exrio import read_depth
-from front_render.imageio import rgb_to_id
-from front_render.layout import Dataset
+from front_render.image_files import rgb_to_id
+from front_render.paths import Dataset
 
 from . import scenes
 

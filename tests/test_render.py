@@ -8,8 +8,9 @@ import pytest
 from front_render import masks, objio, raster
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
-from front_render.layout import Dataset
+from front_render.paths import Dataset
 from front_render.post import amodal_masks
+from front_render.raw_contract import ViewSpec
 from front_render.render import render_houses
 
 from . import scenes
@@ -62,7 +63,7 @@ def test_box_lands_where_K_and_pose_say(box):
 
 
 def _amodal(raw, meta, view=0):
-    return amodal_masks(raw, meta["views"][view])
+    return amodal_masks(raw, ViewSpec(**meta["views"][view]))
 
 
 def test_l_sofa_is_not_mirrored(box):

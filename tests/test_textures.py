@@ -10,7 +10,7 @@ from front_render import categories
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
 from front_render.front3d import load_house
-from front_render.layout import Dataset
+from front_render.paths import Dataset
 from front_render.render import render_houses
 from front_render.scene import StuffMesh
 from front_render.textures import BUNDLED, TextureLibrary, world_uvs

@@ -11,7 +11,7 @@ from PIL import Image
 from front_render import masks
 from front_render.cli import main
 from front_render.exrio import read_depth, write_depth
-from front_render.imageio import rgb_to_id, save_panoptic
+from front_render.image_files import rgb_to_id, save_panoptic
 from front_render.stats import compute
 from front_render.validate import validate
 

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from front_render import categories
+from front_render.camera_sampler import SamplerConfig, sample_views
 from front_render.cameras import load_camera_file
 from front_render.cli import main
 from front_render.conventions import camera_to_world
 from front_render.exrio import read_passes
 from front_render.front3d import load_house, load_model_info
-from front_render.layout import Dataset
-from front_render.sampler import SamplerConfig, sample_views
+from front_render.paths import Dataset
 
 
 def _scenes(sample_data):

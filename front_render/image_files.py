@@ -27,6 +27,11 @@ def linear_to_srgb(rgb: np.ndarray) -> np.ndarray:
     return np.round(s * 255.0).astype(np.uint8)
 
 
+def beauty_to_srgb(combined: np.ndarray) -> np.ndarray:
+    """Cycles' linear RGB(A) radiance -> the dataset's 8-bit sRGB: tone curve, then the sRGB OETF."""
+    return linear_to_srgb(tonemap(combined[..., :3]))
+
+
 def save_pil(img: Image.Image, path: Path, **kw) -> None:
     fmt = {".jpg": "JPEG", ".png": "PNG"}[Path(path).suffix]
     with atomic_path(path) as tmp:

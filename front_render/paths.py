@@ -8,8 +8,9 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from .raw_contract import DONE_FORMAT, ContractError, Meta
+
 SPLITS = ("train", "test")
-DONE_FORMAT = 1
 
 
 class NotADatasetError(ValueError):
@@ -51,11 +52,10 @@ class RawHouse:
     def amodal(self, view: int, group: int) -> Path:
         return self.root / f"amodal_{view}_{group}.exr"
 
-    def view_files(self, view: dict) -> list[str]:
-        """Names of the raw files one view of a job / meta produces (the Blender script writes these)."""
-        k = view["index"]
-        return [self.beauty(k).name, self.layout(k).name] + [self.amodal(k, g).name
-                                                               for g in range(len(view["amodal_groups"]))]
+    def view_files(self, k: int, n_groups: int) -> list[str]:
+        """Names of the raw files one view produces: beauty, layout, one per amodal group. The job
+        carries them to the Blender script, which writes exactly these."""
+        return [self.beauty(k).name, self.layout(k).name] + [self.amodal(k, g).name for g in range(n_groups)]
 
     def read_done(self) -> dict | None:
         try:
@@ -78,10 +78,10 @@ class RawHouse:
             if not p.is_file() or p.stat().st_size != size:
                 return f"{name} is missing or has another size than DONE records"
         try:
-            meta = json.loads(self.meta.read_text())
-            expected = {n for v in meta["views"] for n in self.view_files(v)} | {self.meta.name}
-        except (OSError, ValueError, KeyError, TypeError):
-            return "meta.json is unreadable"
+            meta = Meta.load(self.meta)
+        except ContractError as e:
+            return str(e)
+        expected = {n for v in meta.views for n in v.files} | {self.meta.name}
         if missing := sorted(expected - set(d["files"])):
             return f"DONE does not cover {len(missing)} files, e.g. {missing[0]}"
         return None

@@ -11,8 +11,8 @@ from scipy import ndimage
 
 from . import categories, masks, objio
 from .atomic import atomic_path, write_json
-from .imageio import save_gray
-from .layout import SPLITS, Dataset, by_image
+from .image_files import save_gray
+from .paths import SPLITS, Dataset, by_image
 
 # OpenCV camera (x right, y down, z forward) -> Mesh R-CNN / Pix3D camera (x left, y up, z forward)
 CV_TO_P3D = np.diag([-1.0, -1.0, 1.0])

@@ -13,7 +13,7 @@ from . import categories, objio
 from .atomic import write_bytes
 from .conventions import transform_points
 from .exrio import read_depth
-from .layout import SPLITS, Dataset, by_image
+from .paths import SPLITS, Dataset, by_image
 
 
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
