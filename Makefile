@@ -11,7 +11,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup render test bench quality exposure lint sample
+.PHONY: setup render test test-pure bench quality exposure lint sample
 
 setup: $(STAMP)
 
@@ -34,6 +34,9 @@ render: setup $(DATA)/.done
 
 test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+test-pure: setup  # the tier without Blender renders: seconds
+	$(BIN)/python -m pytest -q -m "not render" $(PYTEST_ARGS)
 
 bench: setup $(DATA)/.done
 	$(BIN)/python bench/bench_render.py --data $(DATA) $(ARGS)

@@ -18,6 +18,7 @@ from pathlib import Path
 from front_render.config import RenderConfig, parse_resolution
 from front_render.post import SplitOptions, run_post
 from front_render.render import render_houses
+from front_render.report import stage_seconds
 from front_render.textures import TextureLibrary
 
 
@@ -28,10 +29,7 @@ def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
                         texture_lib=TextureLibrary())
     wall = time.perf_counter() - t
     assert all(r.status == "ok" for r in res), res
-    timing = {"build": 0.0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
-    for r in res:
-        for k in timing:
-            timing[k] += r.timing.get(k, 0.0)
+    timing = stage_seconds(res)
     views = sum(r.views for r in res)
     return {"wall": wall, "worker_wall": sum(r.seconds for r in res), "views": views, **timing,
             "peak_rss_mb": max(r.peak_rss_mb for r in res)}

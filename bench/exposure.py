@@ -17,7 +17,7 @@ import numpy as np
 
 from front_render.config import RenderConfig, parse_resolution
 from front_render.exrio import read_passes
-from front_render.image_files import linear_to_srgb, tonemap
+from front_render.image_files import beauty_to_srgb
 from front_render.paths import Dataset
 from front_render.render import render_houses
 from front_render.textures import TextureLibrary
@@ -46,7 +46,7 @@ def main() -> None:
             for r in res:
                 raw = Dataset(out).raw(r.house)
                 for v in json.loads(raw.meta.read_text())["views"]:
-                    rgb = linear_to_srgb(tonemap(read_passes(raw.beauty(v["index"]))["Combined"][..., :3]))
+                    rgb = beauty_to_srgb(read_passes(raw.beauty(v["index"]))["Combined"])
                     per_image.append({"image": f"{r.house}_{v['index']}", "mean": round(float(rgb.mean()), 1),
                                       "clipped": round(float((rgb.max(-1) >= 254).mean()), 4),
                                       "dark": round(float((rgb.max(-1) <= 10).mean()), 4)})

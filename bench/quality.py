@@ -18,7 +18,7 @@ from PIL import Image
 
 from front_render.config import RenderConfig, parse_resolution
 from front_render.exrio import read_passes
-from front_render.image_files import linear_to_srgb, tonemap
+from front_render.image_files import beauty_to_srgb
 from front_render.paths import Dataset
 from front_render.render import render_houses
 from front_render.textures import TextureLibrary
@@ -40,7 +40,7 @@ def render_set(data: Path, out: Path, views: dict, cfg: RenderConfig) -> tuple[d
         meta = json.loads(raw.meta.read_text())
         secs += meta["timing_s"]["beauty"]
         for v in meta["views"]:
-            imgs[(r.house, v["index"])] = linear_to_srgb(tonemap(read_passes(raw.beauty(v["index"]))["Combined"][..., :3]))
+            imgs[(r.house, v["index"])] = beauty_to_srgb(read_passes(raw.beauty(v["index"]))["Combined"])
             n += 1
     return imgs, secs / max(n, 1)
 

@@ -296,7 +296,7 @@ def main(job_path):
         sys.stdout.write(f"{PROGRESS_MARKER} {v.index}\n")
         sys.stdout.flush()
     meta = Meta(job.house, cfg, bpy.app.version_string, job.future_root, job.views, [i for _, i in things],
-                timing, warnings)
+                timing, warnings, job.loader_warnings)
     write_atomic(out / job.meta_file, json.dumps(meta.to_dict()))
     names = [job.meta_file] + ([] if job.bare else [n for v in job.views for n in v.files])
     done = done_record(job, {n: os.path.getsize(out / n) for n in names})

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import categories
 from .cameras import View
-from .conventions import intrinsics, look_at, transform_points
+from .conventions import inside_image, intrinsics, look_at, transform_points
 from .objio import bounds, box_corners
 from .raycast import first_hits
 from .scene import Scene
@@ -118,13 +118,7 @@ def evaluate(geo: Geometry, pos: np.ndarray, w2c: np.ndarray, cfg: SamplerConfig
         return None
     # things whose whole box is in the image are the ones shape heads train on
     K = intrinsics(cfg.fov_y, 2 * aspect, 2.0)  # a unit-height image; only the ratios matter
-    centered = 0
-    for k in seen:
-        pc = transform_points(w2c, geo.boxes[k])
-        if np.all(pc[:, 2] > 0.1):
-            uv = pc @ K.T
-            uv = uv[:, :2] / uv[:, 2:]
-            centered += bool(np.all((uv >= -0.5) & (uv <= [2 * aspect - 0.5, 1.5])))
+    centered = sum(inside_image(K, transform_points(w2c, geo.boxes[k]), 2 * aspect, 2.0, 0.1) for k in seen)
     if centered == 0:
         return None
     return coverage + 0.1 * min(centered, 5) + 0.02 * min(len(seen), 8), seen

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import json
 import logging
@@ -11,7 +12,7 @@ import time
 from pathlib import Path
 
 from .camera_sampler import SamplerConfig
-from .config import MAX_SIDE, RenderConfig, parse_resolution
+from .config import MAX_SIDE, RenderConfig, option_name, parse_resolution
 from .errors import InputError
 from .lock import LockedError
 from .paths import Dataset
@@ -72,36 +73,15 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--resolution", type=_resolution, default=(d.width, d.height), metavar="WxH",
                    help=f"WxH, at most {MAX_SIDE} a side (default {d.width}x{d.height})")
-    p.add_argument("--samples", type=_int_at_least(1), default=d.samples,
-                   help="beauty samples per pixel (default %(default)s)")
-    p.add_argument("--adaptive-threshold", type=_number(0), default=d.adaptive_threshold,
-                   help="Cycles adaptive-sampling noise threshold, 0 = off (default %(default)s)")
-    p.add_argument("--no-denoise", action="store_true", help="disable the OIDN denoiser")
-    p.add_argument("--max-bounces", type=_int_at_least(0), default=d.max_bounces, help="(default %(default)s)")
-    p.add_argument("--filter-width", type=_number(0, strict=True), default=d.filter_width,
-                   help="pixel filter width in px; 0.01 = GT exactly at pixel centres (default %(default)s)")
-    p.add_argument("--views-per-house", type=_int_at_least(1), help="render only the first N views of each house")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--device", choices=("cpu", "gpu"), default=d.device)
+    _config_args(p)
     p.add_argument("--workers", type=_int_at_least(1), default=default_workers(),
                    help="parallel Blender processes (default: cores / 4, here %(default)s)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local process pool, or one Ray task per house (OUT on a shared filesystem)")
     p.add_argument("--ray-address", help="Ray cluster address (default: start a local one)")
-    p.add_argument("--threads", type=_int_at_least(0), default=0, help="threads per worker (default: cores / workers)")
-    p.add_argument("--light-energy", type=_number(0), default=d.light_energy, help="camera point light, W")
-    p.add_argument("--ambient", type=_number(0), default=d.ambient, help="world ambient strength")
-    p.add_argument("--emissive-lamps", action="store_true", help="pendant and ceiling lamps emit light")
-    p.add_argument("--timeout", type=_number(0, strict=True), default=d.timeout_s, help="seconds per house")
     p.add_argument("--retry-failed", action="store_true", help="retry houses listed in failures.jsonl")
     p.add_argument("--rerender-changed", action="store_true",
                    help="re-render houses of OUT that were made with other settings or inputs (default: refuse)")
-    p.add_argument("--allow-missing-models", action="store_true",
-                   help="render houses even when more than half of their furniture models are missing")
-    p.add_argument("--max-model-faces", type=_int_at_least(1), default=d.max_model_faces,
-                   help="larger OBJs are skipped with a warning (default %(default)s)")
-    p.add_argument("--max-texture-pixels", type=_int_at_least(1), default=d.max_texture_pixels,
-                   help="larger textures fall back to a plain colour with a warning (default %(default)s)")
     p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
                    "(default: the bundled one)")
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
@@ -121,14 +101,34 @@ def _post_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep-empty", action="store_true", help="keep images without a usable thing")
 
 
+def _config_args(p: argparse.ArgumentParser) -> None:
+    """One option per RenderConfig field, typed and bounded from the field itself."""
+    for f in dataclasses.fields(RenderConfig):
+        m, name = f.metadata, option_name(f)
+        if name == "resolution":
+            continue
+        if isinstance(f.default, bool):
+            flag = f"--no-{name}" if f.default else f"--{name}"
+            p.add_argument(flag, dest=f.name, action="store_false" if f.default else "store_true",
+                           help=f"do not {m['help']}" if f.default else m["help"])
+            continue
+        if m["choices"]:
+            kind = None
+        elif m["minimum"] is not None or m["above"] is not None:
+            lo = m["minimum"] if m["minimum"] is not None else m["above"]
+            whole = isinstance(lo, int) and not isinstance(f.default, float)
+            kind = _int_at_least(lo) if whole else _number(lo, strict=m["above"] is not None)
+        else:
+            kind = type(f.default) if f.default is not None else int
+        default = "" if f.default is None else " (default %(default)s)"
+        p.add_argument(f"--{name}", dest=f.name, type=kind, choices=m["choices"], default=f.default,
+                       metavar=None if m["choices"] else name.split("-")[-1].upper(), help=m["help"] + default)
+
+
 def _config(a) -> RenderConfig:
     w, h = a.resolution
-    return RenderConfig(width=w, height=h, samples=a.samples, adaptive_threshold=a.adaptive_threshold,
-                        denoise=not a.no_denoise, max_bounces=a.max_bounces, filter_width=a.filter_width,
-                        views_per_house=a.views_per_house, seed=a.seed, device=a.device, threads=a.threads,
-                        light_energy=a.light_energy, ambient=a.ambient, emissive_lamps=a.emissive_lamps,
-                        timeout_s=a.timeout, max_model_faces=a.max_model_faces,
-                        max_texture_pixels=a.max_texture_pixels, allow_missing_models=a.allow_missing_models)
+    return RenderConfig(width=w, height=h, **{f.name: getattr(a, f.name) for f in dataclasses.fields(RenderConfig)
+                                              if f.name not in ("width", "height")})
 
 
 def cmd_sample(a) -> int:
@@ -380,10 +380,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         return a.fn(a)
-    except InputError as e:
-        log.error("%s", e)
-        return 2
-    except ValueError as e:
+    except ValueError as e:  # InputError, NotADatasetError, bad values: a one-line reason
         log.error("%s", e)
         return 2
     except OSError as e:

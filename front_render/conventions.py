@@ -106,3 +106,12 @@ def project(K: np.ndarray, pts_cam: np.ndarray) -> np.ndarray:
     """Pixel coordinates (u, v) of camera-frame points (z > 0 assumed)."""
     uvw = pts_cam @ K.T
     return uvw[:, :2] / uvw[:, 2:3]
+
+
+def inside_image(K: np.ndarray, pts_cam: np.ndarray, width: float, height: float, near: float) -> bool:
+    """Every point lies at least `near` in front of the camera and projects into the image
+    ([-0.5, W - 0.5] x [-0.5, H - 0.5]: pixel centres at integers). Not so = a boundary object."""
+    if not np.all(pts_cam[:, 2] >= near):
+        return False
+    uv = project(K, pts_cam)
+    return bool(np.all((uv >= -0.5) & (uv <= [width - 0.5, height - 0.5])))

@@ -222,13 +222,11 @@ def _instance(r: _Reader, child, cp, rid, fur, future_root, model_info, warnings
     child_id = child.get("instanceid") if isinstance(child.get("instanceid"), str) else f"child-{cp.rsplit('[', 1)[1][:-1]}"
     return Instance(
         instance_key=f"{rid}/{child_id}",
-        furniture_uid=child["ref"],
         jid=jid,
         category_id=cid,
         room=rid,
         object_to_world=object_to_world(pos, rot, scale),
         model_dir=model_dir,
-        scale=tuple(float(s) for s in scale),
     )
 
 
@@ -265,7 +263,7 @@ def _stuff_mesh(r: _Reader, m, muid, room, materials, warnings) -> StuffMesh | N
     if isinstance(c, list) and len(c) >= 3 and all(isinstance(v, (int, float)) for v in c[:3]):
         color = tuple(min(max(float(v) / 255.0, 0.0), 1.0) for v in c[:3])
     return StuffMesh(muid, mtype, categories.stuff_class(mtype), room, xyz.reshape(n, 3), fi.reshape(-1, 3),
-                     uvs, mat, color)
+                     uvs, color)
 
 
 def summary(scene: Scene) -> dict:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conventions import project, transform_points
+from .conventions import inside_image, transform_points
 from .objio import box_corners
 
 
@@ -15,12 +15,7 @@ def instance_3d(object_to_world: np.ndarray, world_to_camera: np.ndarray, K: np.
     lo, hi = vertices.min(0), vertices.max(0)
     corners = transform_points(o2c, box_corners(lo, hi))
     centre = transform_points(o2c, ((lo + hi) / 2)[None])[0]
-    in_front = pc[:, 2] >= near
-    boundary = not bool(np.all(in_front))
-    if not boundary:
-        uv = project(K, pc)
-        boundary = bool(np.any(uv[:, 0] < -0.5) or np.any(uv[:, 0] > width - 0.5)
-                        or np.any(uv[:, 1] < -0.5) or np.any(uv[:, 1] > height - 0.5))
+    boundary = not inside_image(K, pc, width, height, near)
     return {
         "object_to_camera": o2c.round(9).tolist(),
         "bbox3d": corners.round(6).tolist(),

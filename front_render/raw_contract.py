@@ -117,6 +117,7 @@ class Meta:
     instances: list[InstanceSpec]  # those Blender could import; post annotates these
     timing_s: dict
     warnings: list[str]
+    loader_warnings: dict = field(default_factory=dict)  # the loader's counted warnings, for the run report
     format: int = FORMAT
 
     @classmethod

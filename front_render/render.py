@@ -58,7 +58,8 @@ class HouseResult:
     reason: str = ""
     timing: dict = field(default_factory=dict)
     stage: str = "render"  # where a failure happened: load | render | earlier (a previous run, not retried)
-    warnings: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # the worker's: models skipped, textures refused
+    loader_warnings: dict = field(default_factory=dict)  # the loader's counted ones (missing models, ...)
 
 
 def list_houses(front: Path, houses: list[str] | None) -> tuple[list[str], dict[str, str]]:
@@ -193,7 +194,7 @@ class _Worker:
             return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss, reason=reason)
         meta = Meta.load(self.raw.meta)
         return HouseResult(self.house, "ok", views=len(meta.views), seconds=elapsed, peak_rss_mb=rss,
-                           timing=meta.timing_s, warnings=meta.warnings)
+                           timing=meta.timing_s, warnings=meta.warnings, loader_warnings=meta.loader_warnings)
 
 
 def default_workers() -> int:
@@ -213,7 +214,7 @@ class Plan:
 
 
 def _plan(ds: Dataset, uids: list[str], bad_names: dict[str, str], expected: dict[str, str | None],
-          settings_fp: str, retry_failed: bool) -> Plan:
+          retry_failed: bool) -> Plan:
     plan = Plan(failed=[HouseResult(n, "failed", reason=r, stage="load") for n, r in bad_names.items()])
     failed_before = {f["house"]: f for f in failures.read(ds.failures)}
     if retry_failed:
@@ -260,7 +261,7 @@ def _settings_changed(ds: Dataset, settings: dict, houses: list[str]) -> Setting
                                 "new ones, or use another --out")
 
 
-def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, houses: list[str] | None = None,
+def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, houses: list[str] | None = None,
                   cameras: Path | None = None, workers: int = 1, retry_failed: bool = False, texture_lib=None,
                   progress: bool = True, job_extra: dict | None = None, sampler: Sampling | None = None,
                   executor: str = "local", ray_address: str | None = None,
@@ -272,116 +273,149 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, house
         raise InputError(future, "--future", "not a directory")
     ds = Dataset(Path(out))
     with OutLock(ds.root):
-        return _render_locked(ds, Path(front), Path(future), cfg, houses, cameras, workers, retry_failed,
-                              texture_lib, progress, job_extra, sampler, executor, ray_address, rerender_changed)
-
-
-def _render_locked(ds, front, future, cfg, houses, cameras, workers, retry_failed, texture_lib, progress,
-                   job_extra, sampler, executor, ray_address, rerender_changed) -> list[HouseResult]:
-    uids, bad_names = list_houses(front, houses)
-    cams = CameraFile(cameras) if cameras else None
-    settings = fingerprint.settings(cfg.output_settings(), texture_lib,
-                                    sampler.config if sampler else None) | {"sampler_force": bool(sampler and sampler.force)}
-    settings_fp = fingerprint.digest(settings)
-
-    def views_of(h: str) -> list[View]:
-        return cams.views(h) if cams is not None else []
-
-    expected: dict[str, str | None] = {}
-    for h in uids:
+        run = _Run(ds, Path(front), Path(future), cfg, CameraFile(cameras) if cameras else None, texture_lib,
+                   sampler, job_extra or {})
+        plan = run.plan(houses, retry_failed, rerender_changed)
+        run.start(plan, workers, progress)
         try:
-            key = "sampled" if sampler is not None and sampler.force else fingerprint.views_digest(views_of(h))
-            expected[h] = fingerprint.house_fingerprint(settings_fp, front / f"{h}.json", key)
+            if executor == "ray":
+                _run_ray(run, ray_address)
+            else:
+                _run_local(run, workers)
+        finally:
+            run.bar.close()
+            if run.sampled:
+                write_sampled_cameras(ds, run.sampled, cfg)
+        return sorted(run.results, key=lambda r: r.house)
+
+
+@dataclass
+class _Run:
+    """One render run: what it was asked, its plan, and the hooks the executors call."""
+
+    ds: Dataset
+    front: Path
+    future: Path
+    cfg: RenderConfig
+    cams: CameraFile | None
+    texture_lib: object
+    sampler: Sampling | None
+    job_extra: dict
+    results: list[HouseResult] = field(default_factory=list)
+    sampled: dict[str, list[View]] = field(default_factory=dict)
+    queue: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        settings = fingerprint.settings(self.cfg.output_settings(), self.texture_lib,
+                                        self.sampler.config if self.sampler else None)
+        self.settings = settings | {"sampler_force": self.sampled_always}
+        self.settings_fp = fingerprint.digest(self.settings)
+        self.expected: dict[str, str | None] = {}
+
+    @property
+    def sampled_always(self) -> bool:
+        return bool(self.sampler and self.sampler.force)
+
+    def views_of(self, h: str) -> list[View]:
+        return self.cams.views(h) if self.cams is not None else []
+
+    def house_fingerprint(self, h: str) -> str | None:
+        try:
+            key = "sampled" if self.sampled_always else fingerprint.views_digest(self.views_of(h))
+            return fingerprint.house_fingerprint(self.settings_fp, self.front / f"{h}.json", key)
         except (InputError, OSError):
-            expected[h] = None  # the house fails when it is loaded, with the full reason
-    plan = _plan(ds, uids, bad_names, expected, settings_fp, retry_failed)
-    stale = sorted(set(_stale_houses(ds, settings_fp)) | set(plan.changed))
-    if stale and not rerender_changed:
-        raise _settings_changed(ds, settings, stale)
-    for h in sorted(set(stale) - set(plan.changed)):
-        log.warning("house %s keeps its older settings (it is not selected); post will refuse it until it is "
-                    "rendered again", h)
-    plan.todo = sorted(plan.todo + plan.changed)
-    known = json.loads(ds.settings.read_text()).get("houses", []) if ds.settings.exists() else []
-    ds.raw_root.mkdir(parents=True, exist_ok=True)
-    write_json(ds.settings, {"fingerprint": settings_fp, "settings": settings,
-                             "houses": sorted(set(known) | set(uids))}, indent=1)
+            return None  # the house fails when it is loaded, with the full reason
 
-    mi_path = future / "model_info.json"
-    model_info = load_model_info(mi_path if mi_path.exists() else None)
-    results = plan.done + plan.failed
-    for r in plan.failed:
-        if r.stage == "load":  # bad file names: reported every run, recorded once
-            failures.record_once(ds.failures, r.house, r.stage, r.reason)
-    threads = cfg.threads or max(1, (os.cpu_count() or 1) // workers)
-    cfg_w = RenderConfig.from_dict(cfg.as_dict() | {"threads": threads})
-    sampled: dict[str, list[View]] = {}
-    per_house = cfg.views_per_house or None
+    def plan(self, houses, retry_failed: bool, rerender_changed: bool) -> Plan:
+        """Decide every house before touching any; refuse a run that would mix settings in one OUT."""
+        ds = self.ds
+        uids, bad_names = list_houses(self.front, houses)
+        self.expected = {h: self.house_fingerprint(h) for h in uids}
+        plan = _plan(ds, uids, bad_names, self.expected, retry_failed)
+        stale = sorted(set(_stale_houses(ds, self.settings_fp)) | set(plan.changed))
+        if stale and not rerender_changed:
+            raise _settings_changed(ds, self.settings, stale)
+        for h in sorted(set(stale) - set(plan.changed)):
+            log.warning("house %s keeps its older settings (it is not selected); post will refuse it until it is "
+                        "rendered again", h)
+        plan.todo = sorted(plan.todo + plan.changed)
+        known = json.loads(ds.settings.read_text()).get("houses", []) if ds.settings.exists() else []
+        ds.raw_root.mkdir(parents=True, exist_ok=True)
+        write_json(ds.settings, {"fingerprint": self.settings_fp, "settings": self.settings,
+                                 "houses": sorted(set(known) | set(uids))}, indent=1)
+        for r in plan.failed:
+            if r.stage == "load":  # bad file names: reported every run, recorded once
+                failures.record_once(ds.failures, r.house, r.stage, r.reason)
+        return plan
 
-    def n_views(h: str) -> int:
+    def start(self, plan: Plan, workers: int, progress: bool) -> None:
+        mi_path = self.future / "model_info.json"
+        self.model_info = load_model_info(mi_path if mi_path.exists() else None)
+        self.results = plan.done + plan.failed
+        self.queue = list(plan.todo)
+        self.threads = self.cfg.threads or max(1, (os.cpu_count() or 1) // workers)
+        self.cfg_w = RenderConfig.from_dict(self.cfg.as_dict() | {"threads": self.threads})
+        total = 0 if self.sampled_always else sum(self._n_views(h) for h in plan.todo)
+        self.bar = tqdm(total=total, unit="view", desc="render", disable=not progress or not plan.todo,
+                        mininterval=1.0)
+
+    def _n_views(self, h: str) -> int:
         try:
-            return len(views_of(h)[:per_house])
+            return len(self.views_of(h)[: self.cfg.views_per_house or None])
         except InputError:
             return 0
 
-    total = 0 if sampler and sampler.force else sum(n_views(h) for h in plan.todo)
-    bar = tqdm(total=total, unit="view", desc="render", disable=not progress or not plan.todo, mininterval=1.0)
+    def next_job(self) -> tuple[str, Path] | None:
+        """The next house whose job could be written; houses that fail to load are finished on the way."""
+        while self.queue:
+            h = self.queue.pop(0)
+            job = self._prepare(h)
+            if isinstance(job, HouseResult):
+                self.finished(job)
+            else:
+                return h, job
+        return None
 
-    def prepare(h: str) -> Path | HouseResult:
+    def _prepare(self, h: str) -> Path | HouseResult:
         try:
-            job = prepare_job(h, front, future, model_info, views_of(h), cfg_w, ds, texture_lib, job_extra,
-                              sampler, sampled, (settings_fp, expected[h] or ""))
+            views = self.views_of(h)
+            job = prepare_job(h, self.front, self.future, self.model_info, views, self.cfg_w, self.ds,
+                              self.texture_lib, self.job_extra, self.sampler, self.sampled,
+                              (self.settings_fp, self.expected.get(h) or ""))
         except (InputError, ValueError, OSError) as e:
             return HouseResult(h, "failed", reason=str(e), stage="load")
         except Exception as e:  # a bug or an input we did not foresee must still cost one house only
             log.exception("house %s: unexpected error while loading", h)
             return HouseResult(h, "failed", reason=f"unexpected {type(e).__name__}: {e}", stage="load")
-        if h in sampled:
-            bar.total += len(sampled[h][:per_house])  # a sampled house had no views counted in the total
-            bar.refresh()
+        if h in self.sampled:  # a sampled house had no views counted in the total
+            self.bar.total += len(self.sampled[h][: self.cfg.views_per_house or None])
+            self.bar.refresh()
         return job
 
-    def finished(res: HouseResult) -> None:
+    def finished(self, res: HouseResult) -> None:
         if res.status == "failed":
-            log_tail = tail(ds.raw(res.house).log) if res.stage == "render" else ""
+            log_tail = tail(self.ds.raw(res.house).log) if res.stage == "render" else ""
             log.error("house %s failed (%s): %s", res.house, res.stage, res.reason)
-            failures.record(ds.failures, res.house, res.stage, res.reason, log_tail)
-        shutil.rmtree(ds.raw(res.house).root / INPUTS, ignore_errors=True)
-        results.append(res)
-
-    try:
-        if executor == "ray":
-            _run_ray(plan.todo, prepare, finished, ds, threads, cfg, bar, ray_address)
-        else:
-            _run_local(plan.todo, prepare, finished, ds, threads, cfg, bar, workers)
-    finally:
-        bar.close()
-        if sampled:
-            write_sampled_cameras(ds, sampled, cfg)
-    return sorted(results, key=lambda r: r.house)
+            failures.record(self.ds.failures, res.house, res.stage, res.reason, log_tail)
+        shutil.rmtree(self.ds.raw(res.house).root / INPUTS, ignore_errors=True)
+        self.results.append(res)
 
 
-def _run_local(todo, prepare, finished, ds, threads, cfg, bar, workers) -> None:
+def _run_local(run: _Run, workers: int) -> None:
     """N Blender processes at a time on this machine, polled for progress, timeouts and exits."""
     running: list[_Worker] = []
-    queue = list(todo)
     try:
-        while queue or running:
-            while queue and len(running) < workers:
-                h = queue.pop(0)
-                job = prepare(h)
-                if isinstance(job, HouseResult):
-                    finished(job)
-                    continue
-                running.append(_Worker(h, job, ds, threads, cfg.timeout_s))
+        while run.queue or running:
+            while len(running) < workers and (nxt := run.next_job()):
+                running.append(_Worker(*nxt, run.ds, run.threads, run.cfg.timeout_s))
             time.sleep(0.2)
             for w in list(running):
                 if n := w.new_views():
-                    bar.update(n)
+                    run.bar.update(n)
                 res = w.poll()
                 if res is not None:
                     running.remove(w)
-                    finished(res)
+                    run.finished(res)
     finally:
         for w in running:  # interrupted: leave no orphan Blender behind
             w.proc.kill()
@@ -396,22 +430,19 @@ def ray_render_house(house: str, job: str, root: str, threads: int, timeout: flo
     return dataclasses.asdict(_Worker(house, Path(job), ds, threads, timeout).wait())
 
 
-def _run_ray(todo, prepare, finished, ds, threads, cfg, bar, address) -> None:
+def _run_ray(run: _Run, address: str | None) -> None:
     """One Ray task per house (num_cpus = threads, num_gpus = 1 with --device gpu), retried on worker loss.
-    OUT must be on a filesystem every node sees."""
+    OUT must be on a filesystem every node sees; this driver holds OUT's lock."""
     import ray
 
     if not ray.is_initialized():
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    task = ray.remote(ray_render_house).options(num_cpus=threads, num_gpus=1 if cfg.device == "gpu" else 0,
+    task = ray.remote(ray_render_house).options(num_cpus=run.threads, num_gpus=1 if run.cfg.device == "gpu" else 0,
                                                 max_retries=2, name="front-render-house")
     futures = {}
-    for h in todo:
-        job = prepare(h)
-        if isinstance(job, HouseResult):
-            finished(job)
-            continue
-        futures[task.remote(h, str(job), str(ds.root), threads, cfg.timeout_s)] = h
+    while nxt := run.next_job():
+        h, job = nxt
+        futures[task.remote(h, str(job), str(run.ds.root), run.threads, run.cfg.timeout_s)] = h
     while futures:
         done, _ = ray.wait(list(futures), num_returns=1)
         for f in done:
@@ -420,8 +451,8 @@ def _run_ray(todo, prepare, finished, ds, threads, cfg, bar, address) -> None:
                 res = HouseResult(**ray.get(f))
             except ray.exceptions.RayError as e:
                 res = HouseResult(h, "failed", reason=f"Ray task failed: {type(e).__name__}: {str(e)[:500]}")
-            bar.update(res.views)
-            finished(res)
+            run.bar.update(res.views)
+            run.finished(res)
 
 
 def write_sampled_cameras(ds: Dataset, sampled: dict[str, list[View]], cfg: RenderConfig) -> None:

@@ -9,16 +9,19 @@ from pathlib import Path
 from .atomic import write_json
 from .paths import Dataset
 
+STAGES = ("build", "beauty", "layout", "amodal")  # the worker's timing_s keys
+
+
+def stage_seconds(results) -> dict[str, float]:
+    """Worker seconds per stage, summed over houses."""
+    return {k: sum(r.timing.get(k, 0.0) for r in results) for k in STAGES}
+
 
 def write_run_report(out: Path, results, render_s: float, post_summary: dict | None = None,
                      post_s: float = 0.0, run_warnings=()) -> dict:
     ok = [r for r in results if r.status == "ok"]
     views = sum(r.views for r in ok)
-    stages = {"build": 0.0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
-    for r in ok:
-        for k in stages:
-            stages[k] += r.timing.get(k, 0.0)
-    stages["post"] = post_s
+    stages = stage_seconds(ok) | {"post": post_s}
     report = {
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "houses": {s: sum(r.status == s for r in results) for s in ("ok", "failed", "skipped")},

@@ -20,7 +20,6 @@ class StuffMesh:
     vertices: np.ndarray  # (N, 3) float64, world
     faces: np.ndarray  # (T, 3) int64
     uvs: np.ndarray | None  # (N, 2) or None when the JSON has nulls or none
-    material: str
     color: tuple[float, float, float] = (0.8, 0.8, 0.8)
 
 
@@ -29,13 +28,11 @@ class Instance:
     """A placed 3D-FUTURE model. Things have category 1..34; category 0 is rendered but void."""
 
     instance_key: str
-    furniture_uid: str
     jid: str
     category_id: int
     room: str
     object_to_world: np.ndarray  # 4x4 = T(pos) R(q) S(scale)
     model_dir: Path
-    scale: tuple[float, float, float]
 
     @property
     def raw_model(self) -> Path:

@@ -28,7 +28,6 @@ DEFAULT_TILE_M = 1.0
 @dataclass(frozen=True)
 class Texture:
     name: str
-    cls: str
     path: Path
     tile_m: float
 
@@ -74,7 +73,7 @@ class TextureLibrary:
                     self.warnings.append(f"texture {p}: {problem}; skipped")
                     log.warning("texture %s: %s; skipped", p, problem)
                     continue
-                self.by_class[cls].append(Texture(p.stem, cls, p.resolve(), tile.get((cls, p.name), DEFAULT_TILE_M)))
+                self.by_class[cls].append(Texture(p.stem, p.resolve(), tile.get((cls, p.name), DEFAULT_TILE_M)))
         for cls, ts in self.by_class.items():
             if not ts:
                 self.warnings.append(f"no usable {cls} textures in {self.root}; plain colours used")
@@ -97,7 +96,7 @@ class TextureLibrary:
         for m in scene.stuff:
             tex = self.choose(seed, scene.uid, m.room, m.category_id)
             if tex is not None:
-                out[m.uid] = {"texture": str(tex.path), "name": tex.name, "loop_uvs": world_uvs(m, tex.tile_m)}
+                out[m.uid] = {"texture": str(tex.path), "loop_uvs": world_uvs(m, tex.tile_m)}
         return out
 
 

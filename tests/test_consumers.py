@@ -18,7 +18,6 @@ from front_render.integrations import panoptic_separated_metadata, thing_metadat
 
 from . import scenes
 
-pytestmark = pytest.mark.render
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
@@ -36,6 +35,7 @@ def _blocks(lang):
     return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
 
 
+@pytest.mark.render
 def test_readme_examples_run_on_a_moved_dataset_from_another_directory(moved):
     env = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ['PATH']}")
     (python,) = _blocks("python")
@@ -50,6 +50,7 @@ def test_readme_examples_run_on_a_moved_dataset_from_another_directory(moved):
     assert (ds / "annotations" / "meshrcnn_train.json").exists() and list((ds / "export3d").rglob("*.glb"))
 
 
+@pytest.mark.render
 def test_torch_view_iterates_with_spawn_workers(built_dataset):
     import torch
 
@@ -70,6 +71,7 @@ def exported(moved):
     return ds
 
 
+@pytest.mark.render
 def test_meshrcnn_training_file_holds_only_shape_usable_things(exported):
     for split in ("train", "test"):
         inst = json.loads((exported / "annotations" / f"instances_{split}.json").read_text())
@@ -99,6 +101,7 @@ def test_meshrcnn_metadata_maps_our_34_classes():
         assert sep["stuff_classes"][k] == categories.BY_ID[cid].name  # the value the panoptic_stuff PNG holds
 
 
+@pytest.mark.render
 def test_cocoa_pairwise_order_is_strict(exported):
     for split in ("train", "test"):
         d = json.loads((exported / "annotations" / f"cocoa_{split}.json").read_text())
@@ -112,6 +115,7 @@ def test_cocoa_pairwise_order_is_strict(exported):
                 assert (vis & inv).any()
 
 
+@pytest.mark.render
 def test_panoptic_categories_file_is_the_bare_list(built_dataset):
     cats = json.loads((built_dataset.root / "annotations" / "panoptic_categories.json").read_text())
     pan = json.loads((built_dataset.root / "annotations" / "panoptic_test.json").read_text())
@@ -119,6 +123,7 @@ def test_panoptic_categories_file_is_the_bare_list(built_dataset):
     assert all({"id", "name", "isthing", "color"} <= set(c) for c in cats)
 
 
+@pytest.mark.render
 def test_installed_wheel_finds_its_script_and_textures_and_renders(tmp_path):
     src = tmp_path / "src"
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".venv", "data", "out", "build", "*.egg-info",

@@ -14,8 +14,6 @@ from front_render.consumer_exports import export_cocoa, export_meshrcnn, outer_p
 from front_render.dataset import FrontPanoptic3D
 from front_render.glb_export import backproject, export_3d
 
-pytestmark = pytest.mark.render
-
 
 @pytest.fixture(scope="module")
 def exported(built_dataset, sample_data):
@@ -24,6 +22,7 @@ def exported(built_dataset, sample_data):
     return built_dataset
 
 
+@pytest.mark.render
 def test_meshrcnn_round_trip_lands_on_masks(exported):
     root = exported.root
     for split in ("train", "test"):
@@ -58,6 +57,7 @@ def test_meshrcnn_round_trip_lands_on_masks(exported):
             np.testing.assert_allclose(vext / vext.max(), ext / ext.max(), atol=0.1)
 
 
+@pytest.mark.render
 def test_cocoa_file_reads_like_the_deocclusion_code(exported):
     root = exported.root
     for split in ("train", "test"):
@@ -94,6 +94,7 @@ def test_outer_polygon_of_an_l_shape():
     np.testing.assert_array_equal(back, m)
 
 
+@pytest.mark.render
 def test_glb_has_points_and_meshes_aligned(built_dataset, sample_data):
     paths = export_3d(built_dataset.root, None, sample_data / "3D-FUTURE-model")
     assert paths
@@ -122,6 +123,7 @@ def test_glb_has_points_and_meshes_aligned(built_dataset, sample_data):
         assert inside.mean() > 0.95
 
 
+@pytest.mark.render
 def test_python_api_and_torch_view(built_dataset):
     import torch
 

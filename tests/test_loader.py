@@ -152,7 +152,7 @@ def test_bad_scales_are_skipped_and_counted(real_house, tmp_path, scale, code):
     d = copy.deepcopy(data)
     mutate(d)
     p = tmp_path / "s.json"
-    p.write_text(json.dumps(d).replace("NaN", "NaN"))
+    p.write_text(json.dumps(d))
     s = load_house(p, future)
     assert s.warnings.counts[code] == 1
     assert not any(t.instance_key.endswith("furniture/105") for t in s.things)

@@ -20,7 +20,6 @@ from front_render.paths import Dataset
 
 from . import scenes
 
-pytestmark = pytest.mark.render
 CLI = [sys.executable, "-m", "front_render.cli"]
 
 
@@ -43,6 +42,7 @@ def _files(out):
 
 # 1. two writers, and a DONE that does not prove its contents
 
+@pytest.mark.render
 def test_second_writer_fails_at_once_naming_the_first(box, tmp_path, caplog):
     front, future, cams = box
     out = tmp_path / "out"
@@ -64,6 +64,7 @@ def test_second_writer_fails_at_once_naming_the_first(box, tmp_path, caplog):
     assert main(["validate", str(out)]) == 0
 
 
+@pytest.mark.render
 def test_stale_lock_of_a_dead_process_is_taken_over(box, tmp_path, caplog):
     front, future, cams = box
     out = tmp_path / "out"
@@ -76,6 +77,7 @@ def test_stale_lock_of_a_dead_process_is_taken_over(box, tmp_path, caplog):
     assert "stale lock" in caplog.text
 
 
+@pytest.mark.render
 def test_done_that_does_not_match_its_files_is_rendered_again(box, tmp_path, caplog):
     front, future, cams = box
     out = tmp_path / "out"
@@ -93,6 +95,7 @@ def test_done_that_does_not_match_its_files_is_rendered_again(box, tmp_path, cap
 
 # 2. file names that could escape OUT/raw, and uids that do not match them
 
+@pytest.mark.render
 def test_house_file_named_dots_never_deletes_anything(box, tmp_path, capsys):
     front, future, cams = box
     out = tmp_path / "out"
@@ -109,6 +112,7 @@ def test_house_file_named_dots_never_deletes_anything(box, tmp_path, capsys):
     assert "unsafe or malformed id" in capsys.readouterr().out
 
 
+@pytest.mark.render
 def test_uid_that_differs_from_its_file_name_is_an_error_naming_both(box, tmp_path):
     front, future, cams = box
     shutil.copy(front / "box-house.json", front / "copy-house.json")  # same $.uid in two files
@@ -134,6 +138,7 @@ def test_reset_refuses_a_symlinked_house_folder(tmp_path):
 
 # 3. a mistyped --future
 
+@pytest.mark.render
 def test_mistyped_future_is_an_error_naming_the_path(box, tmp_path, caplog):
     front, future, cams = box
     assert _build(front, tmp_path / "no-such-dir", cams, tmp_path / "o1") == 2
@@ -149,6 +154,7 @@ def test_mistyped_future_is_an_error_naming_the_path(box, tmp_path, caplog):
 
 # 4. a rerun with other settings
 
+@pytest.mark.render
 def test_rerun_with_other_settings_refuses_then_rerenders_with_the_flag(box, tmp_path, caplog):
     front, future, cams = box
     out = tmp_path / "out"
@@ -170,6 +176,7 @@ def test_rerun_with_other_settings_refuses_then_rerenders_with_the_flag(box, tmp
     assert main(args) == 2
 
 
+@pytest.mark.render
 def test_post_refuses_to_merge_houses_made_with_different_settings(box, tmp_path, caplog):
     front, future, cams = box
     shutil.copy(front / "box-house.json", front / "box-two.json")
@@ -190,6 +197,7 @@ def test_post_refuses_to_merge_houses_made_with_different_settings(box, tmp_path
 
 # 5. a worker killed (as the OOM killer does), then a plain rerun
 
+@pytest.mark.render
 def test_killed_worker_stays_a_failure_on_a_plain_rerun(box, tmp_path, capsys):
     front, future, cams = box
     out = tmp_path / "out"
@@ -214,6 +222,7 @@ def test_a_missing_house_does_not_reshuffle_the_splits(tmp_path):
 
 # 6. a texture that is not an image
 
+@pytest.mark.render
 def test_texture_that_is_not_an_image_falls_back_with_a_reported_warning(box, tmp_path, capsys):
     front, future, cams = box
     (future / scenes.BOX_JID / "texture.png").write_text("this is not a png")
@@ -229,6 +238,7 @@ def test_texture_that_is_not_an_image_falls_back_with_a_reported_warning(box, tm
 
 # 7. one bad camera entry
 
+@pytest.mark.render
 def test_bad_camera_entry_fails_its_own_house_only(box, tmp_path):
     front, future, cams = box
     c = json.loads(cams.read_text())
@@ -262,6 +272,7 @@ def test_two_camera_keys_for_one_view_index_are_an_error(tmp_path):
 
 # 8. --splits and the split counts
 
+@pytest.mark.render
 def test_split_counts_are_checked_against_the_houses(box, tmp_path, caplog):
     front, future, cams = box
     out = tmp_path / "out"
@@ -273,6 +284,7 @@ def test_split_counts_are_checked_against_the_houses(box, tmp_path, caplog):
     assert e.value.code == 2
 
 
+@pytest.mark.render
 def test_splits_subset_removes_the_unlisted_houses_files(box, tmp_path):
     front, future, cams = box
     out = tmp_path / "out"
@@ -303,6 +315,7 @@ def test_bad_arguments_are_named(tmp_path, capsys, args, option):
 
 # 11. unbounded and unconfined inputs
 
+@pytest.mark.render
 def test_oversized_models_and_textures_are_refused_with_warnings(box, tmp_path):
     front, future, cams = box
     out = tmp_path / "out"
@@ -314,6 +327,7 @@ def test_oversized_models_and_textures_are_refused_with_warnings(box, tmp_path):
     assert {i["jid"] for i in meta["instances"]} == {scenes.BOX_JID}
 
 
+@pytest.mark.render
 def test_obj_mtllib_and_symlinked_models_never_read_outside_the_root(box, tmp_path):
     front, future, cams = box
     secret = tmp_path / "secret.mtl"
@@ -345,3 +359,30 @@ def test_reader_commands_on_a_folder_without_a_dataset_fail_clearly(tmp_path, ca
     assert main(argv) == 2
     assert "not a front-render dataset" in caplog.text or "no render output here" in caplog.text
     assert not missing.exists()
+
+
+def test_every_render_setting_can_be_set_from_the_cli(tmp_path):
+    """`build --help` claims every setting: each RenderConfig field has an option that reaches it."""
+    import argparse
+    import dataclasses
+
+    from front_render.cli import _config, _render_args
+    from front_render.config import RenderConfig, option_name
+
+    p = argparse.ArgumentParser()
+    _render_args(p)
+    base = ["--front", "f", "--future", "g", "--out", "o"]
+    for f in dataclasses.fields(RenderConfig):
+        if f.name in ("width", "height"):
+            continue
+        if isinstance(f.default, bool):
+            argv = [f"--no-{option_name(f)}" if f.default else f"--{option_name(f)}"]
+            want = not f.default
+        elif f.metadata["choices"]:
+            want = f.metadata["choices"][-1]
+            argv = [f"--{option_name(f)}", want]
+        else:
+            want = 3 if f.default is None or isinstance(f.default, int) else 0.5
+            argv = [f"--{option_name(f)}", str(want)]
+        assert getattr(_config(p.parse_args(base + argv)), f.name) == want, f.name
+    assert _config(p.parse_args(base + ["--resolution", "40x30"])).width == 40

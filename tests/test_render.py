@@ -16,7 +16,6 @@ from front_render.render import render_houses
 from . import scenes
 
 W, H = 128, 96
-pytestmark = pytest.mark.render
 
 
 def _render(root, out, **kw):
@@ -39,6 +38,7 @@ def _pass(meta, jid):
     return next(i["pass_index"] for i in meta["instances"] if i["jid"] == jid)
 
 
+@pytest.mark.render
 def test_box_depth_equals_planar_geometry(box):
     raw, meta, _ = box
     b = read_passes(raw.beauty(0))
@@ -51,6 +51,7 @@ def test_box_depth_equals_planar_geometry(box):
     assert np.max(np.abs(b["Depth"][inner] - z)) < 1e-3
 
 
+@pytest.mark.render
 def test_box_lands_where_K_and_pose_say(box):
     raw, meta, _ = box
     ids = read_passes(raw.beauty(0))["IndexOB"]
@@ -66,6 +67,7 @@ def _amodal(raw, meta, view=0):
     return amodal_masks(raw, ViewSpec(**meta["views"][view]))
 
 
+@pytest.mark.render
 def test_l_sofa_is_not_mirrored(box):
     raw, meta, future = box
     inst = next(i for i in meta["instances"] if i["jid"] == scenes.SOFA_JID)
@@ -85,6 +87,7 @@ def test_l_sofa_is_not_mirrored(box):
     assert bottom.mean() > (xs.min() + xs.max()) / 2
 
 
+@pytest.mark.render
 def test_modal_subset_of_amodal_and_occlusion(box):
     raw, meta, _ = box
     ids = read_passes(raw.beauty(0))["IndexOB"]
@@ -97,6 +100,7 @@ def test_modal_subset_of_amodal_and_occlusion(box):
     assert (amodal[sofa] & ~(ids == sofa)).sum() > 0  # the cube hides part of the sofa
 
 
+@pytest.mark.render
 def test_layout_depth_and_stuff_ids(box):
     raw, meta, _ = box
     b, lay = read_passes(raw.beauty(0)), read_passes(raw.layout(0))
@@ -109,6 +113,7 @@ def test_layout_depth_and_stuff_ids(box):
     assert np.all(lay["IndexOB"][things] >= 30000)  # behind every thing there is a wall or floor
 
 
+@pytest.mark.render
 def test_window_is_no_surface(box, tmp_path):
     from front_render.post import _depth
 
@@ -121,6 +126,7 @@ def test_window_is_no_surface(box, tmp_path):
         assert b["IndexOB"][v, u] == 0 and d[v, u] == 0.0
 
 
+@pytest.mark.render
 def test_same_seed_same_ids_and_depth(box, tmp_path):
     raw, meta, _ = box
     raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out")
@@ -130,6 +136,7 @@ def test_same_seed_same_ids_and_depth(box, tmp_path):
     assert meta["views"] == meta2["views"]
 
 
+@pytest.mark.render
 def test_failures_are_isolated_and_rerun_resumes(tmp_path, caplog):
     front, future, cams = scenes.box_house(tmp_path / "in")
     (front / "broken-house.json").write_text('{"uid": "broken-house", "furniture": [')
@@ -148,6 +155,7 @@ def test_failures_are_isolated_and_rerun_resumes(tmp_path, caplog):
     assert Dataset(out).raw("box-house").done.stat().st_mtime_ns == done
 
 
+@pytest.mark.render
 def test_timeout_kills_the_worker(tmp_path):
     front, future, cams = scenes.box_house(tmp_path / "in")
     out = tmp_path / "out"
@@ -157,6 +165,7 @@ def test_timeout_kills_the_worker(tmp_path):
     assert not Dataset(out).raw("box-house").done.exists()
 
 
+@pytest.mark.render
 def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
     raw, meta, _ = box
     raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out", device="gpu")

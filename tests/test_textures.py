@@ -38,12 +38,12 @@ def test_bundled_textures_tile_seamlessly():
 def test_world_uvs_keep_physical_size():
     # a wall along x at z = 2 and a floor: 0.3 m along the wall / floor is 1 tile of 0.3 m
     wall = StuffMesh("w", "WallInner", categories.WALL, "r", np.array([[0, 0, 2], [3, 0, 2], [3, 2.5, 2], [0, 2.5, 2.0]]),
-                     np.array([[0, 1, 2], [0, 2, 3]]), None, "")
+                     np.array([[0, 1, 2], [0, 2, 3]]), None)
     uv = world_uvs(wall, 0.3).reshape(2, 3, 2)
     assert abs(abs(uv[0, 1, 0] - uv[0, 0, 0]) - 10.0) < 1e-9  # 3 m = 10 tiles
     assert abs(uv[0, 2, 1] - uv[0, 1, 1] - 2.5 / 0.3) < 1e-9
     side = StuffMesh("s", "WallInner", categories.WALL, "r", np.array([[1, 0, 0], [1, 0, 3], [1, 2, 3.0]]),
-                     np.array([[0, 1, 2]]), None, "")
+                     np.array([[0, 1, 2]]), None)
     uv = world_uvs(side, 0.5).reshape(3, 2)
     assert abs(abs(uv[1, 0] - uv[0, 0]) - 6.0) < 1e-9
 

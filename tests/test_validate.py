@@ -15,9 +15,8 @@ from front_render.image_files import rgb_to_id, save_panoptic
 from front_render.stats import compute
 from front_render.validate import validate
 
-pytestmark = pytest.mark.render
 
-
+@pytest.mark.render
 def test_good_dataset_is_valid(built_dataset):
     rep = validate(built_dataset.root)
     assert rep.ok, rep.as_dict()
@@ -96,6 +95,7 @@ def _missing_image(ds):
     next((ds / "images" / "test").glob("*.jpg")).unlink()
 
 
+@pytest.mark.render
 @pytest.mark.parametrize("corrupt, check", [
     (lambda ds: _edit_json(ds, "instances", _shift_pose), "pose_reprojection"),
     (lambda ds: _edit_json(ds, "instances", _wrong_area), "rle"),
@@ -202,6 +202,7 @@ MALFORMED = [
 ]
 
 
+@pytest.mark.render
 @pytest.mark.parametrize("corrupt, check", MALFORMED)
 def test_malformed_input_is_a_named_failure_never_a_traceback(built_dataset, tmp_path, corrupt, check):
     ds = tmp_path / "ds"
@@ -212,6 +213,7 @@ def test_malformed_input_is_a_named_failure_never_a_traceback(built_dataset, tmp
     assert main(["validate", str(ds)]) == 1
 
 
+@pytest.mark.render
 def test_stats_agree_with_an_independent_count(built_dataset):
     s = compute(built_dataset.root)
     for split in ("train", "test"):
