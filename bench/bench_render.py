@@ -1,5 +1,5 @@
 """Speed of the render stage as a ratio against a bare Cycles beauty render of the same views, in the
-same run (DESIGN.md §6; target: everything else adds <= 10 %).
+same run (docs/architecture.md; target: everything else adds <= 10 %).
 
     make bench                      # sample houses, default settings, 2 views per house
     make bench ARGS="--views 1 --resolution 320x240"

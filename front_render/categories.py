@@ -76,6 +76,13 @@ CATEGORIES: tuple[Category, ...] = (
 BY_ID: dict[int, Category] = {c.id: c for c in CATEGORIES}
 THING_IDS: tuple[int, ...] = tuple(c.id for c in CATEGORIES if c.isthing)
 STUFF_IDS: tuple[int, ...] = (WALL, FLOOR, CEILING)
+# Object pass index (= panoptic segment id) of stuff: base + category id. Things are 1..N per house, so
+# the two can never collide, and a stuff segment id says its class.
+STUFF_PASS_BASE = 30000
+
+
+def stuff_pass_index(category_id: int) -> int:
+    return STUFF_PASS_BASE + category_id if category_id else 0
 
 
 def _norm(s: str) -> str:

@@ -326,7 +326,7 @@ def cmd_export(a) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="front-render", description=__doc__)
     ap.add_argument("-v", "--verbose", action="store_true")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -376,7 +376,11 @@ def main(argv=None) -> int:
     p.add_argument("out", type=Path)
     p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export)
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         return a.fn(a)

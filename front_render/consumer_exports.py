@@ -1,5 +1,5 @@
 """Consumer exports derived from the dataset: Mesh R-CNN's Pix3D-style JSON and the COCOA file of the
-de-occlusion code (docs/output_formats.md §3.1, §4, §7.5)."""
+de-occlusion code (docs/output_contract.md, exports)."""
 
 from __future__ import annotations
 

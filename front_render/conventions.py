@@ -1,4 +1,4 @@
-"""Frames, intrinsics and placement: the single module that pins DESIGN.md §2.
+"""Frames, intrinsics and placement: the single module that pins docs/conventions.md.
 
 World = 3D-FRONT house frame (metres, +Y up). Camera = OpenCV (x right, y down, z forward).
 Blender = Z-up, reached by the proper rotation (x, y, z) -> (x, -z, y), never a y/z swap.

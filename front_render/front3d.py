@@ -1,6 +1,6 @@
 """3D-FRONT house JSON + 3D-FUTURE root -> validated Scene.
 
-Real files are messy (docs/front3d_format.md §1, §5): numbers as strings, null uvs, junk normals,
+Real files are messy (docs/front3d_format.md): numbers as strings, null uvs, junk normals,
 dangling refs, duplicate furniture, unshipped models, Chinese labels, absurd scales. Structural
 damage raises InputError naming file and JSON path; per-object problems are skipped and counted.
 """
@@ -99,7 +99,6 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
                expect_uid: str | None = None) -> Scene:
     """`expect_uid`: the id the house is rendered under (its file name); `$.uid` must equal it."""
     house_json = Path(house_json)
-    future_root = Path(future_root)
     data = read_json(house_json)
     r = _Reader(house_json)
     if not isinstance(data, dict):
@@ -109,77 +108,84 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
         raise InputError(house_json, "$.uid", f"uid {uid!r} differs from the file name {expect_uid!r}.json; "
                          "rename the file or fix the uid (a house id must be unique and stable)")
     warnings = Warnings()
-    model_info = model_info or {}
+    furniture = _by_uid(r, data, "furniture", warnings)
+    meshes = _by_uid(r, data, "mesh", None)
+    materials = {m["uid"]: m for m in r.get(data, "material", "$", list, default=[])
+                 if isinstance(m, dict) and isinstance(m.get("uid"), str)}
+    walk = _RoomWalk(r, furniture, meshes, Path(future_root), model_info or {}, warnings)
+    for ri, room in enumerate(r.get(r.get(data, "scene", "$", dict), "room", "$.scene", list)):
+        walk.room(room, f"$.scene.room[{ri}]")
+    stuff = [mesh for muid, m in meshes.items()
+             if (mesh := _stuff_mesh(r, m, muid, walk.mesh_room.get(muid), materials, warnings)) is not None]
+    s = Scene(uid, house_json, walk.rooms, stuff, walk.things, walk.void, warnings, furniture_refs=walk.refs)
+    log.debug("loaded %s: %d things, %d void, %d stuff meshes", uid, len(s.things), len(s.void), len(stuff))
+    return s
 
-    furniture: dict[str, dict] = {}
-    for i, f in enumerate(r.get(data, "furniture", "$", list)):
-        p = f"$.furniture[{i}]"
+
+def _by_uid(r: _Reader, data: dict, key: str, warnings: Warnings | None) -> dict[str, dict]:
+    """`$.furniture` / `$.mesh` entries by uid, first kept (with a warning for furniture, whose
+    duplicates real files have), each remembering its JSON path."""
+    out: dict[str, dict] = {}
+    for i, f in enumerate(r.get(data, key, "$", list)):
+        p = f"$.{key}[{i}]"
         if not isinstance(f, dict):
-            raise InputError(house_json, p, "expected an object")
+            raise InputError(r.file, p, "expected an object")
         fuid = r.get(f, "uid", p, str)
-        r.get(f, "jid", p, str)
-        if fuid in furniture:
-            warnings.add("duplicate_furniture_uid", f"{p}: uid {fuid} already defined; first kept")
+        if key == "furniture":
+            r.get(f, "jid", p, str)
+        if fuid in out:
+            if warnings is not None:
+                warnings.add("duplicate_furniture_uid", f"{p}: uid {fuid} already defined; first kept")
             continue
-        furniture[fuid] = f | {"_path": p}
+        out[fuid] = f | {"_path": p}
+    return out
 
-    materials = {}
-    for m in r.get(data, "material", "$", list, default=[]):
-        if isinstance(m, dict) and isinstance(m.get("uid"), str):
-            materials[m["uid"]] = m
 
-    meshes: dict[str, dict] = {}
-    for i, m in enumerate(r.get(data, "mesh", "$", list)):
-        p = f"$.mesh[{i}]"
-        if not isinstance(m, dict):
-            raise InputError(house_json, p, "expected an object")
-        meshes.setdefault(r.get(m, "uid", p, str), m | {"_path": p})
+class _RoomWalk:
+    """Walks rooms' children: furniture refs become instances, mesh refs give each mesh its room."""
 
-    scene = r.get(data, "scene", "$", dict)
-    rooms: list[Room] = []
-    things: list[Instance] = []
-    void: list[Instance] = []
-    mesh_room: dict[str, str] = {}
-    keys: set[str] = set()
-    refs = 0
-    for ri, room in enumerate(r.get(scene, "room", "$.scene", list)):
-        rp = f"$.scene.room[{ri}]"
+    def __init__(self, r: _Reader, furniture: dict, meshes: dict, future_root: Path, model_info: dict,
+                 warnings: Warnings):
+        self.r, self.furniture, self.meshes = r, furniture, meshes
+        self.future_root, self.model_info, self.warnings = future_root, model_info, warnings
+        self.rooms: list[Room] = []
+        self.things: list[Instance] = []
+        self.void: list[Instance] = []
+        self.mesh_room: dict[str, str] = {}
+        self.keys: set[str] = set()
+        self.refs = 0
+
+    def room(self, room, rp: str) -> None:
+        r = self.r
         if not isinstance(room, dict):
-            raise InputError(house_json, rp, "expected an object")
+            raise InputError(r.file, rp, "expected an object")
         rid = r.get(room, "instanceid", rp, str)
         children = r.get(room, "children", rp, list)
-        rooms.append(Room(rid, r.get(room, "type", rp, str, default=""), len(children)))
+        self.rooms.append(Room(rid, r.get(room, "type", rp, str, default=""), len(children)))
         for ci, child in enumerate(children):
             cp = f"{rp}.children[{ci}]"
             if not isinstance(child, dict):
-                raise InputError(house_json, cp, "expected an object")
+                raise InputError(r.file, cp, "expected an object")
             ref = r.get(child, "ref", cp, str)
-            if ref in furniture:
-                refs += fur_is_valid(furniture[ref])
-                inst = _instance(r, child, cp, rid, furniture[ref], future_root, model_info, warnings)
-                if inst is None:
-                    continue
-                key = inst.instance_key
-                n = 1
-                while inst.instance_key in keys:
-                    inst.instance_key = f"{key}#{ci}" if n == 1 else f"{key}#{ci}.{n}"
-                    n += 1
-                    warnings.add("duplicate_instance_key", f"{cp}: key {key} reused")
-                keys.add(inst.instance_key)
-                (things if inst.category_id else void).append(inst)
-            elif ref in meshes:
-                mesh_room.setdefault(ref, rid)
+            if ref in self.furniture:
+                self.refs += fur_is_valid(self.furniture[ref])
+                inst = _instance(r, child, cp, rid, self.furniture[ref], self.future_root, self.model_info,
+                                 self.warnings)
+                if inst is not None:
+                    self._add(inst, ci, cp)
+            elif ref in self.meshes:
+                self.mesh_room.setdefault(ref, rid)
             else:
-                warnings.add("dangling_ref", f"{cp}: ref {ref!r} is in neither furniture nor mesh")
+                self.warnings.add("dangling_ref", f"{cp}: ref {ref!r} is in neither furniture nor mesh")
 
-    stuff = []
-    for muid, m in meshes.items():
-        mesh = _stuff_mesh(r, m, muid, mesh_room.get(muid), materials, warnings)
-        if mesh is not None:
-            stuff.append(mesh)
-    s = Scene(uid, house_json, rooms, stuff, things, void, warnings, furniture_refs=refs)
-    log.debug("loaded %s: %d things, %d void, %d stuff meshes", uid, len(things), len(void), len(stuff))
-    return s
+    def _add(self, inst: Instance, ci: int, cp: str) -> None:
+        key, n = inst.instance_key, 1
+        while inst.instance_key in self.keys:  # a new suffix each pass: always terminates
+            inst.instance_key = f"{key}#{ci}" if n == 1 else f"{key}#{ci}.{n}"
+            n += 1
+            self.warnings.add("duplicate_instance_key", f"{cp}: key {key} reused")
+        self.keys.add(inst.instance_key)
+        (self.things if inst.category_id else self.void).append(inst)
 
 
 def fur_is_valid(fur: dict) -> bool:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .cameras import View
+from .categories import stuff_pass_index
 from .config import RenderConfig
 from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object_matrix, transform_points
 from .objio import bounds, box_corners, count_faces, without_mtllib
@@ -23,11 +24,6 @@ from .textures import image_problem
 INPUTS = "inputs"  # raw/<house>/inputs/: sanitised model copies the worker imports, then deletes
 
 LAMPS = (33, 34)  # Pendant Lamp, Ceiling Lamp
-STUFF_PASS_BASE = 30000  # pass_index of wall/floor/ceiling = base + category id; things are 1..N
-
-
-def stuff_pass_index(category_id: int) -> int:
-    return STUFF_PASS_BASE + category_id if category_id else 0
 
 
 def view_seed(seed: int, house: str, view_index: int) -> int:

@@ -1,4 +1,4 @@
-"""The output layout (DESIGN.md §4): every path a writer writes or a reader reads comes from here."""
+"""The output layout (docs/output_contract.md): every path a writer writes or a reader reads comes from here."""
 
 from __future__ import annotations
 

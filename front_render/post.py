@@ -1,4 +1,4 @@
-"""The post-processor (pure Python): raw renders -> the dataset of DESIGN.md §4.
+"""The post-processor (pure Python): raw renders -> the dataset of docs/output_contract.md.
 
 Two phases so it scales and stays idempotent: each house becomes a shard (its per-view files plus a
 JSON of its annotations with local ids) as soon as it is processed; one merge at the end decides
@@ -26,7 +26,6 @@ from .exrio import read_passes
 from .front3d import read_json
 from .image_files import beauty_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic
 from .instance3d import instance_3d
-from .jobspec import STUFF_PASS_BASE
 from .lock import OutLock
 from .objio import read_vertices
 from .paths import SPLITS, Dataset, NotADatasetError, stem
@@ -149,11 +148,11 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str) -> dict:
         sem[modal] = 0
     stuff = []
     for cid in categories.STUFF_IDS:
-        m = index == STUFF_PASS_BASE + cid
+        m = index == categories.STUFF_PASS_BASE + cid
         if m.any():
-            pan[m] = STUFF_PASS_BASE + cid
+            pan[m] = categories.STUFF_PASS_BASE + cid
             sem[m] = categories.stuff_index(cid)
-            stuff.append({"id": STUFF_PASS_BASE + cid, "category_id": cid, "area": int(m.sum()), "bbox": masks.bbox(m)})
+            stuff.append({"id": categories.STUFF_PASS_BASE + cid, "category_id": cid, "area": int(m.sum()), "bbox": masks.bbox(m)})
     save_panoptic(pan, ds.path("panoptic", split, s))
     save_gray(sem, ds.path("panoptic_stuff", split, s))
     w2c = np.array(view.world_to_camera)
@@ -216,6 +215,29 @@ def _categories(things_only: bool) -> list[dict]:
 GEO_KEYS = ("jid", "model", "object_to_camera", "scale", "bbox3d", "z_center", "depth_extent", "boundary", "valid_3d")
 
 
+def _image_entries(ds: Dataset, sp: str, im: dict, img_id: int, first_ann_id: int) -> dict[str, list | dict]:
+    """One kept image in all three files; annotation ids count up from `first_ann_id`, one id per
+    instance shared by instances, amodal and the panoptic segment's instance_id."""
+    image = {"id": img_id, "file_name": f"{im['stem']}.jpg", "width": im["width"], "height": im["height"],
+             "house_uid": im["house_uid"], "view_index": im["view_index"], "K": im["K"],
+             "world_to_camera": im["world_to_camera"], "camera_to_world": im["camera_to_world"],
+             "depth_file": ds.rel("depth", sp, im["stem"]), "layout_depth_file": ds.rel("layout_depth", sp, im["stem"])}
+    instances, amodal, segments = [], [], []
+    for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
+        geo = {k: inst[k] for k in GEO_KEYS}
+        base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": 0}
+        instances.append(base | {"segmentation": inst["segmentation"], "area": inst["area"], "bbox": inst["bbox"]}
+                         | geo)
+        amodal.append(base | {"segmentation": inst["amodal_segmentation"], "area": inst["amodal_area"],
+                              "bbox": inst["amodal_bbox"], "visible_mask": inst["segmentation"],
+                              "invisible_mask": inst["invisible_mask"], "occlude_rate": inst["occlude_rate"]} | geo)
+        segments.append({"id": inst["pass_index"], "category_id": inst["category_id"], "area": inst["area"],
+                         "bbox": inst["bbox"], "iscrowd": 0, "instance_id": ann_id})
+    segments += [dict(s, iscrowd=0) for s in im["stuff"]]
+    return {"images": image, "instances": instances, "amodal": amodal,
+            "panoptic": {"image_id": img_id, "file_name": f"{im['stem']}.png", "segments_info": segments}}
+
+
 def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | None = None,
           settings_fp: str | None = None) -> dict:
     """Global decisions and ids; writes annotations/*, splits.json, dataset_info.json."""
@@ -223,57 +245,39 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
     jids = {split: {i["jid"] for s in shards if s["split"] == split for im in s["images"] for i in im["instances"]}
             for split in SPLITS}
     shared = sorted(jids["train"] & jids["test"])
-    shared_set = set(shared)
-    files: dict[str, dict[str, dict]] = {sp: {"images": [], "instances": [], "amodal": [], "panoptic": []} for sp in SPLITS}
+    files: dict[str, dict[str, list]] = {sp: {"images": [], "instances": [], "amodal": [], "panoptic": []} for sp in SPLITS}
     img_id = ann_id = 0
     counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0} for sp in SPLITS}
     for shard in shards:
         sp = shard["split"]
         for im in shard["images"]:
             for inst in im["instances"]:
-                inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared_set)
+                inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared)
             usable = [i for i in im["instances"] if i["valid_3d"] and not i["boundary"]]
             if not usable and not opt.keep_empty:
                 counts[sp]["dropped"] += 1
                 ds.remove_view_files(sp, im["stem"])
                 continue
             img_id += 1
-            image = {"id": img_id, "file_name": f"{im['stem']}.jpg", "width": im["width"], "height": im["height"],
-                     "house_uid": im["house_uid"], "view_index": im["view_index"], "K": im["K"],
-                     "world_to_camera": im["world_to_camera"], "camera_to_world": im["camera_to_world"],
-                     "depth_file": ds.rel("depth", sp, im["stem"]),
-                     "layout_depth_file": ds.rel("layout_depth", sp, im["stem"])}
-            f = files[sp]
-            f["images"].append(image)
-            segments = []
-            for inst in im["instances"]:
-                ann_id += 1
-                geo = {k: inst[k] for k in GEO_KEYS}
-                base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": 0}
-                f["instances"].append(base | {"segmentation": inst["segmentation"], "area": inst["area"],
-                                              "bbox": inst["bbox"]} | geo)
-                f["amodal"].append(base | {"segmentation": inst["amodal_segmentation"], "area": inst["amodal_area"],
-                                           "bbox": inst["amodal_bbox"], "visible_mask": inst["segmentation"],
-                                           "invisible_mask": inst["invisible_mask"],
-                                           "occlude_rate": inst["occlude_rate"]} | geo)
-                segments.append({"id": inst["pass_index"], "category_id": inst["category_id"], "area": inst["area"],
-                                 "bbox": inst["bbox"], "iscrowd": 0, "instance_id": ann_id})
-            segments += [dict(s, iscrowd=0) for s in im["stuff"]]
-            f["panoptic"].append({"image_id": img_id, "file_name": f"{im['stem']}.png", "segments_info": segments})
+            for kind, entry in _image_entries(ds, sp, im, img_id, ann_id + 1).items():
+                files[sp][kind] += entry if isinstance(entry, list) else [entry]
+            ann_id += len(im["instances"])
             counts[sp]["images"] += 1
             counts[sp]["instances"] += len(im["instances"])
             counts[sp]["usable_for_shape"] += len(usable)
+    houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
+    _write(ds, files, houses, shared, counts, opt, config, settings_fp)
+    return {"counts": counts, "shared_models": shared, "houses": houses}
+
+
+def _write(ds: Dataset, files, houses, shared, counts, opt: SplitOptions, config, settings_fp) -> None:
     info = {"description": "Panoptic 3D 3D-FRONT (front-render)", "version": __version__}
     for sp in SPLITS:
         f = files[sp]
-        write_json(ds.annotations("instances", sp), {"info": info, "licenses": [], "images": f["images"],
-                                                     "annotations": f["instances"], "categories": _categories(True)})
-        write_json(ds.annotations("amodal", sp), {"info": info, "licenses": [], "images": f["images"],
-                                                  "annotations": f["amodal"], "categories": _categories(True)})
-        write_json(ds.annotations("panoptic", sp), {"info": info, "licenses": [], "images": f["images"],
-                                                    "annotations": f["panoptic"], "categories": _categories(False)})
+        for kind, things_only in (("instances", True), ("amodal", True), ("panoptic", False)):
+            write_json(ds.annotations(kind, sp), {"info": info, "licenses": [], "images": f["images"],
+                                                  "annotations": f[kind], "categories": _categories(things_only)})
     write_json(ds.panoptic_categories, _categories(False))
-    houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
     write_json(ds.splits, {**houses, "shared_models": shared}, indent=1)
     write_json(ds.dataset_info, {
         "name": "Panoptic 3D 3D-FRONT", "generator": "front-render", "version": __version__,
@@ -284,7 +288,6 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
         "conventions": CONVENTIONS, "categories": _categories(False), "counts": counts,
         "shared_models": len(shared),
     }, indent=1)
-    return {"counts": counts, "shared_models": shared, "houses": houses}
 
 
 def _resolved_config(metas: dict[str, Meta]) -> dict:

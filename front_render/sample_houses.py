@@ -1,6 +1,6 @@
 """`front-render sample`: small houses in exactly the 3D-FRONT / 3D-FUTURE layout, so everything runs
 out of the box. Deterministic for a seed. Includes the real data's quirks on purpose (see
-docs/front3d_format.md §6): a valid=false item, a door furniture without `valid`, a dangling ref, a
+docs/front3d_format.md, the sample generator): a valid=false item, a door furniture without `valid`, a dangling ref, a
 Cabinet mesh with string numbers and null uvs, duplicate furniture entries, junk floor normals.
 """
 
@@ -147,124 +147,156 @@ def _reveal(x0, x1, z0, z1, y0, y1, axis):
 
 
 def make_house(rng: random.Random, models: dict) -> tuple[dict, list]:
-    uid = _uuid(rng)
-    house = {"uid": uid, "design_version": "0.1", "code_version": "0.4", "north_vector": [0, 1, 0],
-             "furniture": [], "mesh": [], "material": [], "extension": {"door": [], "outdoor": "", "pano": {},
-                                                                         "mini_map": "", "perspective_view": {"link": []},
-                                                                         "area": []},
-             "scene": {"ref": "-1", "pos": [0, 0, 0], "rot": [0, 0, 0, 1], "scale": [1, 1, 1], "room": []},
-             "version": "2.0"}
-    mats = {}
-    for name, col in (("wall", (236, 230, 220, 255)), ("floor", (150, 110, 80, 255)), ("ceiling", (245, 245, 245, 255)),
-                      ("door", (120, 90, 60, 255)), ("window", (200, 200, 210, 255)), ("cabinet", (180, 170, 150, 255))):
-        mats[name] = f"sge/{_uuid(rng)}/{rng.randrange(100, 999)}"
-        house["material"].append({"uid": mats[name], "aid": [], "jid": "", "texture": "", "normaltexture": "",
-                                  "color": list(col), "contentType": ["material", name]})
-    mb = _MeshBuilder(house)
-    n_rooms = rng.choice((2, 3))
-    room_types = rng.sample(sorted(ROOM_PLANS), n_rooms)
-    height = rng.choice((2.6, 2.7, 2.8))
-    depth = round(rng.uniform(3.8, 4.6), 2)
-    widths = [round(rng.uniform(3.8, 5.0), 2) for _ in room_types]
-    furniture_uids: dict[str, str] = {}
-    mesh_counter = [100]
-    cameras = []
+    """One house of 2-3 rooms in a row, as the real JSON has it, and its cameras. Every random draw
+    happens in a fixed order, so a seed always gives the same bytes."""
+    return _House(rng, models).build()
 
-    def furniture_entry(cls: str, variant: int) -> str:
+
+class _House:
+    def __init__(self, rng: random.Random, models: dict):
+        self.rng, self.models = rng, models
+        self.house = {"uid": _uuid(rng), "design_version": "0.1", "code_version": "0.4", "north_vector": [0, 1, 0],
+                      "furniture": [], "mesh": [], "material": [],
+                      "extension": {"door": [], "outdoor": "", "pano": {}, "mini_map": "",
+                                    "perspective_view": {"link": []}, "area": []},
+                      "scene": {"ref": "-1", "pos": [0, 0, 0], "rot": [0, 0, 0, 1], "scale": [1, 1, 1], "room": []},
+                      "version": "2.0"}
+        self.mats = {}
+        for name, col in (("wall", (236, 230, 220, 255)), ("floor", (150, 110, 80, 255)),
+                          ("ceiling", (245, 245, 245, 255)), ("door", (120, 90, 60, 255)),
+                          ("window", (200, 200, 210, 255)), ("cabinet", (180, 170, 150, 255))):
+            self.mats[name] = f"sge/{_uuid(rng)}/{rng.randrange(100, 999)}"
+            self.house["material"].append({"uid": self.mats[name], "aid": [], "jid": "", "texture": "",
+                                           "normaltexture": "", "color": list(col), "contentType": ["material", name]})
+        self.mb = _MeshBuilder(self.house)
+        self.n_rooms = rng.choice((2, 3))
+        self.room_types = rng.sample(sorted(ROOM_PLANS), self.n_rooms)
+        self.height = rng.choice((2.6, 2.7, 2.8))
+        self.depth = round(rng.uniform(3.8, 4.6), 2)
+        self.widths = [round(rng.uniform(3.8, 5.0), 2) for _ in self.room_types]
+        self.door_z = (self.depth / 2 - 0.45, self.depth / 2 + 0.45)
+        self.furniture_uids: dict[str, str] = {}
+        self.mesh_counter = 100
+        self.cameras: list = []
+
+    def build(self) -> tuple[dict, list]:
+        x0 = 0.0
+        for ri, (rtype, w) in enumerate(zip(self.room_types, self.widths, strict=True)):
+            self.room(ri, rtype, x0, x0 + w)
+            x0 = x0 + w + WALL_T
+        return self.house, self.cameras
+
+    def furniture_entry(self, cls: str, variant: int) -> str:
         key = f"{cls}#{variant}"
-        if key in furniture_uids:
-            return furniture_uids[key]
-        jid, extents = models[key]
-        fuid = f"{rng.randrange(10**17, 10**18)}/model"
-        entry = {"uid": fuid, "jid": jid, "aid": [], "category": _json_category(cls, rng), "bbox": extents,
+        if key in self.furniture_uids:
+            return self.furniture_uids[key]
+        jid, extents = self.models[key]
+        fuid = f"{self.rng.randrange(10**17, 10**18)}/model"
+        entry = {"uid": fuid, "jid": jid, "aid": [], "category": _json_category(cls, self.rng), "bbox": extents,
                  "valid": True}
-        house["furniture"].append(entry)
+        self.house["furniture"].append(entry)
         if cls == "Dining Chair":  # real houses repeat entries
-            house["furniture"].append(dict(entry))
-        furniture_uids[key] = fuid
+            self.house["furniture"].append(dict(entry))
+        self.furniture_uids[key] = fuid
         return fuid
 
-    x0 = 0.0
-    door_z = (depth / 2 - 0.45, depth / 2 + 0.45)
-    for ri, (rtype, w) in enumerate(zip(room_types, widths, strict=True)):
+    def child_mesh(self, children: list, muid: str) -> None:
+        self.mesh_counter += 1
+        children.append({"ref": muid, "instanceid": f"mesh/{self.mesh_counter}", "pos": [0, 0, 0],
+                         "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+
+    def room(self, ri: int, rtype: str, x0: float, x1: float) -> None:
+        rng = self.rng
         rid = f"{rtype}-{rng.randrange(100, 99999)}"
-        children = []
+        children: list = []
         num = f"{rng.randrange(10**15, 10**16)}"
-        x1 = x0 + w
-
-        def child_mesh(muid, children=children):
-            mesh_counter[0] += 1
-            children.append({"ref": muid, "instanceid": f"mesh/{mesh_counter[0]}", "pos": [0, 0, 0],
-                             "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
-
-        floor = [(x0, 0, 0), (x0, 0, depth), (x1, 0, depth), (x1, 0, 0)]
-        child_mesh(mb.add(f"{num}/0", "Floor", [floor], mats["floor"], uv_axes=(0, 2), junk_normal=True))
-        child_mesh(mb.add(f"{num}/1", "Ceiling", [[(x, height, z) for x, _, z in floor[::-1]]], mats["ceiling"],
-                          uv_axes=(0, 2), junk_normal=True))
-        # Walls: back z=0 and front z=depth are exterior (windows); left/right are shared (doors) or exterior.
-        win = (w / 2 - 0.6, w / 2 + 0.6, 0.9, 2.1)
-        walls = {
-            "back": ((x0, 0), (x1, 0), (0, 1), [win] if ri % 2 == 0 else []),
-            "front": ((x1, depth), (x0, depth), (0, -1), [win] if ri % 2 == 1 or n_rooms == 2 else []),
-            "left": ((x0, depth), (x0, 0), (1, 0), [(depth - door_z[1], depth - door_z[0], 0, 2.05)] if ri > 0 else []),
-            "right": ((x1, 0), (x1, depth), (-1, 0), [(door_z[0], door_z[1], 0, 2.05)] if ri < n_rooms - 1 else []),
-        }
-        for k, (p0, p1, inward, openings) in enumerate(walls.values()):
-            muid = f"{_uuid(rng)}/{rng.randrange(10**7, 10**8)}"
-            uv_axes = (0, 1) if inward[0] == 0 else (2, 1)
-            child_mesh(mb.add(muid, "WallInner", _wall_quads(p0, p1, height, openings, inward), mats["wall"], uv_axes,
-                              junk_normal=True))
-            outer = (np.add(p0, np.multiply(inward, -WALL_T)), np.add(p1, np.multiply(inward, -WALL_T)))
-            if k < 2 or (k == 2 and ri == 0) or (k == 3 and ri == n_rooms - 1):
-                mb.add(f"{_uuid(rng)}/{rng.randrange(10**7, 10**8)}", "WallOuter",
-                       _wall_quads(*outer, height, openings, (-inward[0], -inward[1])), mats["wall"], uv_axes)
-        for s0, s1, y0, y1 in walls["back"][3]:
-            mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Window",
-                   _reveal(x0 + s0, x0 + s1, -WALL_T, 0, y0, y1, "z"), mats["window"])
-        for s0, s1, y0, y1 in walls["front"][3]:
-            mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Window",
-                   _reveal(x1 - s1, x1 - s0, depth, depth + WALL_T, y0, y1, "z"), mats["window"])
-        if ri < n_rooms - 1:
-            door_mesh = mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Door",
-                               _reveal(x1, x1 + WALL_T, door_z[0], door_z[1], 0, 2.05, "x"), mats["door"])
-            door_fur = f"{rng.randrange(1000, 9999)}/model"
-            house["furniture"].append({"uid": door_fur, "jid": _uuid(rng), "aid": []})  # door: no `valid`
-            house["extension"]["door"].append({"type": "interiorDoor", "roomId": rid, "dir": "innerLeft",
-                                               "ref": [door_fur, door_mesh]})
-            children.append({"ref": door_fur, "instanceid": "furniture/door", "pos": [x1, 0, depth / 2],
-                             "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
-        if ri == 0:  # built-in cabinet with string numbers and a null uv, like real Cabinet meshes
-            cx, cz = x0 + 0.02, depth - 0.62
-            boxq = [[(cx, 0, cz), (cx, 0, cz + 0.6), (cx + 0.5, 0, cz + 0.6), (cx + 0.5, 0, cz)]]
-            top = [[(cx, 0.9, cz), (cx + 0.5, 0.9, cz), (cx + 0.5, 0.9, cz + 0.6), (cx, 0.9, cz + 0.6)]]
-            front = [[(cx + 0.5, 0, cz), (cx + 0.5, 0, cz + 0.6), (cx + 0.5, 0.9, cz + 0.6), (cx + 0.5, 0.9, cz)]]
-            side = [[(cx, 0, cz), (cx + 0.5, 0, cz), (cx + 0.5, 0.9, cz), (cx, 0.9, cz)]]
-            child_mesh(mb.add(_uuid(rng).upper(), "Cabinet", boxq + top + front + side, mats["cabinet"],
-                              as_strings=True, null_uv=True))
-
-        placed = _furnish(rng, rtype, x0, x1, depth, height)
+        floor = [(x0, 0, 0), (x0, 0, self.depth), (x1, 0, self.depth), (x1, 0, 0)]
+        self.child_mesh(children, self.mb.add(f"{num}/0", "Floor", [floor], self.mats["floor"], uv_axes=(0, 2),
+                                              junk_normal=True))
+        self.child_mesh(children, self.mb.add(f"{num}/1", "Ceiling", [[(x, self.height, z) for x, _, z in floor[::-1]]],
+                                              self.mats["ceiling"], uv_axes=(0, 2), junk_normal=True))
+        walls = self.walls(ri, x0, x1, children)
+        self.openings(ri, rid, x0, x1, walls, children)
+        if ri == 0:
+            self.cabinet(x0, children)
+        placed = _furnish(rng, rtype, x0, x1, self.depth, self.height)
         for n_child, (cls, variant, pos, yaw) in enumerate(placed):
-            fuid = furniture_entry(cls, variant)
+            fuid = self.furniture_entry(cls, variant)
             half = math.radians(yaw) / 2
             q = [0.0, round(math.sin(half), 5), 0.0, round(math.cos(half), 5)]
             if rng.random() < 0.3:
                 q = [-c for c in q]  # the whole quaternion's sign varies in real data
             s = [round(rng.uniform(0.92, 1.08), 4), round(rng.uniform(0.95, 1.05), 4), round(rng.uniform(0.92, 1.08), 4)]
-            children.append({"ref": fuid, "instanceid": f"furniture/{ri}{n_child:02d}", "pos": [round(p, 4) for p in pos],
-                             "rot": q, "scale": s})
-        # quirks: an unshipped plant (valid false, Chinese label) and a dangling ref
-        plant = f"{rng.randrange(10**17, 10**18)}/model"
-        house["furniture"].append({"uid": plant, "jid": _uuid(rng), "aid": [], "category": "植物", "bbox": [0.4, 1.2, 0.4],
-                                   "valid": False})
-        children.append({"ref": plant, "instanceid": "furniture/plant", "pos": [x0 + 0.4, 0, 0.4], "rot": [0, 0, 0, 1],
-                         "scale": [1, 1, 1]})
-        children.append({"ref": "8356/model", "instanceid": "furniture/dangling", "pos": [0, 0, 0], "rot": [0, 0, 0, 1],
-                         "scale": [1, 1, 1]})
-        house["scene"]["room"].append({"type": rtype, "instanceid": rid, "pos": [0, 0, 0], "rot": [0, 0, 0, 1],
-                                       "scale": [1, 1, 1], "children": children, "empty": 0})
-        cameras += _room_cameras(rng, x0, x1, depth, placed)
-        x0 = x1 + WALL_T
-    return house, cameras
+            children.append({"ref": fuid, "instanceid": f"furniture/{ri}{n_child:02d}",
+                             "pos": [round(p, 4) for p in pos], "rot": q, "scale": s})
+        self.quirks(x0, children)
+        self.house["scene"]["room"].append({"type": rtype, "instanceid": rid, "pos": [0, 0, 0], "rot": [0, 0, 0, 1],
+                                            "scale": [1, 1, 1], "children": children, "empty": 0})
+        self.cameras += _room_cameras(rng, x0, x1, self.depth, placed)
+
+    def walls(self, ri: int, x0: float, x1: float, children: list) -> dict:
+        """Back z=0 and front z=depth are exterior (windows); left/right are shared (doors) or exterior."""
+        rng, w, depth, dz = self.rng, x1 - x0, self.depth, self.door_z
+        win = (w / 2 - 0.6, w / 2 + 0.6, 0.9, 2.1)
+        last = self.n_rooms - 1
+        walls = {
+            "back": ((x0, 0), (x1, 0), (0, 1), [win] if ri % 2 == 0 else []),
+            "front": ((x1, depth), (x0, depth), (0, -1), [win] if ri % 2 == 1 or self.n_rooms == 2 else []),
+            "left": ((x0, depth), (x0, 0), (1, 0), [(depth - dz[1], depth - dz[0], 0, 2.05)] if ri > 0 else []),
+            "right": ((x1, 0), (x1, depth), (-1, 0), [(dz[0], dz[1], 0, 2.05)] if ri < last else []),
+        }
+        for k, (p0, p1, inward, openings) in enumerate(walls.values()):
+            muid = f"{_uuid(rng)}/{rng.randrange(10**7, 10**8)}"
+            uv_axes = (0, 1) if inward[0] == 0 else (2, 1)
+            self.child_mesh(children, self.mb.add(muid, "WallInner", _wall_quads(p0, p1, self.height, openings, inward),
+                                                  self.mats["wall"], uv_axes, junk_normal=True))
+            outer = (np.add(p0, np.multiply(inward, -WALL_T)), np.add(p1, np.multiply(inward, -WALL_T)))
+            if k < 2 or (k == 2 and ri == 0) or (k == 3 and ri == last):
+                self.mb.add(f"{_uuid(rng)}/{rng.randrange(10**7, 10**8)}", "WallOuter",
+                            _wall_quads(*outer, self.height, openings, (-inward[0], -inward[1])), self.mats["wall"],
+                            uv_axes)
+        return walls
+
+    def openings(self, ri: int, rid: str, x0: float, x1: float, walls: dict, children: list) -> None:
+        """Window reveals in the exterior walls; a door frame and a door furniture (no `valid`) in the
+        wall to the next room."""
+        rng, depth = self.rng, self.depth
+        for s0, s1, y0, y1 in walls["back"][3]:
+            self.mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Window",
+                        _reveal(x0 + s0, x0 + s1, -WALL_T, 0, y0, y1, "z"), self.mats["window"])
+        for s0, s1, y0, y1 in walls["front"][3]:
+            self.mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Window",
+                        _reveal(x1 - s1, x1 - s0, depth, depth + WALL_T, y0, y1, "z"), self.mats["window"])
+        if ri < self.n_rooms - 1:
+            door_mesh = self.mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Door",
+                                    _reveal(x1, x1 + WALL_T, self.door_z[0], self.door_z[1], 0, 2.05, "x"),
+                                    self.mats["door"])
+            door_fur = f"{rng.randrange(1000, 9999)}/model"
+            self.house["furniture"].append({"uid": door_fur, "jid": _uuid(rng), "aid": []})
+            self.house["extension"]["door"].append({"type": "interiorDoor", "roomId": rid, "dir": "innerLeft",
+                                                    "ref": [door_fur, door_mesh]})
+            children.append({"ref": door_fur, "instanceid": "furniture/door", "pos": [x1, 0, depth / 2],
+                             "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+
+    def cabinet(self, x0: float, children: list) -> None:
+        """A built-in cabinet with string numbers and a null uv, like real Cabinet meshes."""
+        cx, cz = x0 + 0.02, self.depth - 0.62
+        boxq = [[(cx, 0, cz), (cx, 0, cz + 0.6), (cx + 0.5, 0, cz + 0.6), (cx + 0.5, 0, cz)]]
+        top = [[(cx, 0.9, cz), (cx + 0.5, 0.9, cz), (cx + 0.5, 0.9, cz + 0.6), (cx, 0.9, cz + 0.6)]]
+        front = [[(cx + 0.5, 0, cz), (cx + 0.5, 0, cz + 0.6), (cx + 0.5, 0.9, cz + 0.6), (cx + 0.5, 0.9, cz)]]
+        side = [[(cx, 0, cz), (cx + 0.5, 0, cz), (cx + 0.5, 0.9, cz), (cx, 0.9, cz)]]
+        self.child_mesh(children, self.mb.add(_uuid(self.rng).upper(), "Cabinet", boxq + top + front + side,
+                                              self.mats["cabinet"], as_strings=True, null_uv=True))
+
+    def quirks(self, x0: float, children: list) -> None:
+        """An unshipped plant (valid false, Chinese label) and a dangling ref, as real rooms have."""
+        plant = f"{self.rng.randrange(10**17, 10**18)}/model"
+        self.house["furniture"].append({"uid": plant, "jid": _uuid(self.rng), "aid": [], "category": "植物",
+                                        "bbox": [0.4, 1.2, 0.4], "valid": False})
+        children.append({"ref": plant, "instanceid": "furniture/plant", "pos": [x0 + 0.4, 0, 0.4],
+                         "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+        children.append({"ref": "8356/model", "instanceid": "furniture/dangling", "pos": [0, 0, 0],
+                         "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
 
 
 def _json_category(cls: str, rng: random.Random) -> str:

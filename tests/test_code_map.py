@@ -1,0 +1,60 @@
+"""The code as a map: layer rules for imports, references that resolve, functions short enough to read."""
+
+import ast
+import re
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PKG = REPO / "front_render"
+LAYERS = {
+    "core": {"categories", "conventions", "paths", "raw_contract", "config", "fingerprint", "errors", "atomic",
+             "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raster", "raycast", "shapes",
+             "__init__"},
+    "load": {"front3d", "cameras", "textures", "sample_houses"},
+    "render": {"jobspec", "camera_sampler", "render", "report"},
+    "post": {"post", "instance3d"},
+    "consume": {"dataset", "validate", "stats", "preview", "consumer_exports", "glb_export", "integrations"},
+}
+ALLOWED = {"core": {"core"}, "load": {"core", "load"}, "render": {"core", "load", "render"},
+           "post": {"core", "load", "post"}, "consume": {"core", "consume"}}
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            out |= {node.module} if node.module else {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("front_render."):
+            out.add(node.module.split(".")[1])
+        elif isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+    return out
+
+
+def test_every_module_has_a_layer_and_imports_only_what_its_layer_may():
+    layer_of = {m: layer for layer, ms in LAYERS.items() for m in ms}
+    modules = {p.stem for p in PKG.glob("*.py")} - {"cli"}
+    assert modules == set(layer_of), f"modules without a layer: {sorted(modules - set(layer_of))}"
+    for m in sorted(modules):
+        deps = _imports(PKG / f"{m}.py")
+        assert "bpy" not in deps, m
+        for d in deps & set(layer_of):
+            assert layer_of[d] in ALLOWED[layer_of[m]], f"{m} ({layer_of[m]}) imports {d} ({layer_of[d]})"
+
+
+def test_every_doc_reference_resolves():
+    sources = [*REPO.glob("front_render/*.py"), *REPO.glob("blender_scripts/*.py"), *REPO.glob("bench/*.py"),
+               *REPO.glob("tests/*.py"), *REPO.glob("docs/*.md"), REPO / "README.md"]
+    for p in sources:
+        text = p.read_text()
+        assert "DESIGN" + ".md" not in text, p  # the brief is not part of the repository
+        for ref in re.findall(r"docs/[A-Za-z0-9_]+\.md", text):
+            assert (REPO / ref).is_file(), f"{p.name}: {ref} does not exist"
+
+
+def test_no_function_is_too_long_to_read():
+    for p in [*PKG.glob("*.py"), *REPO.glob("blender_scripts/*.py")]:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                assert n <= 60, f"{p.name}:{node.lineno} {node.name} has {n} lines"
