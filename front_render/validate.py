@@ -95,8 +95,7 @@ def validate(out: Path, future: Path | None = None, iou_min: float = 0.8) -> Rep
     c = rep.checks
     info = _load(ds.dataset_info, c["files"])
     splits_doc = _load(ds.splits, c["files"])
-    if future is None and isinstance(info, dict) and isinstance(info.get("config"), dict):
-        future = info["config"].get("future_root")
+    future = ds.future_root(future) if isinstance(info, dict) else future
     img_ids, ann_ids = set(), set()
     per_split: dict[str, dict] = {}
     for split in SPLITS:
