@@ -38,8 +38,14 @@ test: setup
 test-pure: setup  # the tier without Blender renders: seconds
 	$(BIN)/python -m pytest -q -m "not render" $(PYTEST_ARGS)
 
-bench: setup $(DATA)/.done
-	$(BIN)/python bench/bench_render.py --data $(DATA) $(ARGS)
+BENCH_DATA ?= data/bench
+
+$(BENCH_DATA)/.done: | setup  # real-sized houses: ~15k-triangle models, 1024² textures
+	$(BIN)/front-render sample $(BENCH_DATA) --model-faces 15000
+	touch $@
+
+bench: setup $(BENCH_DATA)/.done
+	$(BIN)/python bench/bench_render.py --data $(BENCH_DATA) $(ARGS)
 
 exposure: setup $(DATA)/.done
 	$(BIN)/python bench/exposure.py --data $(DATA) $(ARGS)

@@ -1,8 +1,13 @@
-"""Speed of the render stage as a ratio against a bare Cycles beauty render of the same views, in the
-same run (docs/architecture.md; target: everything else adds <= 10 %).
+"""Speed of every stage as ratios against a bare Cycles beauty render of the same views, in the same run
+(docs/architecture.md; target: render stage + post <= 1.05 x the bare beauty render), plus validate's
+annotations per second and the camera sampler's seconds per room.
 
-    make bench                      # sample houses, default settings, 2 views per house
-    make bench ARGS="--views 1 --resolution 320x240"
+    make bench                       # dense real-sized sample houses (generated once), all their views
+    make bench ARGS="--views 2 --resolution 320x240"
+
+Real 3D-FRONT houses have 250-270k triangles in 20-30 models; the plain sample houses have a few
+thousand, which hides every per-triangle cost. `make bench` therefore renders houses generated with
+`front-render sample --model-faces 15000` (about 200k triangles and 1024² textures per house).
 """
 
 from __future__ import annotations
@@ -10,16 +15,20 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
+from front_render.camera_sampler import SamplerConfig, sample_views
 from front_render.config import RenderConfig, parse_resolution
+from front_render.front3d import load_house, load_model_info
 from front_render.post import SplitOptions, run_post
 from front_render.render import render_houses
 from front_render.report import stage_seconds
 from front_render.textures import TextureLibrary
+from front_render.validate import validate
 
 
 def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
@@ -29,59 +38,104 @@ def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
                         texture_lib=TextureLibrary())
     wall = time.perf_counter() - t
     assert all(r.status == "ok" for r in res), res
-    timing = stage_seconds(res)
     views = sum(r.views for r in res)
-    return {"wall": wall, "worker_wall": sum(r.seconds for r in res), "views": views, **timing,
+    return {"wall": wall, "worker_wall": sum(r.seconds for r in res), "views": views, **stage_seconds(res),
             "peak_rss_mb": max(r.peak_rss_mb for r in res)}
+
+
+def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple[dict, Path]:
+    """Bare and full runs alternate, so drift of the machine hits both modes alike; the fastest is kept."""
+    bares, fulls, posts = [], [], []
+    for i in range(repeat):
+        bares.append(run(data, tmp / f"bare{i}", cfg, bare=True))
+        fulls.append(run(data, tmp / f"full{i}", cfg, bare=False))
+        t = time.perf_counter()
+        run_post(tmp / f"full{i}", SplitOptions(workers=os.cpu_count() or 1), progress=False)
+        posts.append(time.perf_counter() - t)
+    bare = min(bares, key=lambda r: r["beauty"])
+    k = min(range(repeat), key=lambda i: fulls[i]["worker_wall"] + posts[i])
+    full, post_s = fulls[k], posts[k]
+    n = full["views"]
+    base = bare["beauty"] / n
+    stage = (full["worker_wall"] + post_s) / n
+    extra = {  # each measured on its own in the fastest full run; the beauty delta is mostly machine noise
+        "scene build": full["build"] / n, "id pass": full["ids"] / n,
+        "beauty EXR write": (full["beauty"] - bare["beauty"]) / n,
+        "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["ids"]) / n,
+        "post (incl. ray-cast layout depth and amodal masks)": post_s / n,
+    }
+    return {"views": n, "repeat": repeat,
+            "bare_runs_beauty_s_per_view": [round(b["beauty"] / n, 3) for b in bares],
+            "full_runs_stage_s_per_view": [round((f["worker_wall"] + p) / n, 3) for f, p in zip(fulls, posts, strict=True)],
+            "bare_beauty_s_per_view": round(base, 3), "render_stage_and_post_s_per_view": round(stage, 3),
+            "ratio": round(stage / base, 4), "overhead_pct": round(100 * (stage / base - 1), 2),
+            "breakdown_s_per_view": {k: round(v, 3) for k, v in extra.items()},
+            "peak_rss_mb": round(full["peak_rss_mb"], 1)}, tmp / f"full{k}"
+
+
+def validate_speed(out: Path, workers: int) -> dict:
+    t = time.perf_counter()
+    rep = validate(out, workers=workers)
+    dt = time.perf_counter() - t
+    n = rep.checks["pose_reprojection"].checked
+    return {"workers": workers, "annotations": n, "seconds": round(dt, 2), "annotations_per_s": round(n / dt, 1),
+            "valid": rep.ok}
+
+
+def sampler_speed(data: Path, aspect: float, views_per_room: int) -> dict:
+    """Per room: seconds and whether it got the views it asked for (or why not)."""
+    mi = load_model_info(data / "3D-FUTURE-model" / "model_info.json")
+    rooms, tris = [], 0
+    for house in sorted((data / "3D-FRONT").glob("*.json")):
+        scene = load_house(house, data / "3D-FUTURE-model", mi)
+        tris += sum(len(m.faces) for m in scene.stuff)
+        sample_views(scene, SamplerConfig(views_per_room=views_per_room), aspect, rooms)
+    timed = [r for r in rooms if "seconds" in r]
+    return {"rooms": len(rooms), "rooms_sampled": len(timed), "views_per_room": views_per_room,
+            "max_s_per_room": max(r["seconds"] for r in timed), "mean_s_per_room":
+            round(sum(r["seconds"] for r in timed) / len(timed), 3),
+            "rooms_short": [r for r in rooms if r["found"] < r["asked"]]}
+
+
+def quality_table() -> str:
+    p = Path(__file__).parent / "results" / "quality.json"
+    if not p.exists():
+        return "(no bench/results/quality.json yet: make quality)"
+    q = json.loads(p.read_text())
+    rows = [f"quality ({q.get('command', 'make quality')}), reference {q.get('reference')}:"]
+    rows += [f"  {r['label']:<44} {r['s_per_view']:>6.2f} s/view  PSNR mean {r['psnr_mean']:.1f}  "
+             f"min {r['psnr_min']:.1f}" for r in q["rows"]]
+    return "\n".join(rows)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", type=Path, default=Path("data/sample"))
+    ap.add_argument("--data", type=Path, default=Path("data/bench"))
     ap.add_argument("--resolution", default="640x480")
     ap.add_argument("--samples", type=int, default=RenderConfig.samples)
-    ap.add_argument("--views", type=int, default=2, help="views per house")
-    ap.add_argument("--repeat", type=int, default=3, help="alternate bare/full runs this often; keep the fastest")
+    ap.add_argument("--views", type=int, help="views per house (default: all of the camera file)")
+    ap.add_argument("--repeat", type=int, default=1, help="alternate bare/full runs this often; keep the fastest")
+    ap.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
     ap.add_argument("--out", type=Path, default=Path("bench/results/render.json"))
     a = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     w, h = parse_resolution(a.resolution)
-    cfg = RenderConfig(width=w, height=h, samples=a.samples, views_per_house=a.views)
+    cfg = RenderConfig(width=w, height=h, samples=a.samples, views_per_house=a.views, device=a.device)
     tmp = Path(tempfile.mkdtemp(prefix="fr-bench-"))
     try:
-        bares, fulls, posts = [], [], []
-        for i in range(a.repeat):  # alternating, so drift of the machine hits both modes alike
-            bares.append(run(a.data, tmp / f"bare{i}", cfg, bare=True))
-            fulls.append(run(a.data, tmp / f"full{i}", cfg, bare=False))
-            t = time.perf_counter()
-            run_post(tmp / f"full{i}", SplitOptions(), progress=False)
-            posts.append(time.perf_counter() - t)
-        bare = min(bares, key=lambda r: r["beauty"])
-        k = min(range(a.repeat), key=lambda i: fulls[i]["worker_wall"] + posts[i])
-        full, post_s = fulls[k], posts[k]
-        n = full["views"]
-        base = bare["beauty"] / n
-        stage = (full["worker_wall"] + post_s) / n
-        extra = {  # each measured on its own in the fastest full run; the beauty delta is mostly machine noise
-            "scene build": full["build"] / n, "layout pass": full["layout"] / n, "amodal passes": full["amodal"] / n,
-            "beauty EXR write + passes": (full["beauty"] - bare["beauty"]) / n,
-            "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["layout"]
-                                          - full["amodal"]) / n,
-            "post": post_s / n,
-        }
-        measured = sum(v for k, v in extra.items() if k != "beauty EXR write + passes")
-        report = {"resolution": a.resolution, "samples": a.samples, "views": n, "repeat": a.repeat,
-                  "measured_extras_pct_of_bare": round(100 * measured / base, 2),
-                  "bare_runs_beauty_s_per_view": [round(b["beauty"] / n, 3) for b in bares],
-                  "full_runs_stage_s_per_view": [round((f["worker_wall"] + p) / n, 3) for f, p in zip(fulls, posts, strict=True)],
-                  "bare_beauty_s_per_view": round(base, 3), "render_stage_s_per_view": round(stage, 3),
-                  "ratio": round(stage / base, 4), "overhead_pct": round(100 * (stage / base - 1), 2),
-                  "breakdown_s_per_view": {k: round(v, 3) for k, v in extra.items()},
-                  "peak_rss_mb": round(full["peak_rss_mb"], 1)}
+        render, full = render_ratio(a.data, cfg, a.repeat, tmp)
+        report = {"command": f"make bench ARGS='--resolution {a.resolution} --samples {a.samples}'"
+                             f" (data: {a.data})", "resolution": a.resolution, "samples": a.samples,
+                  "device": a.device, "render": render, "validate": validate_speed(full, 2),
+                  "sampler": sampler_speed(a.data, w / h, 2)}
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(report, indent=1))
         print(json.dumps(report, indent=1))
-        print(f"render stage = {report['ratio']:.3f} x bare beauty render ({report['overhead_pct']:+.1f} %)")
+        print(quality_table())
+        r = report["render"]
+        print(f"render stage + post = {r['ratio']:.3f} x bare beauty render ({r['overhead_pct']:+.1f} %); "
+              f"validate {report['validate']['annotations_per_s']} annotations/s; "
+              f"sampler {report['sampler']['max_s_per_room']} s/room at most")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

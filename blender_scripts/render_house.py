@@ -214,61 +214,67 @@ def render_to(sc, path):
 
 
 class Passes:
-    """The three kinds of render of one view: beauty (full quality), then the 1-sample id passes."""
+    """The two renders of a view: beauty (RGB at full quality, anti-aliased) and the id pass (depth and
+    object index from 1 sample through the pixel centres, flat emission, no light). Every beauty render
+    of the house comes first, then every id pass: switching materials and lights makes Cycles re-sync
+    the scene, so it happens once per house, not twice per view. Layout depth and amodal masks are ray
+    cast in post."""
 
-    def __init__(self, sc, cfg, stuff, things, light):
-        self.sc, self.cfg, self.stuff, self.things, self.light = sc, cfg, stuff, things, light
+    def __init__(self, sc, cfg, light, gt_filter_width):
+        self.sc, self.cfg, self.light, self.gt_filter_width = sc, cfg, light, gt_filter_width
         self.flat = flat_material()
         self.background = sc.world.node_tree.nodes["Background"].inputs["Strength"]
-
-    def show(self, visible):
-        for ob, cid in self.stuff:
-            ob.hide_render = not visible(ob.pass_index, cid, True)
-        for ob, inst in self.things:
-            ob.hide_render = not visible(inst.pass_index, inst.category_id, False)
+        self.layer = sc.view_layers[0]
 
     def beauty(self):
         cfg, cy = self.cfg, self.sc.cycles
-        self.show(lambda *_: True)
-        self.sc.view_layers[0].material_override = None
+        self.layer.material_override = None
+        self.layer.use_pass_z = self.layer.use_pass_object_index = False
         self.light.hide_render = False
         self.background.default_value = cfg["ambient"]
+        cy.filter_width = cfg["filter_width"]
         cy.samples = cfg["samples"]
         cy.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
         cy.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
         cy.use_denoising = cfg["denoise"]
 
     def ids(self):
-        """Layout and amodal: 1 sample, flat emission, no light."""
         cy = self.sc.cycles
-        self.sc.view_layers[0].material_override = self.flat
+        self.layer.material_override = self.flat
+        self.layer.use_pass_z = self.layer.use_pass_object_index = True
         self.light.hide_render = True
         self.background.default_value = 0.0
+        cy.filter_width = self.gt_filter_width
         cy.samples = 1
         cy.use_adaptive_sampling = False
         cy.use_denoising = False
 
 
-def render_view(sc, v, cam, passes, out, timing, bare):
+def set_view(sc, cam, v):
     cam.matrix_world = Matrix(v.camera_matrix_world)
     cam.data.angle_y = math.radians(v.fov_y)
     cam.data.clip_start, cam.data.clip_end = v.near, v.far
     sc.cycles.seed = v.seed
-    passes.beauty()  # RGB + Z + object index from one render
-    if bare:
+
+
+def render_views(sc, job, cam, passes, out, timing):
+    passes.beauty()
+    for v in job.views:
+        set_view(sc, cam, v)
         t = time.perf_counter()
-        bpy.ops.render.render(write_still=False)
+        if job.bare:  # benchmark baseline: the beauty render alone, nothing written
+            bpy.ops.render.render(write_still=False)
+        else:
+            render_to(sc, out / v.files[0])
         timing["beauty"] += time.perf_counter() - t
+        sys.stdout.write(f"{PROGRESS_MARKER} {v.index}\n")
+        sys.stdout.flush()
+    if job.bare:
         return
-    beauty_name, layout_name, *amodal_names = v.files
-    timing["beauty"] += render_to(sc, out / beauty_name)
     passes.ids()
-    passes.show(lambda pi, cid, is_stuff: is_stuff and pi > 0)
-    timing["layout"] += render_to(sc, out / layout_name)
-    for members, name in zip(v.amodal_groups, amodal_names, strict=True):
-        ms = set(members)
-        passes.show(lambda pi, cid, is_stuff, ms=ms: not is_stuff and pi in ms)
-        timing["amodal"] += render_to(sc, out / name)
+    for v in job.views:
+        set_view(sc, cam, v)
+        timing["ids"] += render_to(sc, out / v.files[1])
 
 
 def write_atomic(path, text):
@@ -286,19 +292,14 @@ def main(job_path):
     stuff = add_stuff(sc, job, warnings)
     things = add_instances(sc, job, warnings)
     cam, light = add_camera_and_light(sc, cfg)
-    passes = Passes(sc, cfg, stuff, things, light)
-    timing = {"build": time.perf_counter() - t0, "beauty": 0.0, "layout": 0.0, "amodal": 0.0}
+    passes = Passes(sc, cfg, light, job.gt_filter_width)
+    timing = {"build": time.perf_counter() - t0, "beauty": 0.0, "ids": 0.0}
     say(f"scene built in {timing['build']:.2f}s: {len(stuff)} stuff, {len(things)} instances")
-    if job.bare:
-        sc.view_layers[0].use_pass_z = sc.view_layers[0].use_pass_object_index = False
-    for v in job.views:
-        render_view(sc, v, cam, passes, out, timing, job.bare)
-        sys.stdout.write(f"{PROGRESS_MARKER} {v.index}\n")
-        sys.stdout.flush()
+    render_views(sc, job, cam, passes, out, timing)
     meta = Meta(job.house, cfg, bpy.app.version_string, job.future_root, job.views, [i for _, i in things],
                 timing, warnings, job.loader_warnings)
     write_atomic(out / job.meta_file, json.dumps(meta.to_dict()))
-    names = [job.meta_file] + ([] if job.bare else [n for v in job.views for n in v.files])
+    names = [job.meta_file, job.job_file] + ([] if job.bare else [n for v in job.views for n in v.files])
     done = done_record(job, {n: os.path.getsize(out / n) for n in names})
     write_atomic(out / job.done_file, json.dumps(done))  # last
     say("house done")

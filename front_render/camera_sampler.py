@@ -12,6 +12,8 @@ from __future__ import annotations
 import hashlib
 import math
 import random
+import time
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +22,7 @@ from . import categories
 from .cameras import View
 from .conventions import inside_image, intrinsics, look_at, transform_points
 from .objio import bounds, box_corners
-from .raycast import first_hits
+from .raycast import RayScene
 from .scene import Scene
 
 _BOX_TRIS = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
@@ -34,7 +36,7 @@ class SamplerConfig:
     pitch_deg: tuple[float, float] = (-22.0, -6.0)
     fov_y: float = 60.0
     yaw_jitter_deg: float = 35.0  # around the direction of a random piece of furniture of the room
-    tries_per_view: int = 40
+    tries_per_view: int = 150  # candidates per asked view (cheap with Embree: about 0.3 ms each)
     min_things_in_room: int = 2
     min_things_seen: int = 2
     min_coverage: float = 0.12  # fraction of rays that hit furniture
@@ -50,6 +52,7 @@ class Geometry:
     owner: np.ndarray  # (M,) thing index >= 0, -1 void object, -2 - category for stuff
     room_of_stuff: np.ndarray  # (M,) room id (object array) for stuff triangles, None otherwise
     boxes: dict[int, np.ndarray]  # thing index -> the 8 world corners of its model box
+    rays: RayScene  # one Embree BVH over `tris`, built once per house
 
 
 def scene_geometry(scene: Scene) -> Geometry:
@@ -69,7 +72,8 @@ def scene_geometry(scene: Scene) -> Geometry:
         boxes[k] = c
         owner.append(np.full(12, k if k < len(scene.things) else -1))
         rooms += [None] * 12
-    return Geometry(np.concatenate(tris), np.concatenate(owner), np.array(rooms, dtype=object), boxes)
+    tris = np.concatenate(tris)
+    return Geometry(tris, np.concatenate(owner), np.array(rooms, dtype=object), boxes, RayScene(tris))
 
 
 def _rng(seed: int, house: str, room: str) -> random.Random:
@@ -97,68 +101,98 @@ def view_rays(w2c: np.ndarray, fov_y: float, aspect: float, grid: tuple[int, int
 
 
 def evaluate(geo: Geometry, pos: np.ndarray, w2c: np.ndarray, cfg: SamplerConfig, aspect: float, room: str):
-    """None if the candidate is rejected, else (score, things seen)."""
-    around = np.array([[math.cos(a), 0, math.sin(a)] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
-                      + [[0, 1.0, 0], [0, -1.0, 0]])
-    t, idx = first_hits(pos, around, geo.tris)
-    if not np.isfinite(t[8:]).all() or t[:8].min() < cfg.min_clearance or t[8] < cfg.min_clearance:
-        return None  # no ceiling above or floor below (outside), or too close to a wall or furniture
+    """(score, things seen) for a good candidate, else the reason it is rejected."""
+    t, idx = geo.rays.first_hits(pos, AROUND)
+    if not np.isfinite(t[8:]).all():
+        return "no ceiling above or floor below"
+    if t[:8].min() < cfg.min_clearance or t[8] < cfg.min_clearance:
+        return "too close to a wall or furniture"
     below = idx[9]
     if geo.owner[below] != -2 - categories.FLOOR or geo.room_of_stuff[below] != room:
-        return None  # standing above furniture, or the floor underneath belongs to another room
-    t, idx = first_hits(pos, view_rays(w2c, cfg.fov_y, aspect, cfg.grid), geo.tris)
+        return "above furniture or another room's floor"
+    t, idx = geo.rays.first_hits(pos, view_rays(w2c, cfg.fov_y, aspect, cfg.grid))
     if not np.all(np.isfinite(t)):
-        return None  # looks out of a window or hole into the void
+        return "sees the void (window or hole)"
     if t.min() < cfg.min_view_distance:
-        return None
+        return "something too close in view"
     own = geo.owner[idx]
     seen = set(own[own >= 0].tolist())
     coverage = float(np.mean(own >= 0))
     if len(seen) < cfg.min_things_seen or coverage < cfg.min_coverage:
-        return None
+        return "too little furniture in view"
     # things whose whole box is in the image are the ones shape heads train on
     K = intrinsics(cfg.fov_y, 2 * aspect, 2.0)  # a unit-height image; only the ratios matter
     centered = sum(inside_image(K, transform_points(w2c, geo.boxes[k]), 2 * aspect, 2.0, 0.1) for k in seen)
     if centered == 0:
-        return None
+        return "no thing wholly in view"
     return coverage + 0.1 * min(centered, 5) + 0.02 * min(len(seen), 8), seen
 
 
-def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float) -> list[View]:
+AROUND = np.array([[math.cos(a), 0, math.sin(a)] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
+                  + [[0, 1.0, 0], [0, -1.0, 0]])
+
+
+def _candidate(rng: random.Random, tris, weights, geo: Geometry, in_room: list[int], cfg: SamplerConfig):
+    """A random position on the room's floor at camera height, aimed at one of its things."""
+    ti = rng.choices(range(len(tris)), weights=weights)[0]
+    a, b = rng.random(), rng.random()
+    if a + b > 1:
+        a, b = 1 - a, 1 - b
+    p = tris[ti][0] + a * (tris[ti][1] - tris[ti][0]) + b * (tris[ti][2] - tris[ti][0])
+    pos = np.array([p[0], p[1] + rng.uniform(*cfg.height), p[2]])
+    aim = geo.boxes[rng.choice(in_room)].mean(0) - pos
+    yaw = math.atan2(aim[0], aim[2]) + math.radians(rng.uniform(-cfg.yaw_jitter_deg, cfg.yaw_jitter_deg))
+    pitch = math.radians(rng.uniform(*cfg.pitch_deg))
+    d = np.array([math.cos(pitch) * math.sin(yaw), math.sin(pitch), math.cos(pitch) * math.cos(yaw)])
+    return pos, yaw, look_at(pos, pos + d, [0, 1, 0])
+
+
+def _diverse(cands: list[tuple], n: int) -> list[tuple]:
+    """The best-scoring candidates, no two within 0.6 m and 30 degrees of yaw of each other."""
+    chosen: list[tuple] = []
+    for c in sorted(cands, key=lambda c: (-c[0], c[1])):
+        _, _, pos, yaw, _ = c
+        if any(np.linalg.norm(pos - p) < 0.6 and abs(math.remainder(yaw - y, 2 * math.pi)) < math.radians(30)
+               for _, _, p, y, _ in chosen):
+            continue
+        chosen.append(c)
+        if len(chosen) == n:
+            break
+    return chosen
+
+
+def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float, report: list | None = None) -> list[View]:
+    """N views per room with enough things. `report` (when given) gets one entry per room: what was
+    asked, what was found, and why candidates were rejected, so a short room says why."""
     geo = scene_geometry(scene)
     views: list[View] = []
     for room in scene.rooms:
+        t0 = time.perf_counter()
         in_room = [k for k, t in enumerate(scene.things) if t.room == room.instance_id and k in geo.boxes]
         floor = _floor_points(scene, room.instance_id)
+        entry = {"room": room.instance_id, "things": len(in_room), "asked": cfg.views_per_room, "found": 0}
         if len(in_room) < cfg.min_things_in_room or floor is None or floor[1] is None:
+            entry["why"] = "fewer than 2 things" if len(in_room) < cfg.min_things_in_room else "no floor"
+            if report is not None:
+                report.append(entry)
             continue
         tris, weights = floor
         rng = _rng(cfg.seed, scene.uid, room.instance_id)
-        cands = []
+        cands, rejected = [], Counter()
         for k in range(cfg.views_per_room * cfg.tries_per_view):
-            ti = rng.choices(range(len(tris)), weights=weights)[0]
-            a, b = rng.random(), rng.random()
-            if a + b > 1:
-                a, b = 1 - a, 1 - b
-            p = tris[ti][0] + a * (tris[ti][1] - tris[ti][0]) + b * (tris[ti][2] - tris[ti][0])
-            pos = np.array([p[0], p[1] + rng.uniform(*cfg.height), p[2]])
-            # face a piece of furniture of this room, give or take the jitter
-            aim = geo.boxes[rng.choice(in_room)].mean(0) - pos
-            yaw = math.atan2(aim[0], aim[2]) + math.radians(rng.uniform(-cfg.yaw_jitter_deg, cfg.yaw_jitter_deg))
-            pitch = math.radians(rng.uniform(*cfg.pitch_deg))
-            d = np.array([math.cos(pitch) * math.sin(yaw), math.sin(pitch), math.cos(pitch) * math.cos(yaw)])
-            w2c = look_at(pos, pos + d, [0, 1, 0])
+            pos, yaw, w2c = _candidate(rng, tris, weights, geo, in_room, cfg)
             r = evaluate(geo, pos, w2c, cfg, aspect, room.instance_id)
-            if r is not None:
+            if isinstance(r, str):
+                rejected[r] += 1
+            else:
                 cands.append((r[0], k, pos, yaw, w2c))
-        chosen: list[tuple] = []
-        for score, k, pos, yaw, w2c in sorted(cands, key=lambda c: (-c[0], c[1])):
-            if any(np.linalg.norm(pos - p) < 0.6 and abs(math.remainder(yaw - y, 2 * math.pi)) < math.radians(30)
-                   for _, _, p, y, _ in chosen):
-                continue
-            chosen.append((score, k, pos, yaw, w2c))
-            if len(chosen) == cfg.views_per_room:
-                break
-        for c in chosen:
-            views.append(View(len(views), cfg.fov_y, c[4], 0.1, 100.0))
+        chosen = _diverse(cands, cfg.views_per_room)
+        views += [View(len(views) + i, cfg.fov_y, c[4], 0.1, 100.0) for i, c in enumerate(chosen)]
+        entry.update(found=len(chosen), tried=cfg.views_per_room * cfg.tries_per_view, good=len(cands),
+                     seconds=round(time.perf_counter() - t0, 3), rejected=dict(rejected.most_common()))
+        if len(chosen) < cfg.views_per_room:
+            entry["why"] = (f"only {len(cands)} good candidates, {len(chosen)} of them distinct" if cands
+                            else f"every candidate rejected, mostly: {rejected.most_common(1)[0][0]}")
+        if report is not None:
+            report.append(entry)
     return views

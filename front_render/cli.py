@@ -7,6 +7,7 @@ import dataclasses
 import importlib.util
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,7 @@ from .errors import InputError
 from .lock import LockedError
 from .paths import Dataset
 from .render import default_workers
+from .validate import IOU_MIN
 
 log = logging.getLogger("front_render")
 
@@ -99,6 +101,8 @@ def _post_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--splits-subset", action="store_true",
                    help="with --splits: houses of OUT that are not listed are left out (their files removed)")
     p.add_argument("--keep-empty", action="store_true", help="keep images without a usable thing")
+    p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
+                   help="post processes, one house each (default: the cores, here %(default)s)")
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -134,7 +138,7 @@ def _config(a) -> RenderConfig:
 def cmd_sample(a) -> int:
     from .sample_houses import generate
 
-    uids = generate(a.out, a.houses, a.seed)
+    uids = generate(a.out, a.houses, a.seed, a.model_faces)
     log.info("wrote %d sample houses to %s: %s", len(uids), a.out, ", ".join(uids))
     return 0
 
@@ -212,7 +216,7 @@ def _post_options(a):
 
     if a.splits_subset and not a.splits:
         raise ValueError("--splits-subset: only with --splits")
-    return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset)
+    return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers)
 
 
 def _post_failed(s) -> bool:
@@ -278,7 +282,7 @@ def cmd_preview(a) -> int:
 def cmd_validate(a) -> int:
     from .validate import validate
 
-    rep = validate(a.out, a.future, a.iou)
+    rep = validate(a.out, a.future, a.iou, a.workers)
     for name, r in rep.as_dict().items():
         status = "ok  " if not r["failed"] else "FAIL"
         print(f"{status} {name:<18} {r['checked']:>7} checked, {r['failed']} failed")
@@ -334,6 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", type=Path)
     p.add_argument("--houses", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--model-faces", type=_int_at_least(12), help="dense models of about N triangles with 1024² "
+                   "textures, for benchmarks that need real-sized houses (real 3D-FUTURE: 5k-100k)")
     p.set_defaults(fn=cmd_sample)
     p = sub.add_parser("inspect", help="print what the loader made of a house")
     p.add_argument("--front", type=Path, required=True)
@@ -359,7 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="check every file of a dataset against the contract")
     p.add_argument("out", type=Path)
     p.add_argument("--future", type=Path, help="3D-FUTURE root for the pose check (default: from dataset_info)")
-    p.add_argument("--iou", type=float, default=0.8, help="minimum pose re-projection IoU (default %(default)s)")
+    p.add_argument("--iou", type=_number(0), default=IOU_MIN,
+                   help="minimum pose re-projection IoU at the pixel centres (default %(default)s)")
+    p.add_argument("--workers", type=_int_at_least(1), default=1, help="processes for the pose check")
     p.set_defaults(fn=cmd_validate)
     p = sub.add_parser("stats", help="dataset statistics per split")
     p.add_argument("out", type=Path)

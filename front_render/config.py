@@ -37,9 +37,11 @@ class RenderConfig:
     diffuse_bounces: int = setting(6, "diffuse bounces", minimum=0)
     glossy_bounces: int = setting(1, "glossy bounces", minimum=0)
     transmission_bounces: int = setting(0, "transmission bounces", minimum=0)
-    # 0.01 puts every camera ray through the pixel centre, so depth, masks and K agree exactly with a
-    # ray caster; 1.5 gives anti-aliased RGB with GT sampled up to ~0.5 px off-centre.
-    filter_width: float = setting(0.01, "pixel filter width in px; 0.01 = GT exactly at pixel centres", above=0)
+    # The RGB's pixel filter (Cycles' Blackman-Harris). Ground truth does not depend on it: depth and
+    # object ids come from a 1-sample pass with a 0.01 px filter (rays through the pixel centres), layout
+    # depth and amodal masks from rays cast through the pixel centres in post.
+    filter_width: float = setting(1.5, "RGB pixel filter width in px (ground truth is always sampled at the "
+                                  "pixel centres)", above=0)
     threads: int = setting(0, "threads per worker (0: cores / workers)", minimum=0)
     device: str = setting("cpu", "cpu, or gpu (OptiX/CUDA/HIP when present, else the CPU with a warning)",
                           choices=("cpu", "gpu"))

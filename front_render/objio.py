@@ -23,24 +23,43 @@ def without_mtllib(data: bytes) -> bytes | None:
     return out if n else None
 
 
+_V_LINE = re.compile(rb"^v[ \t]+([^\n]*)", re.M)
+_F_LINE = re.compile(rb"^f[ \t]+([^\n]*)", re.M)
+_INDEX = re.compile(rb"(-?\d+)(?:/[^ \t\r]*)?")
+
+
 @lru_cache(maxsize=512)
 def read_vertices(path: Path) -> np.ndarray:
-    """(N, 3) float64 of the `v` lines; raises ValueError naming the file when there are none."""
-    rows = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for n, line in enumerate(f, 1):
-            if line.startswith("v ") or line.startswith("v\t"):
-                try:
-                    parts = line.split()
-                    rows.append((float(parts[1]), float(parts[2]), float(parts[3])))
-                except (ValueError, IndexError):
-                    raise ValueError(f"{path}: line {n}: malformed vertex {line.strip()[:60]!r}") from None
-    if not rows:
+    """(N, 3) float64 of the `v` lines; raises ValueError naming the file (and line) when they are bad."""
+    rows = _V_LINE.findall(Path(path).read_bytes())
+    flat = np.array(b" ".join(rows).split(), dtype=object)
+    try:
+        if len(flat) == 3 * len(rows):  # x y z on every line: the common case, parsed in one go
+            v = flat.astype(np.float64).reshape(-1, 3)
+        else:  # some lines carry more (w, or vertex colours)
+            v = np.array([r.split(None, 3)[:3] for r in rows], dtype=np.float64).reshape(-1, 3)
+    except ValueError:
+        _bad_vertex_line(path)
+        raise
+    if len(v) == 0:
         raise ValueError(f"{path}: no vertices")
-    v = np.array(rows)
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{path}: non-finite vertex")
     return v
+
+
+def _bad_vertex_line(path: Path) -> None:
+    """Raise the ValueError that names the first malformed `v` line."""
+    for n, line in enumerate(Path(path).read_bytes().split(b"\n"), 1):
+        if line.startswith((b"v ", b"v\t")):
+            parts = line.split()
+            try:
+                [float(x) for x in parts[1:4]]
+                ok = len(parts) >= 4
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ValueError(f"{path}: line {n}: malformed vertex {line.strip()[:60].decode(errors='replace')!r}")
 
 
 def bounds(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -54,19 +73,19 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=512)
 def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles (fan-triangulated, 0-based) of an OBJ."""
+    """Vertices and triangles (fan-triangulated, 0-based) of an OBJ. Triangle-only files (what 3D-FUTURE
+    ships) parse in one regular-expression pass; polygons go line by line."""
     verts = read_vertices(path)
-    tris = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for n, line in enumerate(f, 1):
-            if line.startswith("f "):
-                try:
-                    idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
-                except ValueError:
-                    raise ValueError(f"{path}: line {n}: malformed face {line.strip()[:60]!r}") from None
-                idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
-                tris += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
-    t = np.array(tris, dtype=np.int64).reshape(-1, 3)
+    lines = _F_LINE.findall(Path(path).read_bytes())
+    sizes = [len(line.split()) for line in lines]
+    if any(n < 3 for n in sizes):
+        raise ValueError(f"{path}: a face with fewer than 3 vertices")
+    if all(n == 3 for n in sizes):
+        t = np.array(_INDEX.findall(b" ".join(lines)), dtype=object).astype(np.int64).reshape(-1, 3)
+    else:
+        idx = [[int(i) for i in _INDEX.findall(line)] for line in lines]
+        t = np.array([(f[0], f[k], f[k + 1]) for f in idx for k in range(1, len(f) - 1)], dtype=np.int64).reshape(-1, 3)
+    t = np.where(t > 0, t - 1, len(verts) + t)
     if len(t) == 0 or t.min() < 0 or t.max() >= len(verts):
         raise ValueError(f"{path}: no faces, or a face index outside 1..{len(verts)}")
     return verts, t

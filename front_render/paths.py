@@ -46,16 +46,13 @@ class RawHouse:
     def beauty(self, view: int) -> Path:
         return self.root / f"beauty_{view}.exr"
 
-    def layout(self, view: int) -> Path:
-        return self.root / f"layout_{view}.exr"
+    def ids(self, view: int) -> Path:
+        return self.root / f"ids_{view}.exr"
 
-    def amodal(self, view: int, group: int) -> Path:
-        return self.root / f"amodal_{view}_{group}.exr"
-
-    def view_files(self, k: int, n_groups: int) -> list[str]:
-        """Names of the raw files one view produces: beauty, layout, one per amodal group. The job
-        carries them to the Blender script, which writes exactly these."""
-        return [self.beauty(k).name, self.layout(k).name] + [self.amodal(k, g).name for g in range(n_groups)]
+    def view_files(self, k: int) -> list[str]:
+        """Names of the raw files one view produces: the beauty render (RGB) and the id pass (depth and
+        object index). The job carries them to the Blender script, which writes exactly these."""
+        return [self.beauty(k).name, self.ids(k).name]
 
     def read_done(self) -> dict | None:
         try:
@@ -81,7 +78,7 @@ class RawHouse:
             meta = Meta.load(self.meta)
         except ContractError as e:
             return str(e)
-        expected = {n for v in meta.views for n in v.files} | {self.meta.name}
+        expected = {n for v in meta.views for n in v.files} | {self.meta.name, self.job.name}
         if missing := sorted(expected - set(d["files"])):
             return f"DONE does not cover {len(missing)} files, e.g. {missing[0]}"
         return None

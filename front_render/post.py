@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,15 +25,16 @@ from .conventions import CONVENTIONS, camera_to_world
 from .errors import InputError, SettingsChangedError
 from .exrio import read_passes
 from .front3d import read_json
+from .house_rays import HouseRays
 from .image_files import beauty_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic
 from .instance3d import instance_3d
 from .lock import OutLock
 from .objio import read_vertices
 from .paths import SPLITS, Dataset, NotADatasetError, stem
-from .raw_contract import InstanceSpec, Meta, ViewSpec
+from .raw_contract import InstanceSpec, Job, Meta, ViewSpec
 
 log = logging.getLogger(__name__)
-SHARD_VERSION = 1
+SHARD_VERSION = 2
 
 
 @dataclass
@@ -42,6 +44,7 @@ class SplitOptions:
     splits_file: Path | None = None
     keep_empty: bool = False
     subset: bool = False  # --splits may leave houses of OUT out; their files are removed
+    workers: int = 1  # post processes (houses in parallel)
 
 
 def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
@@ -98,16 +101,6 @@ def _depth(z: np.ndarray, far: float) -> np.ndarray:
     return z.astype(np.float32)
 
 
-def amodal_masks(raw, view: ViewSpec) -> dict[int, np.ndarray]:
-    """pass index -> full silhouette, from the view's amodal passes (one EXR per group)."""
-    out = {}
-    for members, name in zip(view.amodal_groups, view.files[2:], strict=True):
-        ids = read_passes(raw.root / name)["IndexOB"]
-        for m in members:
-            out[m] = ids == m
-    return out
-
-
 def _thing(inst: InstanceSpec, modal: np.ndarray, full: np.ndarray, view: ViewSpec, W: int, H: int) -> dict:
     """One thing's shard entry: its masks (modal, amodal, invisible) and its 3D annotation."""
     verts = read_vertices(Path(inst.obj_path))
@@ -125,17 +118,16 @@ def _thing(inst: InstanceSpec, modal: np.ndarray, full: np.ndarray, view: ViewSp
     }
 
 
-def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str) -> dict:
+def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: HouseRays) -> dict:
     raw = ds.raw(meta.house)
     W, H = meta.config["width"], meta.config["height"]
     s = stem(meta.house, view.index)
     beauty = read_passes(raw.root / view.files[0])
-    layout = read_passes(raw.root / view.files[1])
-    index = beauty["IndexOB"]
+    ids = read_passes(raw.root / view.files[1])
+    index = ids["IndexOB"]
     save_jpeg(beauty_to_srgb(beauty["Combined"]), ds.path("images", split, s))
-    save_depth(_depth(beauty["Depth"], view.far), ds.path("depth", split, s), ds.path("depth_mm", split, s))
-    save_depth(_depth(layout["Depth"], view.far), ds.path("layout_depth", split, s))
-    amodal = amodal_masks(raw, view)
+    save_depth(_depth(ids["Depth"], view.far), ds.path("depth", split, s), ds.path("depth_mm", split, s))
+    save_depth(rays.layout_depth(view, W, H), ds.path("layout_depth", split, s))
     instances = []
     pan = np.zeros((H, W), np.uint32)
     sem = np.full((H, W), 255, np.uint8)
@@ -143,7 +135,10 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str) -> dict:
         modal = index == inst.pass_index
         if not inst.thing or not modal.any():  # no visible pixel: no modal mask to give COCO
             continue
-        instances.append(_thing(inst, modal, amodal.get(inst.pass_index, np.zeros_like(modal)), view, W, H))
+        # modal pixels are Cycles' rays, at most 0.005 px off the centres the silhouette's rays go through:
+        # a pixel on the very edge can differ, so the union keeps modal inside amodal exactly
+        full = rays.silhouette(inst, view, W, H) | modal
+        instances.append(_thing(inst, modal, full, view, W, H))
         pan[modal] = inst.pass_index
         sem[modal] = 0
     stuff = []
@@ -190,8 +185,9 @@ def process_house(ds: Dataset, house: str, split: str) -> dict:
         if other != split:
             _remove_view_files(ds, other, house)
     meta = Meta.load(ds.raw(house).meta)
+    rays = HouseRays(Job.load(ds.raw(house).job))
     shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
-             "images": [process_view(ds, meta, v, split) for v in meta.views]}
+             "images": [process_view(ds, meta, v, split, rays) for v in meta.views]}
     write_json(ds.shard(house), shard)
     return shard
 
@@ -221,6 +217,7 @@ def _image_entries(ds: Dataset, sp: str, im: dict, img_id: int, first_ann_id: in
     image = {"id": img_id, "file_name": f"{im['stem']}.jpg", "width": im["width"], "height": im["height"],
              "house_uid": im["house_uid"], "view_index": im["view_index"], "K": im["K"],
              "world_to_camera": im["world_to_camera"], "camera_to_world": im["camera_to_world"],
+             "near": im["near"], "far": im["far"],
              "depth_file": ds.rel("depth", sp, im["stem"]), "layout_depth_file": ds.rel("layout_depth", sp, im["stem"])}
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
@@ -324,6 +321,25 @@ def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
         return _post_locked(ds, opt, progress)
 
 
+def _shard_job(job: tuple[str, str, str]) -> tuple[str, dict | str]:
+    """One house in a post worker: its shard, or what went wrong (an unforeseen error included)."""
+    root, house, split = job
+    try:
+        return house, process_house(Dataset(Path(root)), house, split)
+    except Exception as e:
+        return house, f"{type(e).__name__}: {e}"
+
+
+def _shards(jobs: list, workers: int):
+    """Houses are independent: with several, post spreads them over processes (spawned, so no
+    inherited threads or locks)."""
+    if workers <= 1 or len(jobs) <= 1:
+        yield from map(_shard_job, jobs)
+        return
+    with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        yield from pool.imap_unordered(_shard_job, jobs)
+
+
 def _post_locked(ds: Dataset, opt: SplitOptions, progress: bool) -> dict:
     houses, settings_fp = _universe(ds)
     splits = assign_splits(houses, opt)
@@ -348,13 +364,15 @@ def _post_locked(ds: Dataset, opt: SplitOptions, progress: bool) -> dict:
                                    "leave them out with --splits")
     config = _resolved_config({h: Meta.load(ds.raw(h).meta) for h in ready})
     shards, failed = [], list(missing)
-    for house in tqdm(ready, desc="post", unit="house", disable=not progress):
-        try:
-            shards.append(process_house(ds, house, splits[house]))
-        except Exception as e:  # one bad house never stops the dataset
-            log.error("post %s: %s: %s", house, type(e).__name__, e)
-            failures.record(ds.failures, house, "post", f"{type(e).__name__}: {e}")
-            failed.append({"house": house, "reason": f"post failed: {type(e).__name__}: {e}"})
+    jobs = [(str(ds.root), h, splits[h]) for h in ready]
+    for house, shard in tqdm(_shards(jobs, opt.workers), total=len(jobs), desc="post", unit="house",
+                             disable=not progress):
+        if isinstance(shard, dict):
+            shards.append(shard)
+        else:  # one bad house never stops the dataset
+            log.error("post %s: %s", house, shard)
+            failures.record(ds.failures, house, "post", shard)
+            failed.append({"house": house, "reason": f"post failed: {shard}"})
     summary = merge(ds, shards, opt, config, settings_fp)
     summary["failed"] = failed
     summary["errors"] = []

@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-FORMAT = 2  # bump when a field changes meaning; part of every settings fingerprint
+FORMAT = 3  # bump when a field changes meaning; part of every settings fingerprint
 DONE_FORMAT = 1
 PROGRESS_MARKER = "front-render: view done"  # one line per finished view in the worker's log
 
@@ -65,8 +65,7 @@ class ViewSpec:
     world_to_camera: list[list[float]]
     camera_matrix_world: list[list[float]]
     seed: int
-    amodal_groups: list[list[int]]
-    files: list[str]  # beauty, layout, then one per amodal group (names inside the house folder)
+    files: list[str]  # beauty (RGB), ids (depth + object index at the pixel centres): names in the folder
 
 
 @dataclass
@@ -81,6 +80,8 @@ class Job:
     warnings: list[str] = field(default_factory=list)
     meta_file: str = "meta.json"
     done_file: str = "DONE"
+    job_file: str = "job.json"  # post reads the stuff triangles from it: the ones Blender rendered
+    gt_filter_width: float = 0.01  # px: the ids pass puts its rays through the pixel centres
     settings_fingerprint: str = ""
     fingerprint: str = ""
     future_root: str = ""

@@ -1,30 +1,96 @@
-"""Vectorised ray / triangle intersection (Möller-Trumbore) in numpy, for camera sampling."""
+"""Ray casting through Embree (embreex): camera rays through pixel centres, and first hits for the
+camera sampler.
+
+Used where a render would be the slow way to know what a ray hits: amodal silhouettes (each thing
+alone), layout depth (walls, floors, ceilings alone), validate's pose check and the camera sampler.
+The triangles are the ones Blender renders (the job's stuff meshes, the raw models placed by their
+instance matrices), and the rays go exactly through the pixel centres K describes.
+"""
 
 from __future__ import annotations
 
 import numpy as np
+from embreex import mesh_construction, rtcore_scene
+
+from .conventions import transform_points
+
+MISS = 1e30  # embree reports a miss as a huge tfar
 
 
-def first_hits(origin: np.ndarray, dirs: np.ndarray, tris: np.ndarray, chunk: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """Distance along each unit ray to the nearest triangle (inf = miss) and that triangle's index (-1)."""
-    v0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
-    t_out = np.full(len(dirs), np.inf)
-    i_out = np.full(len(dirs), -1, dtype=np.int64)
-    s = origin - v0  # (M, 3)
-    q = np.cross(s, e1)  # (M, 3)
-    for a in range(0, len(dirs), chunk):
-        d = dirs[a:a + chunk]  # (R, 3)
-        p = np.cross(d[:, None, :], e2[None])  # (R, M, 3)
-        det = np.einsum("rmc,mc->rm", p, e1)
-        ok = np.abs(det) > 1e-12
-        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-        u = np.einsum("rmc,mc->rm", p, s) * inv
-        v = np.einsum("rc,mc->rm", d, q) * inv
-        t = np.einsum("mc,mc->m", e2, q)[None] * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6)
-        t = np.where(hit, t, np.inf)
-        idx = np.argmin(t, axis=1)
-        best = t[np.arange(len(d)), idx]
-        t_out[a:a + chunk] = best
-        i_out[a:a + chunk] = np.where(np.isfinite(best), idx, -1)
-    return t_out, i_out
+class RayScene:
+    """One Embree BVH over (M, 3, 3) triangles; first hit of many rays at once."""
+
+    def __init__(self, tris: np.ndarray):
+        self.n = len(tris)
+        self._scene = rtcore_scene.EmbreeScene()
+        if self.n:
+            mesh_construction.TriangleMesh(self._scene, np.ascontiguousarray(tris, dtype=np.float32))
+
+    def first_hits(self, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(t, triangle index) per ray; t is in units of each direction's length; miss = (inf, -1)."""
+        n = len(dirs)
+        if self.n == 0 or n == 0:
+            return np.full(n, np.inf), np.full(n, -1, dtype=np.int64)
+        o = np.ascontiguousarray(np.broadcast_to(origins, (n, 3)), dtype=np.float32)
+        res = self._scene.run(o, np.ascontiguousarray(dirs, dtype=np.float32), output=1)
+        hit = (res["geomID"] >= 0) & (res["tfar"] < MISS)
+        t = np.where(hit, res["tfar"].astype(np.float64), np.inf)
+        return t, np.where(hit, res["primID"].astype(np.int64), -1)
+
+
+def first_hits(origin: np.ndarray, dirs: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance along each ray to the nearest triangle (inf = miss) and that triangle's index (-1)."""
+    return RayScene(tris).first_hits(origin, dirs)
+
+
+def pixel_rays(K: np.ndarray, world_to_camera: np.ndarray, pixels: np.ndarray,
+               near: float) -> tuple[np.ndarray, np.ndarray]:
+    """World-space origins on the near plane and directions for pixel centres (u, v) = (column, row).
+    Each direction has camera-frame z = 1, so a hit at t lies at planar depth near + t."""
+    K_inv = np.linalg.inv(K)
+    d_cam = np.column_stack([pixels[:, 0], pixels[:, 1], np.ones(len(pixels))]) @ K_inv.T
+    d_cam /= d_cam[:, 2:3]
+    c2w = np.linalg.inv(world_to_camera)
+    dirs = d_cam @ c2w[:3, :3].T
+    return c2w[:3, 3] + near * dirs, dirs
+
+
+def depth_image(scene: RayScene, K: np.ndarray, world_to_camera: np.ndarray, width: int, height: int,
+                near: float, far: float, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """Planar depth of the first hit through every pixel centre (0 = none within [near, far]).
+    `box` = (x0, y0, x1, y1) limits the rays to that pixel range (inclusive); outside it stays 0."""
+    x0, y0, x1, y1 = box if box is not None else (0, 0, width - 1, height - 1)
+    out = np.zeros((height, width), np.float32)
+    if x1 < x0 or y1 < y0:
+        return out
+    vs, us = np.mgrid[y0:y1 + 1, x0:x1 + 1]
+    pix = np.column_stack([us.ravel(), vs.ravel()]).astype(np.float64)
+    o, d = pixel_rays(K, world_to_camera, pix, near)
+    t, _ = scene.first_hits(o, d)
+    z = near + t
+    z = np.where(np.isfinite(t) & (z < far), z, 0.0)
+    out[y0:y1 + 1, x0:x1 + 1] = z.reshape(us.shape)
+    return out
+
+
+def silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
+               width: int, height: int, near: float = 1e-3) -> np.ndarray:
+    """Pixels whose centre ray hits the mesh placed by `object_to_camera` (camera frame as world)."""
+    tris = transform_points(object_to_camera, vertices)[triangles]
+    return depth_image(RayScene(tris), K, np.eye(4), width, height, near, np.inf,
+                       pixel_box(tris.reshape(-1, 3), K, width, height, near)) > 0
+
+
+def pixel_box(points_cam: np.ndarray, K: np.ndarray, width: int, height: int,
+              near: float) -> tuple[int, int, int, int] | None:
+    """Inclusive pixel range whose centres can see camera-frame `points`' hull; the whole image when a
+    point lies behind the near plane; None when all are behind it."""
+    z = points_cam[:, 2]
+    if np.all(z < near):
+        return None
+    if np.any(z < near):
+        return 0, 0, width - 1, height - 1
+    uv = (points_cam @ K.T)[:, :2] / z[:, None]
+    x0, y0 = np.floor(uv.min(0)).astype(int)
+    x1, y1 = np.ceil(uv.max(0)).astype(int)
+    return max(x0, 0), max(y0, 0), min(x1, width - 1), min(y1, height - 1)

@@ -46,6 +46,7 @@ class Sampling:
 
     config: SamplerConfig
     force: bool = False
+    reports: dict[str, dict] = field(default_factory=dict)  # house -> seconds and per-room outcome
 
 
 @dataclass
@@ -59,6 +60,7 @@ class HouseResult:
     timing: dict = field(default_factory=dict)
     stage: str = "render"  # where a failure happened: load | render | earlier (a previous run, not retried)
     warnings: list[str] = field(default_factory=list)  # the worker's: models skipped, textures refused
+    sampler: dict = field(default_factory=dict)  # camera sampling of this house: seconds, views per room
     loader_warnings: dict = field(default_factory=dict)  # the loader's counted ones (missing models, ...)
 
 
@@ -98,8 +100,10 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
     if not cfg.allow_missing_models and (err := missing_models_error(scene, Path(future))):
         raise err
     if sampler is not None and (sampler.force or not views):
-        views = sample_views(scene, sampler.config, cfg.width / cfg.height)
+        t0, rooms = time.perf_counter(), []
+        views = sample_views(scene, sampler.config, cfg.width / cfg.height, rooms)
         sampled[house] = views
+        sampler.reports[house] = {"seconds": round(time.perf_counter() - t0, 3), "rooms": rooms}
     if not views:
         why = "the camera sampler found no valid view" if sampler else "the camera file has no entry for it"
         raise InputError(Path(front) / f"{house}.json", "cameras", f"no camera views for this house: {why}")
@@ -398,6 +402,8 @@ class _Run:
             log.error("house %s failed (%s): %s", res.house, res.stage, res.reason)
             failures.record(self.ds.failures, res.house, res.stage, res.reason, log_tail)
         shutil.rmtree(self.ds.raw(res.house).root / INPUTS, ignore_errors=True)
+        if self.sampler is not None and res.house in self.sampler.reports:
+            res.sampler = self.sampler.reports[res.house]
         self.results.append(res)
 
 

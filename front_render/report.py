@@ -9,7 +9,7 @@ from pathlib import Path
 from .atomic import write_json
 from .paths import Dataset
 
-STAGES = ("build", "beauty", "layout", "amodal")  # the worker's timing_s keys
+STAGES = ("build", "beauty", "ids")  # the worker's timing_s keys
 
 
 def stage_seconds(results) -> dict[str, float]:

@@ -35,10 +35,15 @@ def _uuid(rng: random.Random) -> str:
     return str(uuid.UUID(int=rng.getrandbits(128), version=4))
 
 
-def write_model(folder: Path, boxes, color, rng: random.Random) -> list[float]:
-    """raw_model.obj, normalized_model.obj, model.mtl, texture.png, image.jpg; returns the bbox extents."""
+def write_model(folder: Path, boxes, color, rng: random.Random, faces: int | None = None) -> list[float]:
+    """raw_model.obj, normalized_model.obj, model.mtl, texture.png, image.jpg; returns the bbox extents.
+    `faces`: a dense model of about that many triangles with a 1024² texture, like real 3D-FUTURE ones."""
     folder.mkdir(parents=True, exist_ok=True)
     verts, uvs, normals, quads = shapes.box_mesh(boxes)
+    if faces:
+        n = max(1, math.ceil(math.sqrt(faces / (2 * len(quads)))))
+        verts, uvs, quads = shapes.subdivide(verts, uvs, quads, n)
+        normals = [(0, 1, 0)]  # real OBJs' normals are not read by anyone here
     v = np.array(verts)
     lo, hi = v.min(0), v.max(0)
     centre, half = (lo + hi) / 2, (hi - lo).max() / 2
@@ -49,18 +54,23 @@ def write_model(folder: Path, boxes, color, rng: random.Random) -> list[float]:
         lines += [f"vt  {a:.4f} {b:.4f}" for a, b in uvs]
         lines += [f"vn  {a} {b} {c}" for a, b, c in normals]
         lines.append("g solid_001")
-        lines += ["f  " + " ".join(f"{i + 1}/{i + 1}/{k + 1}" for i in q) for k, q in enumerate(quads)]
+        lines += ["f  " + " ".join(f"{i + 1}/{i + 1}/{min(k, len(normals) - 1) + 1}" for i in q)
+                  for k, q in enumerate(quads)]
         return "\n".join(lines) + "\n"
 
     (folder / "raw_model.obj").write_text(obj(verts))
     (folder / "normalized_model.obj").write_text(obj(((v - centre) / half).tolist()))
     (folder / "model.mtl").write_text("newmtl material_0\nKd 0.8 0.8 0.8\nmap_Kd texture.png\n")
     # A woven texture with a darker border, so UV mapping and orientation are visible in renders.
-    n = 64
+    n = 1024 if faces else 64
     yy, xx = np.mgrid[0:n, 0:n]
-    weave = 0.85 + 0.15 * ((xx // 8 + yy // 8) % 2)
-    border = np.where((xx < 3) | (yy < 3) | (xx > n - 4) | (yy > n - 4), 0.6, 1.0)
-    noise = np.array([[rng.random() for _ in range(n)] for _ in range(n)]) * 0.08
+    weave = 0.85 + 0.15 * ((xx // (n // 8) + yy // (n // 8)) % 2)
+    edge = 3 * n // 64
+    border = np.where((xx < edge) | (yy < edge) | (xx > n - 1 - edge) | (yy > n - 1 - edge), 0.6, 1.0)
+    if faces:
+        noise = np.random.default_rng(rng.getrandbits(32)).random((n, n)) * 0.08
+    else:
+        noise = np.array([[rng.random() for _ in range(n)] for _ in range(n)]) * 0.08
     img = np.clip((np.array(color)[None, None, :] * (weave * border - noise)[..., None]) * 255, 0, 255)
     Image.fromarray(img.astype(np.uint8)).save(folder / "texture.png")
     Image.fromarray(img.astype(np.uint8)).resize((128, 128)).save(folder / "image.jpg", quality=85)
@@ -348,8 +358,9 @@ def _room_cameras(rng, x0, x1, depth, placed):
     return cams
 
 
-def generate(out: Path, n_houses: int = 3, seed: int = 0) -> list[str]:
-    """Write OUT/3D-FRONT, OUT/3D-FUTURE-model (+ model_info.json) and OUT/camera_data.json."""
+def generate(out: Path, n_houses: int = 3, seed: int = 0, model_faces: int | None = None) -> list[str]:
+    """Write OUT/3D-FRONT, OUT/3D-FUTURE-model (+ model_info.json) and OUT/camera_data.json.
+    `model_faces`: dense models (about that many triangles each, 1024² textures) for benchmarks."""
     out = Path(out)
     rng = random.Random(seed)
     front, future = out / "3D-FRONT", out / "3D-FUTURE-model"
@@ -360,7 +371,7 @@ def generate(out: Path, n_houses: int = 3, seed: int = 0) -> list[str]:
         for variant in range(2):
             jid = _uuid(rng)
             color = [rng.uniform(0.25, 0.95) for _ in range(3)]
-            extents = write_model(future / jid, build(variant), color, rng)
+            extents = write_model(future / jid, build(variant), color, rng, model_faces)
             models[f"{cls}#{variant}"] = (jid, extents)
             info.append({"model_id": jid, "super-category": sup, "category": info_name, "style": "Modern",
                          "theme": None, "material": "Wood"})

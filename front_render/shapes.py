@@ -129,3 +129,26 @@ def box_mesh(boxes: list[Box]):
     ox, oz, oy = (min(xs) + max(xs)) / 2, (min(zs) + max(zs)) / 2, min(ys)
     verts = [(x - ox, y - oy, z - oz) for x, y, z in verts]
     return verts, uvs, normals, quads
+
+
+def subdivide(verts, uvs, quads, n: int):
+    """Each quad into n x n quads, as 2 n² triangles (1-based OBJ indices shared by v and vt): dense
+    models with the same shape, for benchmarks that need real-sized meshes."""
+    import numpy as np
+
+    V, T, tris = [], [], []
+    g = np.linspace(0.0, 1.0, n + 1)
+    for q in quads:
+        c = np.array([verts[i] for i in q])
+        t = np.array([uvs[i] for i in q])
+        base = len(V)
+        for b in g:  # bilinear grid over the quad, row by row
+            for a in g:
+                w = np.array([(1 - a) * (1 - b), a * (1 - b), a * b, (1 - a) * b])
+                V.append(tuple(w @ c))
+                T.append(tuple(w @ t))
+        for j in range(n):
+            for i in range(n):
+                k = base + j * (n + 1) + i
+                tris += [(k, k + 1, k + n + 2), (k, k + n + 2, k + n + 1)]
+    return V, T, tris

@@ -7,6 +7,7 @@ a user asks validate exactly when something looks wrong.
 from __future__ import annotations
 
 import json
+import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,13 +15,14 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, masks, objio, raster
+from . import categories, masks, objio, raycast
 from .exrio import read_depth
 from .image_files import rgb_to_id
 from .paths import SPLITS, Dataset
 
 IMAGE_KEYS = {"id": int, "file_name": str, "width": int, "height": int, "house_uid": str, "view_index": int,
-              "K": list, "world_to_camera": list, "camera_to_world": list, "depth_file": str, "layout_depth_file": str}
+              "K": list, "world_to_camera": list, "camera_to_world": list, "near": (int, float), "far": (int, float),
+              "depth_file": str, "layout_depth_file": str}
 ANN_KEYS = {"id": int, "image_id": int, "category_id": int, "segmentation": dict, "area": (int, float), "bbox": list,
             "iscrowd": int, "jid": str, "model": str, "object_to_camera": list, "scale": list, "bbox3d": list,
             "z_center": (int, float), "depth_extent": (int, float), "boundary": bool, "valid_3d": bool}
@@ -89,7 +91,12 @@ def _structure(doc, name: str, c: Check) -> bool:
     return ok
 
 
-def validate(out: Path, future: Path | None = None, iou_min: float = 0.8) -> Report:
+# The amodal masks are the same rays against the same triangles; only Cycles' id rays at the very edge
+# (0.005 px off the centres) can add a pixel. Sample build at 320x240: min IoU 0.99986 over 123.
+IOU_MIN = 0.98
+
+
+def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, workers: int = 1) -> Report:
     ds = Dataset(Path(out))
     rep = Report()
     c = rep.checks
@@ -98,6 +105,7 @@ def validate(out: Path, future: Path | None = None, iou_min: float = 0.8) -> Rep
     future = ds.future_root(future) if isinstance(info, dict) else future
     img_ids, ann_ids = set(), set()
     per_split: dict[str, dict] = {}
+    pose_jobs: list = []
     for split in SPLITS:
         files = {}
         for kind in ("instances", "amodal", "panoptic"):
@@ -108,11 +116,12 @@ def validate(out: Path, future: Path | None = None, iou_min: float = 0.8) -> Rep
             continue
         per_split[split] = files
         try:
-            _split(ds, split, files, rep, img_ids, ann_ids, Path(future) if future else None, iou_min)
+            _split(ds, split, files, rep, img_ids, ann_ids, Path(future) if future else None, pose_jobs)
         except Exception as e:  # the last safety net: a finding, never a traceback
             c["structure"](False, f"{split}: validation stopped early: {type(e).__name__}: {e}")
     _check_splits(splits_doc, per_split, c["splits"])
     _check_orphans(ds, per_split, c["orphans"])
+    _pose_checks(pose_jobs, iou_min, workers, c["pose_reprojection"])
     return rep
 
 
@@ -129,7 +138,7 @@ def _check_categories(split, inst, amod, pan, c: Check) -> None:
           lambda cat=cat: f"panoptic_{split}: category {cat.get('id')} has the wrong isthing")
 
 
-def _split(ds, split, files, rep, img_ids, ann_ids, future, iou_min):
+def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
     c = rep.checks
     inst, amod, pan = files["instances"], files["amodal"], files["panoptic"]
     c["ids"](inst["images"] == amod["images"] == pan["images"], lambda: f"{split}: image lists differ between files")
@@ -152,7 +161,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, iou_min):
     for im in images.values():
         _image_files(ds, split, im, c)
     for a in inst_by_id.values():
-        _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, iou_min, c)
+        _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, pose_jobs, c)
     for pa in pan["annotations"]:
         _panoptic(ds, split, pa, images, inst_by_id, c)
 
@@ -174,7 +183,7 @@ def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
     return c["ids"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
 
 
-def _masks_and_pose(a, am, im, split, future, iou_min, c) -> None:
+def _masks_and_pose(a, am, im, split, future, pose_jobs, c) -> None:
     m = _rle(a["segmentation"], a, im, c["rle"], f"instances_{split} {a['id']}")
     if am is None or m is None:
         return
@@ -189,20 +198,40 @@ def _masks_and_pose(a, am, im, split, future, iou_min, c) -> None:
     if future is None:
         return
     try:
-        v, t = objio.read_mesh(Path(future) / a["model"])
-    except (OSError, ValueError) as e:
-        c["pose_reprojection"](False, f"annotation {a['id']}: model unreadable: {e}")
-        return
-    try:
         o2c = np.array(a["object_to_camera"], dtype=float).reshape(4, 4)
         K = np.array(im["K"], dtype=float).reshape(3, 3)
     except (TypeError, ValueError):
         c["json_fields"](False, lambda: f"annotation {a['id']}: object_to_camera or K is not a matrix")
         return
-    sil = raster.silhouette(v, t, o2c, K, im["width"], im["height"])
-    iou = (sil & full).sum() / max((sil | full).sum(), 1)
-    c["pose_reprojection"](iou >= iou_min, lambda: f"annotation {a['id']}: pose re-projects onto its amodal mask "
-                           f"with IoU {iou:.2f} < {iou_min}")
+    pose_jobs.append((a["id"], str(Path(future) / a["model"]), o2c, K, im["width"], im["height"],
+                      float(im.get("near", 0.1)), am["segmentation"]))
+
+
+def _pose_iou(job) -> tuple[int, float | str]:
+    """IoU of the model placed by the annotation's pose, ray cast through the pixel centres, with its
+    amodal mask; or why the model cannot be read."""
+    ann_id, model, o2c, K, w, h, near, rle = job
+    try:
+        v, t = objio.read_mesh(Path(model))
+    except (OSError, ValueError) as e:
+        return ann_id, f"model unreadable: {e}"
+    sil = raycast.silhouette(v, t, o2c, K, w, h, near)
+    full = masks.decode(rle)
+    return ann_id, float((sil & full).sum() / max((sil | full).sum(), 1))
+
+
+def _pose_checks(jobs: list, iou_min: float, workers: int, c: Check) -> None:
+    if workers > 1 and len(jobs) > 1:
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            results = pool.map(_pose_iou, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+    else:
+        results = map(_pose_iou, jobs)
+    for ann_id, iou in results:
+        if isinstance(iou, str):
+            c(False, f"annotation {ann_id}: {iou}")
+        else:
+            c(iou >= iou_min, lambda ann_id=ann_id, iou=iou: f"annotation {ann_id}: pose re-projects onto its "
+              f"amodal mask with IoU {iou:.3f} < {iou_min}")
 
 
 def _panoptic(ds, split, pa, images, inst_by_id, c) -> None:

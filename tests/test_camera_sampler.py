@@ -58,7 +58,7 @@ def test_sampled_views_render_furniture_and_no_void(sample_data, tmp_path):
     meta = json.loads(raw.meta.read_text())
     assert len(meta["views"]) >= 3
     for v in meta["views"]:
-        b = read_passes(raw.beauty(v["index"]))
+        b = read_passes(raw.ids(v["index"]))
         assert np.mean(b["Depth"] > 1e6) < 0.005  # (almost) no pixel looks into the void
         things = {i for i in np.unique(b["IndexOB"]) if 0 < i < 30000}
         assert len(things) >= 2

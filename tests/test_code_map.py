@@ -8,11 +8,11 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "config", "fingerprint", "errors", "atomic",
-             "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raster", "raycast", "shapes",
+             "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "shapes",
              "__init__"},
     "load": {"front3d", "cameras", "textures", "sample_houses"},
     "render": {"jobspec", "camera_sampler", "render", "report"},
-    "post": {"post", "instance3d"},
+    "post": {"post", "instance3d", "house_rays"},
     "consume": {"dataset", "validate", "stats", "preview", "consumer_exports", "glb_export", "integrations"},
 }
 ALLOWED = {"core": {"core"}, "load": {"core", "load"}, "render": {"core", "load", "render"},

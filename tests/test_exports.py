@@ -9,10 +9,12 @@ from pycocotools import mask as mask_utils
 from scipy import io as sio
 from scipy import ndimage
 
-from front_render import masks, objio, raster
+from front_render import masks, objio
 from front_render.consumer_exports import export_cocoa, export_meshrcnn, outer_polygon
 from front_render.dataset import FrontPanoptic3D
 from front_render.glb_export import backproject, export_3d
+
+from . import raster
 
 
 @pytest.fixture(scope="module")

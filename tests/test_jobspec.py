@@ -1,39 +1,33 @@
-"""The decisions the Blender worker only executes: amodal grouping, boxes, seeds, lamp emission."""
-
-import itertools
+"""The decisions the Blender worker only executes (seeds, lamp emission, file names), and the rays post casts."""
 
 import numpy as np
 
 from front_render.cameras import load_camera_file
 from front_render.config import RenderConfig
 from front_render.front3d import load_house, load_model_info
-from front_render.jobspec import amodal_groups, build_job, projected_box, view_seed
+from front_render.jobspec import build_job, view_seed
+from front_render.raycast import pixel_box, silhouette
 
 
-def test_amodal_groups_never_overlap_and_cover_everything():
-    rng = np.random.default_rng(0)
-    boxes = {}
-    for i in range(1, 40):
-        x, y = rng.uniform(0, 600, 2)
-        boxes[i] = [x, y, x + rng.uniform(5, 150), y + rng.uniform(5, 150)]
-    groups = amodal_groups(boxes)
-    assert sorted(i for g in groups for i in g) == sorted(boxes)
-    for g in groups:
-        for a, b in itertools.combinations(g, 2):
-            A, B = boxes[a], boxes[b]
-            assert not (A[0] < B[2] and B[0] < A[2] and A[1] < B[3] and B[1] < A[3])
-    assert len(groups) < len(boxes)  # grouping saves passes
-
-
-def test_projected_box_is_conservative_and_culls():
+def test_pixel_box_is_conservative_and_culls():
     K = np.array([[100.0, 0, 49.5], [0, 100, 49.5], [0, 0, 1]])
-    w2c = np.eye(4)
     cube = np.array([[x, y, z] for x in (-0.1, 0.1) for y in (-0.1, 0.1) for z in (1.9, 2.1)])
-    b = projected_box(cube, w2c, K, 100, 100, 0.1)
-    assert b[0] <= 49.5 - 100 * 0.1 / 2.1 and b[2] >= 49.5 + 100 * 0.1 / 1.9
-    assert projected_box(cube - [0, 0, 5], w2c, K, 100, 100, 0.1) is None  # behind the camera
-    assert projected_box(cube + [10, 0, 0], w2c, K, 100, 100, 0.1) is None  # off to the side
-    assert projected_box(cube - [0, 0, 2], w2c, K, 100, 100, 0.1) == [0.0, 0.0, 100.0, 100.0]  # straddles near
+    x0, y0, x1, y1 = pixel_box(cube, K, 100, 100, 0.1)
+    assert x0 <= 49.5 - 100 * 0.1 / 1.9 and x1 >= 49.5 + 100 * 0.1 / 1.9
+    assert pixel_box(cube - [0, 0, 5], K, 100, 100, 0.1) is None  # behind the camera
+    x0, _, x1, _ = pixel_box(cube + [10, 0, 0], K, 100, 100, 0.1)
+    assert x0 > x1  # off to the side: an empty range
+    assert pixel_box(cube - [0, 0, 2], K, 100, 100, 0.1) == (0, 0, 99, 99)  # straddles the near plane
+
+
+def test_silhouette_rays_go_through_pixel_centres():
+    """A square facing the camera covers exactly the pixel centres inside its projection."""
+    K = np.array([[50.0, 0, 31.5], [0, 50, 23.5], [0, 0, 1]])
+    v = np.array([[-0.51, -0.31, 2.0], [0.51, -0.31, 2.0], [0.51, 0.31, 2.0], [-0.51, 0.31, 2.0]])
+    m = silhouette(v, np.array([[0, 1, 2], [0, 2, 3]]), np.eye(4), K, 64, 48)
+    us, vs = np.meshgrid(np.arange(64), np.arange(48))
+    want = (np.abs(us - 31.5) < 12.75) & (np.abs(vs - 23.5) < 7.75)  # edges a quarter pixel off the centres
+    np.testing.assert_array_equal(m, want)
 
 
 def test_job_for_a_sample_house(sample_data):
@@ -49,9 +43,8 @@ def test_job_for_a_sample_house(sample_data):
     assert lamps and all((job.models[j].emission > 0) == (j in lamps) for j in job.models)
     assert len({v.seed for v in job.views}) == len(views)
     assert job.views[0].seed == view_seed(0, scene.uid, views[0].index)
-    assert all(v.amodal_groups for v in job.views)
-    # the raw file names travel in the job: beauty, layout, one per amodal group
-    assert all(len(v.files) == 2 + len(v.amodal_groups) for v in job.views)
+    # the raw file names travel in the job: the beauty render and the id pass
+    assert all(v.files == [f"beauty_{v.index}.exr", f"ids_{v.index}.exr"] for v in job.views)
 
 
 def test_job_and_meta_round_trip_and_refuse_another_format(sample_data):

@@ -83,10 +83,10 @@ def test_done_that_does_not_match_its_files_is_rendered_again(box, tmp_path, cap
     out = tmp_path / "out"
     assert _build(front, future, cams, out, cmd="render") == 0
     raw = Dataset(out).raw("box-house")
-    amodal = sorted(raw.root.glob("amodal_*.exr"))[0]
-    amodal.unlink()  # a file that DONE lists is gone (another writer, a disk problem, a hand clean-up)
+    ids = raw.ids(0)
+    ids.unlink()  # a file that DONE lists is gone (another writer, a disk problem, a hand clean-up)
     assert _build(front, future, cams, out, cmd="render") == 0
-    assert "not complete" in caplog.text and amodal.exists() and raw.verify() is None
+    assert "not complete" in caplog.text and ids.exists() and raw.verify() is None
     raw.done.write_text("ok\n")  # a DONE that proves nothing (an older run) is not trusted either
     caplog.clear()
     assert _build(front, future, cams, out) == 0

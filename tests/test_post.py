@@ -10,13 +10,13 @@ from PIL import Image
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from front_render import masks, objio, raster
+from front_render import masks, objio
 from front_render.cli import main
 from front_render.exrio import read_depth
 from front_render.image_files import rgb_to_id
 from front_render.paths import Dataset
 
-from . import scenes
+from . import raster, scenes
 
 
 @pytest.fixture(scope="module")

@@ -5,15 +5,15 @@ import json
 import numpy as np
 import pytest
 
-from front_render import masks, objio, raster
+from front_render import masks, objio
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
+from front_render.house_rays import HouseRays
 from front_render.paths import Dataset
-from front_render.post import amodal_masks
-from front_render.raw_contract import ViewSpec
+from front_render.raw_contract import InstanceSpec, Job, ViewSpec
 from front_render.render import render_houses
 
-from . import scenes
+from . import raster, scenes
 
 W, H = 128, 96
 
@@ -41,7 +41,7 @@ def _pass(meta, jid):
 @pytest.mark.render
 def test_box_depth_equals_planar_geometry(box):
     raw, meta, _ = box
-    b = read_passes(raw.beauty(0))
+    b = read_passes(raw.ids(0))
     K = meta["views"][0]["K"]
     (u0, u1, v0, v1), z = scenes.front_face_pixels(K, W, H)
     us, vs = np.meshgrid(np.arange(W), np.arange(H))
@@ -54,7 +54,7 @@ def test_box_depth_equals_planar_geometry(box):
 @pytest.mark.render
 def test_box_lands_where_K_and_pose_say(box):
     raw, meta, _ = box
-    ids = read_passes(raw.beauty(0))["IndexOB"]
+    ids = read_passes(raw.ids(0))["IndexOB"]
     K = meta["views"][0]["K"]
     (u0, u1, v0, v1), _ = scenes.front_face_pixels(K, W, H)
     x, y, w, h = masks.bbox(ids == _pass(meta, scenes.BOX_JID))
@@ -64,7 +64,10 @@ def test_box_lands_where_K_and_pose_say(box):
 
 
 def _amodal(raw, meta, view=0):
-    return amodal_masks(raw, ViewSpec(**meta["views"][view]))
+    """pass index -> ray-cast silhouette, as post computes it."""
+    rays = HouseRays(Job.load(raw.job))
+    v = ViewSpec(**meta["views"][view])
+    return {i["pass_index"]: rays.silhouette(InstanceSpec(**i), v, W, H) for i in meta["instances"]}
 
 
 @pytest.mark.render
@@ -90,12 +93,14 @@ def test_l_sofa_is_not_mirrored(box):
 @pytest.mark.render
 def test_modal_subset_of_amodal_and_occlusion(box):
     raw, meta, _ = box
-    ids = read_passes(raw.beauty(0))["IndexOB"]
+    ids = read_passes(raw.ids(0))["IndexOB"]
     amodal = _amodal(raw, meta)
     for inst in meta["instances"]:
         modal = ids == inst["pass_index"]
         assert modal.any()
-        assert not (modal & ~amodal[inst["pass_index"]]).any()
+        # Cycles' id rays are at most 0.005 px off the centres the silhouette rays go through: an edge
+        # pixel may differ (post takes the union); anything more would be a real disagreement
+        assert (modal & ~amodal[inst["pass_index"]]).sum() <= 2
     sofa = _pass(meta, scenes.SOFA_JID)
     assert (amodal[sofa] & ~(ids == sofa)).sum() > 0  # the cube hides part of the sofa
 
@@ -103,14 +108,15 @@ def test_modal_subset_of_amodal_and_occlusion(box):
 @pytest.mark.render
 def test_layout_depth_and_stuff_ids(box):
     raw, meta, _ = box
-    b, lay = read_passes(raw.beauty(0)), read_passes(raw.layout(0))
+    b = read_passes(raw.ids(0))
+    lay = HouseRays(Job.load(raw.job)).layout_depth(ViewSpec(**meta["views"][0]), W, H)
     stuff = b["IndexOB"] >= 30000
     assert stuff.sum() > 0.3 * W * H
-    np.testing.assert_array_equal(lay["IndexOB"][stuff], b["IndexOB"][stuff])
-    np.testing.assert_array_equal(lay["Depth"][stuff], b["Depth"][stuff])
+    # the same surface through (almost) the same ray: equal to float precision and the 0.005 px jitter
+    np.testing.assert_allclose(lay[stuff], b["Depth"][stuff], rtol=1e-3)
     things = (b["IndexOB"] > 0) & ~stuff
-    assert np.all(lay["Depth"][things] >= b["Depth"][things])
-    assert np.all(lay["IndexOB"][things] >= 30000)  # behind every thing there is a wall or floor
+    assert np.all(lay[things] >= b["Depth"][things])
+    assert np.all(lay[things] > 0)  # behind every thing there is a wall or floor
 
 
 @pytest.mark.render
@@ -118,7 +124,7 @@ def test_window_is_no_surface(box, tmp_path):
     from front_render.post import _depth
 
     raw, meta, _ = box
-    b = read_passes(raw.beauty(0))
+    b = read_passes(raw.ids(0))
     px = scenes.window_pixels(meta["views"][0]["K"])
     assert len(px) >= 4
     d = _depth(b["Depth"], meta["views"][0]["far"])
@@ -130,7 +136,7 @@ def test_window_is_no_surface(box, tmp_path):
 def test_same_seed_same_ids_and_depth(box, tmp_path):
     raw, meta, _ = box
     raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out")
-    a, b = read_passes(raw.beauty(0)), read_passes(raw2.beauty(0))
+    a, b = read_passes(raw.ids(0)), read_passes(raw2.ids(0))
     np.testing.assert_array_equal(a["IndexOB"], b["IndexOB"])
     np.testing.assert_array_equal(a["Depth"], b["Depth"])
     assert meta["views"] == meta2["views"]
@@ -170,7 +176,7 @@ def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
     raw, meta, _ = box
     raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out", device="gpu")
     if any("rendering on the CPU" in w for w in meta2["warnings"]):  # no GPU here: same pixels as the CPU run
-        a, b = read_passes(raw.beauty(0)), read_passes(raw2.beauty(0))
+        a, b = read_passes(raw.ids(0)), read_passes(raw2.ids(0))
         np.testing.assert_array_equal(a["IndexOB"], b["IndexOB"])
         np.testing.assert_array_equal(a["Depth"], b["Depth"])
     else:

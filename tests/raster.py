@@ -1,10 +1,10 @@
-"""A tiny triangle rasteriser at pixel centres, independent of Blender, for checks and exports."""
+"""A tiny triangle rasteriser at pixel centres, independent of Blender and of Embree: the tests' oracle."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .conventions import transform_points
+from front_render.conventions import transform_points
 
 
 def silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,

@@ -1,0 +1,51 @@
+"""Layout depth and amodal silhouettes of one house, ray cast through the pixel centres.
+
+Rendering each thing alone (and the walls alone) costs Cycles a BVH rebuild per pass and a render
+per group; casting the same rays against the very triangles Blender rendered (the job's stuff meshes,
+the raw models placed by their instance matrices) costs a fraction of that and is exact at the pixel
+centres K describes. Built once per house, lazily per thing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import categories
+from .conventions import FRONT_TO_BLENDER, transform_points
+from .objio import read_mesh
+from .raw_contract import InstanceSpec, Job, ViewSpec
+from .raycast import RayScene, depth_image, pixel_box
+
+
+class HouseRays:
+    def __init__(self, job: Job):
+        c3 = FRONT_TO_BLENDER[:3, :3]
+        tris = []
+        for m in job.stuff:
+            if m.category_id in categories.STUFF_IDS:  # walls, floors, ceilings: what layout depth shows
+                v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
+                tris.append(v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)])
+        self.layout = RayScene(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
+        self._things: dict[int, tuple[RayScene, np.ndarray]] = {}
+
+    def layout_depth(self, view: ViewSpec, width: int, height: int) -> np.ndarray:
+        return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
+                           view.near, view.far)
+
+    def _thing(self, inst: InstanceSpec) -> tuple[RayScene, np.ndarray]:
+        if inst.pass_index not in self._things:
+            v, t = read_mesh(Path(inst.obj_path))
+            placed = transform_points(np.array(inst.object_to_world), v)
+            self._things[inst.pass_index] = (RayScene(placed[t]), placed)
+        return self._things[inst.pass_index]
+
+    def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int) -> np.ndarray:
+        """The thing's full silhouette in the view, nothing else in the way (rays only in its pixel box)."""
+        scene, placed = self._thing(inst)
+        K, w2c = np.array(view.K), np.array(view.world_to_camera)
+        box = pixel_box(transform_points(w2c, placed), K, width, height, view.near)
+        if box is None:
+            return np.zeros((height, width), bool)
+        return depth_image(scene, K, w2c, width, height, view.near, view.far, box) > 0
