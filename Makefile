@@ -50,8 +50,8 @@ bench: setup $(BENCH_DATA)/.done
 exposure: setup $(DATA)/.done
 	$(BIN)/python bench/exposure.py --data $(DATA) $(ARGS)
 
-quality: setup $(DATA)/.done
-	$(BIN)/python bench/quality.py --data $(DATA) $(ARGS)
+quality: setup $(BENCH_DATA)/.done
+	$(BIN)/python bench/quality.py --data $(BENCH_DATA) $(ARGS)
 
 lint: setup
 	$(BIN)/ruff check front_render blender_scripts tests bench textures

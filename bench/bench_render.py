@@ -102,9 +102,10 @@ def quality_table() -> str:
     if not p.exists():
         return "(no bench/results/quality.json yet: make quality)"
     q = json.loads(p.read_text())
-    rows = [f"quality ({q.get('command', 'make quality')}), reference {q.get('reference')}:"]
-    rows += [f"  {r['label']:<44} {r['s_per_view']:>6.2f} s/view  PSNR mean {r['psnr_mean']:.1f}  "
-             f"min {r['psnr_min']:.1f}" for r in q["rows"]]
+    rows = [f"quality ({q.get('command', 'make quality')}); reference {q.get('reference')}; "
+            f"fastest passing the rule: {q.get('fastest_passing')}"]
+    rows += [f"  {r.get('label', r.get('samples')):<32} {r['s_per_view']:>6.2f} s/view  PSNR mean "
+             f"{r['psnr_mean']:.1f}  min {r['psnr_min']:.1f}" for r in q["rows"]]
     return "\n".join(rows)
 
 

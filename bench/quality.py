@@ -1,7 +1,9 @@
-"""Quality for time: PSNR of the denoised beauty render against a high-sample reference, and seconds
-per view, over sample counts and adaptive thresholds. Picks the default (RenderConfig.samples).
+"""Quality for time on real-sized textured rooms: PSNR of the beauty render against an undenoised
+high-sample reference, and seconds per view, over samples, bounces, light tree, path guiding, the
+denoiser's prefilter and quality, and adaptive sampling. The default (RenderConfig) is the fastest
+setting with >= 38 dB mean and >= 35 dB on the worst view.
 
-    .venv/bin/python bench/quality.py --data data/sample [--resolution 320x240] [--views 3]
+    make quality                     # dense sample houses (make bench makes them), 320x240, 1 view each
 """
 
 from __future__ import annotations
@@ -23,15 +25,28 @@ from front_render.paths import Dataset
 from front_render.render import render_houses
 from front_render.textures import TextureLibrary
 
-SETTINGS = [  # (samples, adaptive threshold, denoise, max / diffuse bounces)
-    (8, 0.0, True, 4, 3), (16, 0.0, True, 4, 3), (32, 0.02, True, 4, 3), (64, 0.02, True, 4, 3),
-    (128, 0.01, True, 4, 3), (64, 0.02, False, 4, 3), (16, 0.0, True, 8, 6), (32, 0.02, True, 8, 6),
-]
-REFERENCE = dict(samples=1024, adaptive_threshold=0.0, denoise=True, max_bounces=12, diffuse_bounces=8)
+# label -> the settings that differ from RenderConfig's defaults
+SETTINGS = {
+    "8 spp": {"samples": 8},
+    "16 spp (default)": {},
+    "32 spp": {"samples": 32},
+    "16 spp, 4/3 bounces": {"max_bounces": 4, "diffuse_bounces": 3},
+    "16 spp, 12/8 bounces": {"max_bounces": 12, "diffuse_bounces": 8},
+    "16 spp, no light tree": {"light_tree": False},
+    "16 spp, path guiding": {"path_guiding": True},
+    "16 spp, prefilter fast": {"denoise_prefilter": "FAST"},
+    "16 spp, prefilter none": {"denoise_prefilter": "NONE"},
+    "16 spp, denoiser balanced": {"denoise_quality": "BALANCED"},
+    "32 spp, adaptive 0.02": {"samples": 32, "adaptive_threshold": 0.02},
+    "12 spp": {"samples": 12},
+    "64 spp, no denoiser": {"samples": 64, "denoise": False},
+}
+REFERENCE = {"samples": 1024, "denoise": False, "max_bounces": 12, "diffuse_bounces": 8}
+MIN_MEAN, MIN_WORST = 38.0, 35.0
 
 
-def render_set(data: Path, out: Path, views: dict, cfg: RenderConfig) -> tuple[dict, float]:
-    res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, houses=sorted(views),
+def render_set(data: Path, out: Path, houses: list[str], cfg: RenderConfig) -> tuple[dict, float]:
+    res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, houses=houses,
                         cameras=data / "camera_data.json", progress=False, texture_lib=TextureLibrary())
     imgs, secs, n = {}, 0.0, 0
     for r in res:
@@ -52,7 +67,7 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", type=Path, default=Path("data/sample"))
+    ap.add_argument("--data", type=Path, default=Path("data/bench"))
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--views", type=int, default=1, help="views per house")
     ap.add_argument("--out", type=Path, default=Path("bench/results/quality.json"))
@@ -60,30 +75,29 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     w, h = parse_resolution(a.resolution)
     houses = sorted(p.stem for p in (a.data / "3D-FRONT").glob("*.json"))
-    views = {hh: a.views for hh in houses}
     tmp = Path(tempfile.mkdtemp(prefix="fr-quality-"))
     try:
         base = dict(width=w, height=h, views_per_house=a.views)
-        ref, ref_s = render_set(a.data, tmp / "ref", views, RenderConfig(**base, **REFERENCE))
-        rows = []
-        strips = [np.concatenate([ref[k] for k in sorted(ref)], axis=1)]
-        for spp, thr, den, mb, db in SETTINGS:
-            imgs, s = render_set(a.data, tmp / f"s{spp}_{thr}_{den}_{mb}", views,
-                                 RenderConfig(**base, samples=spp, adaptive_threshold=thr, denoise=den,
-                                              max_bounces=mb, diffuse_bounces=db))
+        ref, ref_s = render_set(a.data, tmp / "ref", houses, RenderConfig(**base, **REFERENCE))
+        rows, strips = [], [np.concatenate([ref[k] for k in sorted(ref)], axis=1)]
+        for i, (label, extra) in enumerate(SETTINGS.items()):
+            imgs, s = render_set(a.data, tmp / f"s{i}", houses, RenderConfig(**base, **extra))
             p = [psnr(imgs[k], ref[k]) for k in ref]
-            rows.append({"samples": spp, "adaptive_threshold": thr, "denoise": den, "max_bounces": mb,
-                         "diffuse_bounces": db, "s_per_view": round(s, 2),
+            rows.append({"label": label, "settings": extra, "s_per_view": round(s, 2),
                          "psnr_mean": round(float(np.mean(p)), 2), "psnr_min": round(float(np.min(p)), 2)})
             strips.append(np.concatenate([imgs[k] for k in sorted(ref)], axis=1))
             print(json.dumps(rows[-1]), flush=True)
+        good = [r for r in rows if r["psnr_mean"] >= MIN_MEAN and r["psnr_min"] >= MIN_WORST]
+        pick = min(good, key=lambda r: r["s_per_view"])["label"] if good else None
         # one row per setting (first row: the reference), to look at blotches and fireflies
-        Image.fromarray(np.concatenate(strips, axis=0)).save(a.out.with_suffix(".jpg"))
+        Image.fromarray(np.concatenate(strips, axis=0)).save(a.out.with_suffix(".jpg"), quality=90)
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps({"resolution": a.resolution, "reference": REFERENCE | {"s_per_view": ref_s},
-                                     "views": len(ref), "rows": rows,
-                                     "image": str(a.out.with_suffix(".jpg"))}, indent=1))
-        print(f"reference: {ref_s:.1f} s/view; wrote {a.out}")
+        a.out.write_text(json.dumps({
+            "command": f"make quality ARGS='--resolution {a.resolution} --views {a.views}' (data: {a.data})",
+            "resolution": a.resolution, "reference": REFERENCE | {"s_per_view": round(ref_s, 1)},
+            "views": len(ref), "rule": f"fastest with mean >= {MIN_MEAN} dB and worst >= {MIN_WORST} dB",
+            "fastest_passing": pick, "rows": rows, "image": str(a.out.with_suffix(".jpg"))}, indent=1))
+        print(f"reference: {ref_s:.1f} s/view; fastest passing: {pick}; wrote {a.out}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -56,6 +56,10 @@ def setup_scene(cfg, warnings):
     cy.volume_bounces = 0
     cy.caustics_reflective = cy.caustics_refractive = False
     cy.denoiser = cfg["denoiser"]
+    cy.denoising_prefilter = cfg["denoise_prefilter"]
+    cy.denoising_quality = cfg["denoise_quality"]
+    cy.use_light_tree = cfg["light_tree"]
+    cy.use_guiding = cfg["path_guiding"]
     sc.render.use_persistent_data = True
     sc.render.resolution_x, sc.render.resolution_y = cfg["width"], cfg["height"]
     sc.render.resolution_percentage = 100
@@ -226,10 +230,11 @@ class Passes:
         self.background = sc.world.node_tree.nodes["Background"].inputs["Strength"]
         self.layer = sc.view_layers[0]
 
-    def beauty(self):
+    def beauty(self, bare):
         cfg, cy = self.cfg, self.sc.cycles
         self.layer.material_override = None
-        self.layer.use_pass_z = self.layer.use_pass_object_index = False
+        self.layer.use_pass_z = self.layer.use_pass_object_index = self.layer.use_pass_normal = False
+        self.layer.use_pass_diffuse_color = cfg["albedo"] and not bare
         self.light.hide_render = False
         self.background.default_value = cfg["ambient"]
         cy.filter_width = cfg["filter_width"]
@@ -242,6 +247,8 @@ class Passes:
         cy = self.sc.cycles
         self.layer.material_override = self.flat
         self.layer.use_pass_z = self.layer.use_pass_object_index = True
+        self.layer.use_pass_normal = self.cfg["normals"]
+        self.layer.use_pass_diffuse_color = False
         self.light.hide_render = True
         self.background.default_value = 0.0
         cy.filter_width = self.gt_filter_width
@@ -258,7 +265,7 @@ def set_view(sc, cam, v):
 
 
 def render_views(sc, job, cam, passes, out, timing):
-    passes.beauty()
+    passes.beauty(job.bare)
     for v in job.views:
         set_view(sc, cam, v)
         t = time.perf_counter()

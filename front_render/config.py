@@ -33,6 +33,11 @@ class RenderConfig:
                                         "at 16 spp)", minimum=0)
     denoise: bool = setting(True, "denoise the beauty render")
     denoiser: str = setting("OPENIMAGEDENOISE", "Cycles denoiser", choices=("OPENIMAGEDENOISE", "OPTIX"))
+    denoise_prefilter: str = setting("ACCURATE", "OIDN prefilter of the albedo and normal guides",
+                                     choices=("NONE", "FAST", "ACCURATE"))
+    denoise_quality: str = setting("HIGH", "OIDN quality", choices=("HIGH", "BALANCED", "FAST"))
+    light_tree: bool = setting(True, "use Cycles' light tree for light sampling")
+    path_guiding: bool = setting(False, "use path guiding (CPU only)")
     max_bounces: int = setting(8, "total light bounces", minimum=0)
     diffuse_bounces: int = setting(6, "diffuse bounces", minimum=0)
     glossy_bounces: int = setting(1, "glossy bounces", minimum=0)
@@ -61,6 +66,9 @@ class RenderConfig:
     max_model_faces: int = setting(2_000_000, "larger OBJs are skipped with a warning", minimum=1)
     max_texture_pixels: int = setting(8192 * 8192, "larger textures fall back to a plain colour with a warning",
                                       minimum=1)
+    normals: bool = setting(False, "write surface normals (unit, OpenCV camera frame) from the id pass's "
+                            "rays through the pixel centres: normals/<split>/<stem>.exr")
+    albedo: bool = setting(False, "write the diffuse colour (sRGB) of the beauty render: albedo/<split>/<stem>.png")
     allow_missing_models: bool = setting(False, "render houses even when more than half of their furniture "
                                          "models are missing (default: that house fails)")
 

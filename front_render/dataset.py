@@ -14,7 +14,7 @@ import numpy as np
 from PIL import Image
 
 from . import categories, masks
-from .exrio import read_depth
+from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import Dataset
 
@@ -66,6 +66,8 @@ class ImageRecord:
     camera_to_world: np.ndarray
     instances: list[InstanceRecord]
     segments: list[dict]
+    normal_path: Path | None = None  # built with --normals
+    albedo_path: Path | None = None  # built with --albedo
 
     def image(self) -> np.ndarray:
         return np.asarray(Image.open(self.image_path).convert("RGB"))
@@ -79,6 +81,14 @@ class ImageRecord:
     def panoptic(self) -> np.ndarray:
         """Segment id per pixel (0 = void); see `segments` for their categories."""
         return rgb_to_id(np.asarray(Image.open(self.panoptic_path).convert("RGB")))
+
+    def normals(self) -> np.ndarray | None:
+        """(H, W, 3) unit normals in the OpenCV camera frame, 0 where there is no surface."""
+        return read_vectors(self.normal_path) if self.normal_path else None
+
+    def albedo(self) -> np.ndarray | None:
+        """(H, W, 3) uint8 sRGB diffuse colour."""
+        return np.asarray(Image.open(self.albedo_path).convert("RGB")) if self.albedo_path else None
 
 
 class FrontPanoptic3D(Sequence):
@@ -105,7 +115,9 @@ class FrontPanoptic3D(Sequence):
                 im["id"], im["house_uid"], im["view_index"], im["width"], im["height"],
                 ds.path("images", split, stem), self.root / im["depth_file"], self.root / im["layout_depth_file"],
                 ds.path("panoptic", split, stem), np.array(im["K"]), np.array(im["world_to_camera"]),
-                np.array(im["camera_to_world"]), by_image.get(im["id"], []), pan[im["id"]]["segments_info"]))
+                np.array(im["camera_to_world"]), by_image.get(im["id"], []), pan[im["id"]]["segments_info"],
+                self.root / im["normal_file"] if "normal_file" in im else None,
+                self.root / im["albedo_file"] if "albedo_file" in im else None))
 
     def __len__(self) -> int:
         return len(self.records)
@@ -154,7 +166,16 @@ class TorchView:
             "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
                                              dtype=torch.float32).reshape(n, 4, 4),
             "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool),
-        }
+        } | self._optional(r, torch)
+
+    @staticmethod
+    def _optional(r: ImageRecord, torch) -> dict:
+        out = {}
+        if r.normal_path:
+            out["normals"] = torch.from_numpy(r.normals().copy()).permute(2, 0, 1)
+        if r.albedo_path:
+            out["albedo"] = torch.from_numpy(r.albedo().copy()).permute(2, 0, 1).float() / 255.0
+        return out
 
     @staticmethod
     def collate(batch: list[dict]) -> list[dict]:

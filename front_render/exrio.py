@@ -27,6 +27,8 @@ def read_passes(path: Path) -> dict[str, np.ndarray]:
             res["Depth"] = chans["Z"].astype(np.float32)
         elif set(chans) >= {"R", "G", "B"}:
             res[pass_name] = np.stack([chans[c] for c in "RGBA" if c in chans], axis=-1)
+        elif set(chans) >= {"X", "Y", "Z"}:  # vectors: Normal
+            res[pass_name] = np.stack([chans[c] for c in "XYZ"], axis=-1).astype(np.float32)
     return res
 
 
@@ -36,6 +38,23 @@ def write_depth(path: Path, depth: np.ndarray) -> None:
     with atomic_path(path) as tmp:
         with OpenEXR.File(hdr, {"Z": np.ascontiguousarray(depth, dtype=np.float32)}) as f:
             f.write(str(tmp))
+
+
+def write_vectors(path: Path, v: np.ndarray) -> None:
+    """(H, W, 3) float32 EXR, channels X, Y, Z."""
+    hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    chans = {c: np.ascontiguousarray(v[..., i], dtype=np.float32) for i, c in enumerate("XYZ")}
+    with atomic_path(path) as tmp:
+        with OpenEXR.File(hdr, chans) as f:
+            f.write(str(tmp))
+
+
+def read_vectors(path: Path) -> np.ndarray:
+    with OpenEXR.File(str(path)) as f:
+        ch = f.channels()
+        if "XYZ" in ch:  # the OpenEXR module groups X, Y, Z into one RGB-like channel
+            return np.asarray(ch["XYZ"].pixels, dtype=np.float32)
+        return np.stack([np.asarray(ch[c].pixels, dtype=np.float32) for c in "XYZ"], axis=-1)
 
 
 def read_depth(path: Path) -> np.ndarray:

@@ -28,24 +28,26 @@ class HouseRays:
                 v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
                 tris.append(v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)])
         self.layout = RayScene(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
-        self._things: dict[int, tuple[RayScene, np.ndarray]] = {}
+        self._models: dict[str, tuple[RayScene, np.ndarray]] = {}  # one BVH per model, shared by instances
 
     def layout_depth(self, view: ViewSpec, width: int, height: int) -> np.ndarray:
         return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
                            view.near, view.far)
 
-    def _thing(self, inst: InstanceSpec) -> tuple[RayScene, np.ndarray]:
-        if inst.pass_index not in self._things:
-            v, t = read_mesh(Path(inst.obj_path))
-            placed = transform_points(np.array(inst.object_to_world), v)
-            self._things[inst.pass_index] = (RayScene(placed[t]), placed)
-        return self._things[inst.pass_index]
+    def _model(self, obj_path: str) -> tuple[RayScene, np.ndarray]:
+        if obj_path not in self._models:
+            v, t = read_mesh(Path(obj_path))
+            self._models[obj_path] = (RayScene(v[t]), v)
+        return self._models[obj_path]
 
     def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int) -> np.ndarray:
-        """The thing's full silhouette in the view, nothing else in the way (rays only in its pixel box)."""
-        scene, placed = self._thing(inst)
-        K, w2c = np.array(view.K), np.array(view.world_to_camera)
-        box = pixel_box(transform_points(w2c, placed), K, width, height, view.near)
+        """The thing's full silhouette in the view, nothing else in the way (rays only in its pixel box).
+        Rays go into the model's own frame (an affine map keeps their parameter), so instances of one
+        model share one BVH."""
+        scene, v = self._model(inst.obj_path)
+        K = np.array(view.K)
+        o2c = np.array(view.world_to_camera) @ np.array(inst.object_to_world)  # model frame -> camera
+        box = pixel_box(transform_points(o2c, v), K, width, height, view.near)
         if box is None:
             return np.zeros((height, width), bool)
-        return depth_image(scene, K, w2c, width, height, view.near, view.far, box) > 0
+        return depth_image(scene, K, o2c, width, height, view.near, view.far, box) > 0

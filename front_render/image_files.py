@@ -16,14 +16,14 @@ TONE_WHITE = 4.0  # linear radiance that maps to white; see tonemap()
 def tonemap(rgb: np.ndarray, white: float = TONE_WHITE) -> np.ndarray:
     """Extended Reinhard per channel: a soft shoulder, so surfaces close to the camera-mounted light roll
     off instead of clipping while the far end of a room keeps its brightness."""
-    x = np.maximum(rgb, 0.0)
-    return x * (1.0 + x / (white * white)) / (1.0 + x)
+    x = np.maximum(np.asarray(rgb, dtype=np.float32), 0.0)
+    return x * (1.0 + x / np.float32(white * white)) / (1.0 + x)
 
 
 def linear_to_srgb(rgb: np.ndarray) -> np.ndarray:
     """Clip to [0, 1], then the sRGB OETF (Blender's 'Standard' view transform)."""
-    c = np.clip(rgb, 0.0, 1.0)
-    s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+    c = np.clip(np.asarray(rgb, dtype=np.float32), 0.0, 1.0)
+    s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, np.float32(1 / 2.4)) - 0.055)
     return np.round(s * 255.0).astype(np.uint8)
 
 
@@ -36,6 +36,10 @@ def save_pil(img: Image.Image, path: Path, **kw) -> None:
     fmt = {".jpg": "JPEG", ".png": "PNG"}[Path(path).suffix]
     with atomic_path(path) as tmp:
         img.save(tmp, format=fmt, **kw)
+
+
+def save_png_rgb(rgb_u8: np.ndarray, path: Path) -> None:
+    save_pil(Image.fromarray(rgb_u8), path)
 
 
 def save_jpeg(rgb_u8: np.ndarray, path: Path) -> None:

@@ -172,17 +172,18 @@ class Dataset:
     # per-view files; `rel` gives the path relative to the dataset root as stored in the JSON
     def rel(self, kind: str, split: str, s: str) -> str:
         ext = {"images": "jpg", "depth": "exr", "depth_mm": "png", "layout_depth": "exr", "panoptic": "png",
-               "panoptic_stuff": "png"}[kind]
+               "panoptic_stuff": "png", "normals": "exr", "albedo": "png"}[kind]
         return f"{kind}/{split}/{s}.{ext}"
 
     def path(self, kind: str, split: str, s: str) -> Path:
         return self.root / self.rel(kind, split, s)
 
     def remove_view_files(self, split: str, s: str) -> None:
-        for kind in self.VIEW_KINDS:
+        for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
             self.path(kind, split, s).unlink(missing_ok=True)
 
     VIEW_KINDS = ("images", "depth", "depth_mm", "layout_depth", "panoptic", "panoptic_stuff")
+    OPTIONAL_KINDS = ("normals", "albedo")  # with --normals / --albedo
 
 
 def _check_name(house: str) -> None:

@@ -21,12 +21,20 @@ from tqdm import tqdm
 from . import __version__, categories, failures, masks
 from .atomic import write_json
 from .config import NOT_IN_FINGERPRINT
-from .conventions import CONVENTIONS, camera_to_world
+from .conventions import CONVENTIONS, FRONT_TO_BLENDER, camera_to_world
 from .errors import InputError, SettingsChangedError
-from .exrio import read_passes
+from .exrio import read_passes, write_vectors
 from .front3d import read_json
 from .house_rays import HouseRays
-from .image_files import beauty_to_srgb, save_depth, save_gray, save_jpeg, save_panoptic
+from .image_files import (
+    beauty_to_srgb,
+    linear_to_srgb,
+    save_depth,
+    save_gray,
+    save_jpeg,
+    save_panoptic,
+    save_png_rgb,
+)
 from .instance3d import instance_3d
 from .lock import OutLock
 from .objio import read_vertices
@@ -128,6 +136,7 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
     save_jpeg(beauty_to_srgb(beauty["Combined"]), ds.path("images", split, s))
     save_depth(_depth(ids["Depth"], view.far), ds.path("depth", split, s), ds.path("depth_mm", split, s))
     save_depth(rays.layout_depth(view, W, H), ds.path("layout_depth", split, s))
+    extra = _optional_files(ds, meta, view, split, s, beauty, ids)
     instances = []
     pan = np.zeros((H, W), np.uint32)
     sem = np.full((H, W), 255, np.uint8)
@@ -155,8 +164,26 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
         "stem": s, "house_uid": meta.house, "view_index": view.index, "width": W, "height": H,
         "K": view.K, "world_to_camera": view.world_to_camera,
         "camera_to_world": camera_to_world(w2c).round(9).tolist(),
-        "near": view.near, "far": view.far, "instances": instances, "stuff": stuff,
+        "near": view.near, "far": view.far, "instances": instances, "stuff": stuff, "optional": extra,
     }
+
+
+def _optional_files(ds: Dataset, meta: Meta, view: ViewSpec, split: str, s: str, beauty: dict, ids: dict) -> list:
+    """normals (the id pass's, at the pixel centres, turned into the OpenCV camera frame) and albedo (the
+    beauty render's diffuse colour, anti-aliased like the RGB), when the config asks for them."""
+    kinds = []
+    if meta.config.get("normals"):
+        n = ids["Normal"].reshape(-1, 3) @ FRONT_TO_BLENDER[:3, :3]  # Blender world -> 3D-FRONT world
+        n = n @ np.array(view.world_to_camera)[:3, :3].T  # -> OpenCV camera
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.where(length > 1e-6, n / np.maximum(length, 1e-12), 0.0).reshape(ids["Normal"].shape)
+        n[~((ids["Depth"] > 0) & (ids["Depth"] < view.far))] = 0.0  # no surface: 0
+        write_vectors(ds.path("normals", split, s), n.astype(np.float32))
+        kinds.append("normals")
+    if meta.config.get("albedo"):
+        save_png_rgb(linear_to_srgb(beauty["Diffuse Color"][..., :3]), ds.path("albedo", split, s))
+        kinds.append("albedo")
+    return kinds
 
 
 def _scale(o2w: np.ndarray) -> list[float]:
@@ -174,7 +201,8 @@ def _shard_ok(ds: Dataset, house: str, split: str, done: dict) -> bool:
     if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
             or shard.get("fingerprint") != done.get("fingerprint")):
         return False
-    return all(ds.path(kind, split, im["stem"]).exists() for im in shard["images"] for kind in ds.VIEW_KINDS)
+    return all(ds.path(kind, split, im["stem"]).exists() for im in shard["images"]
+               for kind in ds.VIEW_KINDS + tuple(im.get("optional", [])))
 
 
 def process_house(ds: Dataset, house: str, split: str) -> dict:
@@ -219,6 +247,9 @@ def _image_entries(ds: Dataset, sp: str, im: dict, img_id: int, first_ann_id: in
              "world_to_camera": im["world_to_camera"], "camera_to_world": im["camera_to_world"],
              "near": im["near"], "far": im["far"],
              "depth_file": ds.rel("depth", sp, im["stem"]), "layout_depth_file": ds.rel("layout_depth", sp, im["stem"])}
+    for kind, key in (("normals", "normal_file"), ("albedo", "albedo_file")):
+        if kind in im.get("optional", []):
+            image[key] = ds.rel(kind, sp, im["stem"])
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
         geo = {k: inst[k] for k in GEO_KEYS}

@@ -14,7 +14,7 @@ from PIL import Image, ImageDraw
 
 from . import categories, masks
 from .atomic import write_bytes
-from .exrio import read_depth
+from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id, save_pil
 from .paths import SPLITS, Dataset, by_image
 
@@ -65,10 +65,18 @@ def contact_sheet(ds: Dataset, split: str, image: dict, pan_ann: dict, amodal_an
         outl[_outline(masks.decode(a["visible_mask"]))] = 255
     h, w = rgb.shape[:2]
     tiles = [rgb, colorize_depth(depth, dmax), colorize_depth(layout, dmax), pan, outl]
+    titles = ["RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic", "amodal (colour) / visible (white)"]
+    if "normal_file" in image:  # x right -> red, y down -> green, towards the camera -> blue
+        n = read_vectors(ds.root / image["normal_file"])
+        tiles.append(np.where(np.abs(n).sum(-1, keepdims=True) > 0, (n * [0.5, 0.5, -0.5] + 0.5) * 255, 0)
+                     .astype(np.uint8))
+        titles.append("normals (camera frame)")
+    if "albedo_file" in image:
+        tiles.append(np.array(Image.open(ds.root / image["albedo_file"]).convert("RGB")))
+        titles.append("albedo")
     sheet = Image.new("RGB", (w * len(tiles), h + 16), "black")
     draw = ImageDraw.Draw(sheet)
-    for k, (t, title) in enumerate(zip(tiles, ("RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic",
-                                              "amodal (colour) / visible (white)"), strict=True)):
+    for k, (t, title) in enumerate(zip(tiles, titles, strict=True)):
         sheet.paste(Image.fromarray(t), (k * w, 16))
         draw.text((k * w + 3, 2), title, fill="white")
     for x, y, name in labels:

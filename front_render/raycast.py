@@ -46,7 +46,8 @@ def first_hits(origin: np.ndarray, dirs: np.ndarray, tris: np.ndarray) -> tuple[
 def pixel_rays(K: np.ndarray, world_to_camera: np.ndarray, pixels: np.ndarray,
                near: float) -> tuple[np.ndarray, np.ndarray]:
     """World-space origins on the near plane and directions for pixel centres (u, v) = (column, row).
-    Each direction has camera-frame z = 1, so a hit at t lies at planar depth near + t."""
+    Each direction has camera-frame z = 1, so a hit at t lies at planar depth near + t. Any affine
+    `world_to_camera` works (e.g. model -> camera with scale): the ray parameter survives affine maps."""
     K_inv = np.linalg.inv(K)
     d_cam = np.column_stack([pixels[:, 0], pixels[:, 1], np.ones(len(pixels))]) @ K_inv.T
     d_cam /= d_cam[:, 2:3]

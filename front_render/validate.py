@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, masks, objio, raycast
+from . import categories, exrio, masks, objio, raycast
 from .exrio import read_depth
 from .image_files import rgb_to_id
 from .paths import SPLITS, Dataset
@@ -30,7 +30,8 @@ AMODAL_KEYS = ANN_KEYS | {"visible_mask": dict, "invisible_mask": dict, "occlude
 SEGMENT_KEYS = {"id": int, "category_id": int, "area": int, "bbox": list, "iscrowd": int}
 PANOPTIC_KEYS = {"image_id": int, "file_name": str, "segments_info": list}
 CHECKS = ("files", "structure", "json_fields", "categories", "ids", "rle", "panoptic", "thing_segments",
-          "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "splits", "orphans", "pose_reprojection")
+          "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
+          "pose_reprojection")
 STUFF_PNG_VALUES = {0, 255} | {categories.stuff_index(c) for c in categories.STUFF_IDS}
 
 
@@ -303,6 +304,7 @@ def _image_files(ds, split, im, c) -> None:
             bad = set(np.unique(np.asarray(png)).tolist()) - values
             c["panoptic"](not bad, lambda bad=bad: f"panoptic_stuff/{split}/{stem}.png: values {sorted(bad)[:5]} "
                           "are not 0, a stuff index or 255")
+    _optional_files(ds, im, W, H, c)
     depths = []
     for kind in ("depth", "layout_depth"):
         p = ds.path(kind, split, stem)
@@ -323,6 +325,31 @@ def _image_files(ds, split, im, c) -> None:
         bad = int((lay[both] < d[both] - 0.01).sum())
         c["layout_vs_depth"](bad == 0, lambda: f"{im['layout_depth_file']}: {bad} pixels where layout depth is in "
                              "front of the modal depth by more than 1 cm")
+
+
+def _optional_files(ds, im, W, H, c) -> None:
+    """Normals: unit length where there is a surface, facing the camera; albedo: an image of the size."""
+    if isinstance(im.get("normal_file"), str):
+        p = ds.root / Path(im["normal_file"])
+        try:
+            n = exrio.read_vectors(p)
+        except Exception as e:  # OpenEXR raises several types for missing / foreign files
+            c["files"](False, f"{p}: {type(e).__name__}: {e}")
+            return
+        if not c["image_sizes"](n.shape == (H, W, 3), f"{p}: shape {n.shape} != {(H, W, 3)}"):
+            return
+        length = np.linalg.norm(n, axis=-1)
+        surf = length > 0
+        c["normals"](bool(np.all(np.abs(length[surf] - 1) < 1e-3)), f"{p}: normals not of unit length")
+        K = np.array(im["K"], dtype=float)
+        vs, us = np.nonzero(surf)
+        rays = np.column_stack([us, vs, np.ones(len(us))]) @ np.linalg.inv(K).T
+        facing = float(np.mean(np.einsum("ij,ij->i", n[surf], rays) < 0)) if len(us) else 1.0
+        c["normals"](facing >= 0.99, f"{p}: only {facing:.1%} of the normals face the camera")
+    if isinstance(im.get("albedo_file"), str):
+        a = _open_image(ds.root / Path(im["albedo_file"]), c["files"])
+        if a is not None:
+            c["image_sizes"](a.size == (W, H), f"{im['albedo_file']}: {a.size} != {(W, H)}")
 
 
 def _rle(rle, ann, im, chk, where):
@@ -373,7 +400,7 @@ def _check_splits(doc, per_split: dict, c: Check) -> None:
 
 def _check_orphans(ds: Dataset, per_split: dict, c: Check) -> None:
     """Per-view files that no image entry refers to (stale files of a dropped view or removed house)."""
-    for kind in ds.VIEW_KINDS:
+    for kind in ds.VIEW_KINDS + ds.OPTIONAL_KINDS:
         folder = ds.root / kind
         if not folder.is_dir():
             continue

@@ -20,7 +20,7 @@ from front_render.validate import validate
 def test_good_dataset_is_valid(built_dataset):
     rep = validate(built_dataset.root)
     assert rep.ok, rep.as_dict()
-    assert all(c.checked > 0 for c in rep.checks.values())
+    assert all(c.checked > 0 for name, c in rep.checks.items() if name != "normals")  # normals: --normals only
     assert main(["validate", str(built_dataset.root)]) == 0
 
 

@@ -1,0 +1,54 @@
+"""The GPU path: where a CUDA/OptiX device exists, the same job renders on it with the same ids and depth.
+Skipped on machines without one (detected by asking Cycles itself)."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from front_render.config import RenderConfig
+from front_render.exrio import read_passes
+from front_render.paths import Dataset
+from front_render.render import render_houses
+
+from . import scenes
+
+PROBE = """
+import bpy
+prefs = bpy.context.preferences.addons["cycles"].preferences
+found = []
+for backend in ("OPTIX", "CUDA", "HIP"):
+    try:
+        prefs.compute_device_type = backend
+        prefs.get_devices()
+        found += [d.name for d in prefs.devices if d.type == backend]
+    except (TypeError, ValueError):
+        pass
+print("GPUS:" + ",".join(found))
+"""
+
+
+def _gpus() -> list[str]:
+    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120)
+    line = next((x for x in r.stdout.splitlines() if x.startswith("GPUS:")), "GPUS:")
+    return [g for g in line[5:].split(",") if g]
+
+
+@pytest.mark.render
+def test_gpu_renders_the_same_ids_and_depth_as_the_cpu(tmp_path):
+    if not _gpus():
+        pytest.skip("no CUDA/OptiX/HIP device on this machine")
+    front, future, cams = scenes.box_house(tmp_path / "in")
+    passes = {}
+    for device in ("cpu", "gpu"):
+        out = tmp_path / device
+        (r,) = render_houses(front, future, out, RenderConfig(width=128, height=96, samples=4, device=device),
+                             cameras=cams, progress=False)
+        assert r.status == "ok", r
+        assert not any("rendering on the CPU" in w for w in r.warnings) or device == "cpu"
+        passes[device] = read_passes(Dataset(out).raw("box-house").ids(0))
+    cpu, gpu = passes["cpu"], passes["gpu"]
+    assert np.mean(cpu["IndexOB"] == gpu["IndexOB"]) > 0.999  # the same rays; only float ties at edges may differ
+    both = (cpu["Depth"] < 1e6) & (gpu["Depth"] < 1e6)
+    np.testing.assert_allclose(gpu["Depth"][both], cpu["Depth"][both], rtol=1e-4)
