@@ -188,3 +188,33 @@ def test_inspect_bad_house_is_a_clear_error(tmp_path, caplog):
     (tmp_path / "front" / "h.json").write_text("{\"uid\": 3")
     assert main(["inspect", "--front", str(tmp_path / "front"), "--future", str(tmp_path), "h"]) == 2
     assert "h.json: $: malformed JSON at line 1" in caplog.text
+
+
+def test_instance_keys_made_unique_even_when_the_suffix_is_taken(sample_data, tmp_path):
+    """Children sharing one instance id, one of them already named like the first suffix: the
+    de-duplication must terminate with distinct keys (it once looped forever)."""
+    house = sorted((sample_data / "3D-FRONT").glob("*.json"))[0]
+    d = json.loads(house.read_text())
+    room = d["scene"]["room"][0]
+    fur = next(c for c in room["children"] if c["instanceid"].startswith("furniture/0"))
+    n = len(room["children"])
+    # child n is named like the suffix child n + 1 would get: the old loop set that same key forever
+    room["children"] += [dict(fur, instanceid=f"{fur['instanceid']}#{n + 1}"), dict(fur)]
+    p = tmp_path / house.name
+    p.write_text(json.dumps(d))
+    s = load_house(p, sample_data / "3D-FUTURE-model")
+    keys = [i.instance_key for i in s.instances]
+    mine = [k for k in keys if k.startswith(f"{room['instanceid']}/{fur['instanceid']}")]
+    assert len(mine) == 3 and len(keys) == len(set(keys))
+
+
+def test_resampled_cameras_replace_only_their_own_house(tmp_path):
+    from front_render.cameras import View
+    from front_render.config import RenderConfig
+    from front_render.paths import Dataset
+    from front_render.render import write_sampled_cameras
+
+    ds = Dataset(tmp_path)
+    ds.cameras.write_text(json.dumps({"house_1.jpg": {"camera": {}}, "house_b_0.jpg": {"camera": {}}}))
+    write_sampled_cameras(ds, {"house": [View(0, 60.0, np.eye(4))]}, RenderConfig())
+    assert sorted(json.loads(ds.cameras.read_text())) == ["house_0.jpg", "house_b_0.jpg"]
