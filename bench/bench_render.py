@@ -64,7 +64,12 @@ def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple
         "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["ids"]) / n,
         "post (incl. ray-cast layout depth and amodal masks)": post_s / n,
     }
+    measured = sum(v for k, v in extra.items() if k != "beauty EXR write")
     return {"views": n, "repeat": repeat,
+            # each extra timed on its own: robust where the ratio is not (the beauty alone varies +-10 %
+            # from run to run on a busy 2-core machine)
+            "measured_extras_s_per_view": round(measured, 3),
+            "measured_extras_pct_of_bare": round(100 * measured / base, 2),
             "bare_runs_beauty_s_per_view": [round(b["beauty"] / n, 3) for b in bares],
             "full_runs_stage_s_per_view": [round((f["worker_wall"] + p) / n, 3) for f, p in zip(fulls, posts, strict=True)],
             "bare_beauty_s_per_view": round(base, 3), "render_stage_and_post_s_per_view": round(stage, 3),

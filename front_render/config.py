@@ -25,12 +25,13 @@ def option_name(f: dataclasses.Field) -> str:
 class RenderConfig:
     width: int = setting(640, "image width (set with --resolution WxH)", option="resolution")
     height: int = setting(480, "image height (set with --resolution WxH)", option="resolution")
-    # Measured by bench/quality.py against a 1024-spp, 12-bounce reference (bench/results/quality.json):
-    # bounces, not samples, limit the error. 16 spp + OIDN with 8/6 bounces: PSNR 42.1 dB (min 41.5),
-    # 3.1 s/view at 320x240; 128 spp with 4/3 bounces: 40.1 dB (min 33.8) at 18.5 s/view.
-    samples: int = setting(16, "beauty samples per pixel", minimum=1)
+    # make quality on real-sized textured rooms against an undenoised 1024-spp, 12/8-bounce reference
+    # (bench/results/quality.json): the fastest setting with >= 38 dB mean and >= 35 dB worst view is
+    # 12 spp + OIDN with 8/6 bounces (38.3 / 36.8 dB, 2.80 s/view at 320x240); 8 spp falls to 37.8 dB,
+    # 4/3 bounces to 34.1 dB on the worst view; 16 spp buys 0.5 dB for 14 % more time.
+    samples: int = setting(12, "beauty samples per pixel", minimum=1)
     adaptive_threshold: float = setting(0.0, "Cycles adaptive-sampling noise threshold, 0 = off (saves nothing "
-                                        "at 16 spp)", minimum=0)
+                                        "at 12 spp)", minimum=0)
     denoise: bool = setting(True, "denoise the beauty render")
     denoiser: str = setting("OPENIMAGEDENOISE", "Cycles denoiser", choices=("OPENIMAGEDENOISE", "OPTIX"))
     denoise_prefilter: str = setting("ACCURATE", "OIDN prefilter of the albedo and normal guides",
