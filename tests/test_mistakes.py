@@ -386,3 +386,14 @@ def test_every_render_setting_can_be_set_from_the_cli(tmp_path):
             argv = [f"--{option_name(f)}", str(want)]
         assert getattr(_config(p.parse_args(base + argv)), f.name) == want, f.name
     assert _config(p.parse_args(base + ["--resolution", "40x30"])).width == 40
+
+
+def test_rendering_without_blender_says_what_to_install(tmp_path, caplog, monkeypatch):
+    """A reader-only install (no bpy): render and build fail at once with the extra to install.
+    (importlib's lookup of bpy is patched to fail: this machine has bpy.)"""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
+    assert main(["render", "--front", str(tmp_path), "--future", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert 'pip install "front-render[render]"' in caplog.text
