@@ -46,8 +46,7 @@ def setup_scene(cfg, warnings):
                 break
         else:
             warnings.append("gpu requested but no OptiX/CUDA/HIP device found; rendering on the CPU")
-    cy.sampling_pattern = "TABULATED_SOBOL"
-    cy.filter_width = cfg["filter_width"]
+    cy.sampling_pattern = "TABULATED_SOBOL"  # filter width, samples and passes: set per pass (Passes)
     cy.max_bounces = cfg["max_bounces"]
     cy.diffuse_bounces = cfg["diffuse_bounces"]
     cy.glossy_bounces = cfg["glossy_bounces"]
@@ -72,14 +71,9 @@ def setup_scene(cfg, warnings):
     st.media_type = "MULTI_LAYER_IMAGE"
     st.color_depth = "16"  # half-float RGB; Blender keeps Depth and Object Index float32 regardless
     st.exr_codec = "ZIP"
-    vl = sc.view_layers[0]
-    vl.use_pass_z = True
-    vl.use_pass_object_index = True
     world = bpy.data.worlds.new("world")
     world.use_nodes = True
-    bg = world.node_tree.nodes["Background"]
-    bg.inputs["Color"].default_value = (1, 1, 1, 1)
-    bg.inputs["Strength"].default_value = cfg["ambient"]
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1, 1, 1, 1)
     sc.world = world
     return sc
 

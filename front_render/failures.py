@@ -38,10 +38,6 @@ def read(path: Path) -> list[dict]:
     return out
 
 
-def failed_houses(path: Path) -> set[str]:
-    return {f["house"] for f in read(path)}
-
-
 def forget(path: Path, houses: set[str]) -> None:
     """Drop the lines of houses that are being retried."""
     from .atomic import atomic_path

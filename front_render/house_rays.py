@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from . import categories
-from .conventions import FRONT_TO_BLENDER, transform_points
+from .conventions import FRONT_TO_BLENDER
 from .objio import read_mesh
 from .raw_contract import InstanceSpec, Job, ViewSpec
-from .raycast import RayScene, depth_image, pixel_box
+from .raycast import RayScene, depth_image, model_silhouette
 
 
 class HouseRays:
@@ -41,13 +41,7 @@ class HouseRays:
         return self._models[obj_path]
 
     def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int) -> np.ndarray:
-        """The thing's full silhouette in the view, nothing else in the way (rays only in its pixel box).
-        Rays go into the model's own frame (an affine map keeps their parameter), so instances of one
-        model share one BVH."""
+        """The thing's full silhouette in the view, nothing else in the way."""
         scene, v = self._model(inst.obj_path)
-        K = np.array(view.K)
         o2c = np.array(view.world_to_camera) @ np.array(inst.object_to_world)  # model frame -> camera
-        box = pixel_box(transform_points(o2c, v), K, width, height, view.near)
-        if box is None:
-            return np.zeros((height, width), bool)
-        return depth_image(scene, K, o2c, width, height, view.near, view.far, box) > 0
+        return model_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far)

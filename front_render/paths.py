@@ -61,15 +61,14 @@ class RawHouse:
             return None
         return d if isinstance(d, dict) else None
 
-    def verify(self, fingerprint: str | None = None) -> str | None:
-        """None when DONE proves a complete render (with `fingerprint`, when given), else why not."""
+    def verify(self) -> str | None:
+        """None when DONE proves a complete render, else why not. (Whether it was made with the current
+        settings is the caller's question: DONE carries the fingerprints.)"""
         if not self.done.exists():
             return "not rendered"
         d = self.read_done()
         if d is None or d.get("format") != DONE_FORMAT or not isinstance(d.get("files"), dict):
             return "DONE does not list the house's files (written by an older or foreign run)"
-        if fingerprint is not None and d.get("fingerprint") != fingerprint:
-            return "rendered with other settings or inputs"
         for name, size in d["files"].items():
             p = self.root / name
             if not p.is_file() or p.stat().st_size != size:

@@ -38,11 +38,6 @@ class RayScene:
         return t, np.where(hit, res["primID"].astype(np.int64), -1)
 
 
-def first_hits(origin: np.ndarray, dirs: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distance along each ray to the nearest triangle (inf = miss) and that triangle's index (-1)."""
-    return RayScene(tris).first_hits(origin, dirs)
-
-
 def pixel_rays(K: np.ndarray, world_to_camera: np.ndarray, pixels: np.ndarray,
                near: float) -> tuple[np.ndarray, np.ndarray]:
     """World-space origins on the near plane and directions for pixel centres (u, v) = (column, row).
@@ -74,12 +69,21 @@ def depth_image(scene: RayScene, K: np.ndarray, world_to_camera: np.ndarray, wid
     return out
 
 
+def model_silhouette(scene: RayScene, vertices: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
+                     width: int, height: int, near: float, far: float = np.inf) -> np.ndarray:
+    """Pixels whose centre ray hits a model whose BVH (`scene`) is built in its own frame, placed by
+    `object_to_camera`. Rays go into the model frame (an affine map keeps their parameter), so one BVH
+    serves every instance; only the pixel box of the placed vertices is cast."""
+    box = pixel_box(transform_points(object_to_camera, vertices), K, width, height, near)
+    if box is None:
+        return np.zeros((height, width), bool)
+    return depth_image(scene, K, object_to_camera, width, height, near, far, box) > 0
+
+
 def silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
                width: int, height: int, near: float = 1e-3) -> np.ndarray:
-    """Pixels whose centre ray hits the mesh placed by `object_to_camera` (camera frame as world)."""
-    tris = transform_points(object_to_camera, vertices)[triangles]
-    return depth_image(RayScene(tris), K, np.eye(4), width, height, near, np.inf,
-                       pixel_box(tris.reshape(-1, 3), K, width, height, near)) > 0
+    """Pixels whose centre ray hits the mesh placed by `object_to_camera`."""
+    return model_silhouette(RayScene(vertices[triangles]), vertices, object_to_camera, K, width, height, near)
 
 
 def pixel_box(points_cam: np.ndarray, K: np.ndarray, width: int, height: int,

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, exrio, masks, objio, raycast
-from .exrio import read_depth
+from . import categories, masks, objio, raycast
+from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import SPLITS, Dataset
 
@@ -332,7 +332,7 @@ def _optional_files(ds, im, W, H, c) -> None:
     if isinstance(im.get("normal_file"), str):
         p = ds.root / Path(im["normal_file"])
         try:
-            n = exrio.read_vectors(p)
+            n = read_vectors(p)
         except Exception as e:  # OpenEXR raises several types for missing / foreign files
             c["files"](False, f"{p}: {type(e).__name__}: {e}")
             return
