@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import warnings
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,21 +27,30 @@ def without_mtllib(data: bytes) -> bytes | None:
 _V_LINE = re.compile(rb"^v[ \t]+([^\n]*)", re.M)
 _F_LINE = re.compile(rb"^f[ \t]+([^\n]*)", re.M)
 _INDEX = re.compile(rb"(-?\d+)(?:/[^ \t\r]*)?")
+_SLASHED = re.compile(rb"/[^ \t\r\n]*")
+
+
+def _numbers(text: bytes, dtype, expect: int) -> np.ndarray | None:
+    """Whitespace-separated numbers parsed in C, or None when there are not exactly `expect` of them
+    (a malformed or unusual file: the careful path then says what is wrong)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpy warns when it stops early; the count check decides
+        a = np.fromstring(text, sep=" ", dtype=dtype)
+    return a if len(a) == expect else None
 
 
 @lru_cache(maxsize=512)
 def read_vertices(path: Path) -> np.ndarray:
     """(N, 3) float64 of the `v` lines; raises ValueError naming the file (and line) when they are bad."""
     rows = _V_LINE.findall(Path(path).read_bytes())
-    flat = np.array(b" ".join(rows).split(), dtype=object)
-    try:
-        if len(flat) == 3 * len(rows):  # x y z on every line: the common case, parsed in one go
-            v = flat.astype(np.float64).reshape(-1, 3)
-        else:  # some lines carry more (w, or vertex colours)
-            v = np.array([r.split(None, 3)[:3] for r in rows], dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        _bad_vertex_line(path)
-        raise
+    v = _numbers(b" ".join(rows), np.float64, 3 * len(rows))  # x y z on every line: the common case
+    if v is None:  # some lines carry more (w, or vertex colours), or a line is malformed
+        try:
+            v = np.array([r.split(None, 3)[:3] for r in rows], dtype=np.float64)
+        except ValueError:
+            _bad_vertex_line(path)
+            raise
+    v = v.reshape(-1, 3)
     if len(v) == 0:
         raise ValueError(f"{path}: no vertices")
     if not np.all(np.isfinite(v)):
@@ -80,8 +90,9 @@ def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     sizes = [len(line.split()) for line in lines]
     if any(n < 3 for n in sizes):
         raise ValueError(f"{path}: a face with fewer than 3 vertices")
-    if all(n == 3 for n in sizes):
-        t = np.array(_INDEX.findall(b" ".join(lines)), dtype=object).astype(np.int64).reshape(-1, 3)
+    t = _numbers(_SLASHED.sub(b"", b" ".join(lines)), np.int64, 3 * len(lines)) if all(n == 3 for n in sizes) else None
+    if t is not None:
+        t = t.reshape(-1, 3)
     else:
         idx = [[int(i) for i in _INDEX.findall(line)] for line in lines]
         t = np.array([(f[0], f[k], f[k + 1]) for f in idx for k in range(1, len(f) - 1)], dtype=np.int64).reshape(-1, 3)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from front_render import categories
+from front_render import categories, objio
 from front_render.cameras import load_camera_file
 from front_render.cli import main
 from front_render.errors import InputError
@@ -218,3 +218,25 @@ def test_resampled_cameras_replace_only_their_own_house(tmp_path):
     ds.cameras.write_text(json.dumps({"house_1.jpg": {"camera": {}}, "house_b_0.jpg": {"camera": {}}}))
     write_sampled_cameras(ds, {"house": [View(0, 60.0, np.eye(4))]}, RenderConfig())
     assert sorted(json.loads(ds.cameras.read_text())) == ["house_0.jpg", "house_b_0.jpg"]
+
+
+@pytest.mark.parametrize("text,verts,tris", [
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1/1 2/2/2 3/3/3\n", 3, [[0, 1, 2]]),  # 3D-FUTURE's v/vt/vn faces
+    (b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n", 4, [[0, 1, 2], [0, 2, 3]]),  # a quad: fanned
+    (b"v 0 0 0 1 0 0\nv 1 0 0 0 1 0\nv 0 1 0 0 0 1\nf -3 -2 -1\n", 3, [[0, 1, 2]]),  # vertex colours, negative
+])
+def test_obj_reader_fast_and_careful_paths_agree(tmp_path, text, verts, tris):
+    p = tmp_path / "m.obj"
+    p.write_bytes(text)
+    v, t = objio.read_mesh.__wrapped__(p)
+    assert v.shape == (verts, 3) and t.tolist() == tris
+
+
+@pytest.mark.parametrize("text,msg", [(b"v 0 0 0\nv 1 x 0\nv 0 1 0\nf 1 2 3\n", "line 2: malformed vertex"),
+                                      (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "face index outside 1..3"),
+                                      (b"v 0 0 nan\nf 1 1 1\n", "non-finite vertex")])
+def test_obj_reader_names_what_is_wrong(tmp_path, text, msg):
+    p = tmp_path / "m.obj"
+    p.write_bytes(text)
+    with pytest.raises(ValueError, match=msg):
+        objio.read_mesh.__wrapped__(p)
