@@ -118,7 +118,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", type=Path, default=Path("data/bench"))
     ap.add_argument("--resolution", default="640x480")
-    ap.add_argument("--samples", type=int, default=RenderConfig.samples)
+    ap.add_argument("--samples", type=int, help="default: RenderConfig's for the lighting")
     ap.add_argument("--views", type=int, help="views per house (default: all of the camera file)")
     ap.add_argument("--repeat", type=int, default=1, help="alternate bare/full runs this often; keep the fastest")
     ap.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
@@ -130,8 +130,8 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="fr-bench-"))
     try:
         render, full = render_ratio(a.data, cfg, a.repeat, tmp)
-        report = {"command": f"make bench ARGS='--resolution {a.resolution} --samples {a.samples}'"
-                             f" (data: {a.data})", "resolution": a.resolution, "samples": a.samples,
+        report = {"command": f"make bench ARGS='--resolution {a.resolution} --samples {cfg.samples}'"
+                             f" (data: {a.data})", "resolution": a.resolution, "samples": cfg.samples,
                   "device": a.device, "render": render, "validate": validate_speed(full, 2),
                   "sampler": sampler_speed(a.data, w / h, 2)}
         a.out.parent.mkdir(parents=True, exist_ok=True)

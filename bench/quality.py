@@ -4,6 +4,7 @@ denoiser's prefilter and quality, and adaptive sampling. The default (RenderConf
 setting with >= 38 dB mean and >= 35 dB on the worst view.
 
     make quality                     # dense sample houses (make bench makes them), 320x240, 1 view each
+    make quality ARGS="--lighting natural --resolution 160x120"   # picks config.NATURAL_SAMPLES
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from front_render.config import RenderConfig, parse_resolution
+from front_render.config import LIGHTING, RenderConfig, parse_resolution
 from front_render.exrio import read_passes
-from front_render.image_files import beauty_to_srgb
+from front_render.image_files import beauty_to_srgb, exposed_to_srgb
 from front_render.paths import Dataset
 from front_render.render import render_houses
 from front_render.textures import TextureLibrary
@@ -41,6 +42,11 @@ SETTINGS = {
     "12 spp": {"samples": 12},
     "64 spp, no denoiser": {"samples": 64, "denoise": False},
 }
+# natural/mixed lighting: lamps, sky and sun through openings converge slower than a camera light
+SETTINGS_NATURAL = {f"{n} spp": {"samples": n} for n in (12, 24, 32, 48, 64)} | {
+    "32 spp, no light tree": {"samples": 32, "light_tree": False},
+    "32 spp, path guiding": {"samples": 32, "path_guiding": True},
+}
 REFERENCE = {"samples": 1024, "denoise": False, "max_bounces": 12, "diffuse_bounces": 8}
 MIN_MEAN, MIN_WORST = 38.0, 35.0
 
@@ -55,7 +61,9 @@ def render_set(data: Path, out: Path, houses: list[str], cfg: RenderConfig) -> t
         meta = json.loads(raw.meta.read_text())
         secs += meta["timing_s"]["beauty"]
         for v in meta["views"]:
-            imgs[(r.house, v["index"])] = beauty_to_srgb(read_passes(raw.beauty(v["index"]))["Combined"])
+            combined = read_passes(raw.beauty(v["index"]))["Combined"]  # as post turns it into the dataset's RGB
+            imgs[(r.house, v["index"])] = (beauty_to_srgb(combined) if cfg.lighting == "camera"
+                                           else exposed_to_srgb(combined)[0])
             n += 1
     return imgs, secs / max(n, 1)
 
@@ -70,17 +78,20 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path("data/bench"))
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--views", type=int, default=1, help="views per house")
-    ap.add_argument("--out", type=Path, default=Path("bench/results/quality.json"))
+    ap.add_argument("--lighting", choices=LIGHTING, default="camera")
+    ap.add_argument("--out", type=Path, help="default: bench/results/quality.json (quality_<lighting>.json)")
     a = ap.parse_args()
+    a.out = a.out or Path("bench/results") / ("quality.json" if a.lighting == "camera" else f"quality_{a.lighting}.json")
+    settings = SETTINGS if a.lighting == "camera" else SETTINGS_NATURAL
     logging.basicConfig(level=logging.WARNING)
     w, h = parse_resolution(a.resolution)
     houses = sorted(p.stem for p in (a.data / "3D-FRONT").glob("*.json"))
     tmp = Path(tempfile.mkdtemp(prefix="fr-quality-"))
     try:
-        base = dict(width=w, height=h, views_per_house=a.views)
+        base = dict(width=w, height=h, views_per_house=a.views, lighting=a.lighting)
         ref, ref_s = render_set(a.data, tmp / "ref", houses, RenderConfig(**base, **REFERENCE))
         rows, strips = [], [np.concatenate([ref[k] for k in sorted(ref)], axis=1)]
-        for i, (label, extra) in enumerate(SETTINGS.items()):
+        for i, (label, extra) in enumerate(settings.items()):
             imgs, s = render_set(a.data, tmp / f"s{i}", houses, RenderConfig(**base, **extra))
             p = [psnr(imgs[k], ref[k]) for k in ref]
             rows.append({"label": label, "settings": extra, "s_per_view": round(s, 2),
@@ -93,7 +104,8 @@ def main() -> None:
         Image.fromarray(np.concatenate(strips, axis=0)).save(a.out.with_suffix(".jpg"), quality=90)
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps({
-            "command": f"make quality ARGS='--resolution {a.resolution} --views {a.views}' (data: {a.data})",
+            "command": f"make quality ARGS='--resolution {a.resolution} --views {a.views} --lighting {a.lighting}'"
+                       f" (data: {a.data})", "lighting": a.lighting,
             "resolution": a.resolution, "reference": REFERENCE | {"s_per_view": round(ref_s, 1)},
             "views": len(ref), "rule": f"fastest with mean >= {MIN_MEAN} dB and worst >= {MIN_WORST} dB",
             "fastest_passing": pick, "rows": rows, "image": str(a.out.with_suffix(".jpg"))}, indent=1))

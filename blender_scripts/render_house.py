@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import bpy
-from mathutils import Matrix
+from mathutils import Matrix, Vector
 
 from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, done_record
 
@@ -78,7 +78,7 @@ def setup_scene(cfg, warnings):
     return sc
 
 
-def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emission=0.0):
+def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emission=0.0, emission_color=None):
     mat = bpy.data.materials.new(name)
     mat.use_nodes = True
     nt = mat.node_tree
@@ -86,7 +86,7 @@ def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emissio
     bsdf.inputs["Base Color"].default_value = (*color, 1.0)
     bsdf.inputs["Roughness"].default_value = 0.7
     if emission:
-        bsdf.inputs["Emission Color"].default_value = (*color, 1.0)
+        bsdf.inputs["Emission Color"].default_value = (*(emission_color or color), 1.0)
         bsdf.inputs["Emission Strength"].default_value = emission
     if texture:
         try:
@@ -96,7 +96,7 @@ def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emissio
             tex = nt.nodes.new("ShaderNodeTexImage")
             tex.image = img
             nt.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
-            if emission:
+            if emission and not emission_color:
                 nt.links.new(tex.outputs["Color"], bsdf.inputs["Emission Color"])
         except RuntimeError as e:
             if warnings is not None:
@@ -157,7 +157,8 @@ def import_model(jid, spec, warnings):
     ob.matrix_world = Matrix.Identity(4)
     tex = spec.texture or None  # checked in the parent; "" = refused there, with a warning
     ob.data.materials.clear()
-    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings, emission=spec.emission))
+    ob.data.materials.append(principled(f"m:{jid}", texture=tex, warnings=warnings, emission=spec.emission,
+                                        emission_color=spec.emission_color))
     for poly in ob.data.polygons:
         poly.material_index = 0
     return ob
@@ -202,6 +203,31 @@ def add_camera_and_light(sc, cfg):
     return cam, light
 
 
+class Daylight:
+    """Natural and mixed lighting: a Hosek-Wilkie sky as the world and a sun lamp along the same
+    direction (the sky's own sun disc is too small for the world's importance sampling to find through
+    a window), both set per view from the job."""
+
+    def __init__(self, sc, cfg):
+        nt = sc.world.node_tree
+        self.sky = nt.nodes.new("ShaderNodeTexSky")
+        self.sky.sky_type = "HOSEK_WILKIE"
+        self.sky.ground_albedo = 0.3
+        nt.links.new(self.sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
+        sun_data = bpy.data.lights.new("sun", "SUN")
+        sun_data.angle = math.radians(0.53)
+        sun_data.energy = cfg["sun_strength"]
+        self.sun = bpy.data.objects.new("sun", sun_data)
+        self.sun.rotation_mode = "QUATERNION"
+        sc.collection.objects.link(self.sun)
+
+    def set(self, lighting):
+        d = Vector(lighting["sun_direction_blender"])
+        self.sky.sun_direction = d
+        self.sky.turbidity = lighting["turbidity"]
+        self.sun.rotation_quaternion = d.to_track_quat("Z", "Y")  # a sun shines along its local -Z
+
+
 def render_to(sc, path):
     tmp = str(path) + ".part.exr"
     sc.render.filepath = tmp
@@ -218,8 +244,9 @@ class Passes:
     the scene, so it happens once per house, not twice per view. Layout depth and amodal masks are ray
     cast in post."""
 
-    def __init__(self, sc, cfg, light, gt_filter_width):
+    def __init__(self, sc, cfg, light, gt_filter_width, daylight=None):
         self.sc, self.cfg, self.light, self.gt_filter_width = sc, cfg, light, gt_filter_width
+        self.daylight = daylight
         self.flat = flat_material()
         self.background = sc.world.node_tree.nodes["Background"].inputs["Strength"]
         self.layer = sc.view_layers[0]
@@ -229,8 +256,12 @@ class Passes:
         self.layer.material_override = None
         self.layer.use_pass_z = self.layer.use_pass_object_index = self.layer.use_pass_normal = False
         self.layer.use_pass_diffuse_color = cfg["albedo"] and not bare
-        self.light.hide_render = False
-        self.background.default_value = cfg["ambient"]
+        natural = cfg["lighting"] != "camera"
+        self.light.data.energy = cfg["fill_energy"] if cfg["lighting"] == "mixed" else cfg["light_energy"]
+        self.light.hide_render = cfg["lighting"] == "natural"
+        self.background.default_value = cfg["sky_strength"] if natural else cfg["ambient"]
+        if self.daylight:
+            self.daylight.sun.hide_render = False
         cy.filter_width = cfg["filter_width"]
         cy.samples = cfg["samples"]
         cy.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
@@ -244,6 +275,8 @@ class Passes:
         self.layer.use_pass_normal = self.cfg["normals"]
         self.layer.use_pass_diffuse_color = False
         self.light.hide_render = True
+        if self.daylight:
+            self.daylight.sun.hide_render = True
         self.background.default_value = 0.0
         cy.filter_width = self.gt_filter_width
         cy.samples = 1
@@ -251,7 +284,9 @@ class Passes:
         cy.use_denoising = False
 
 
-def set_view(sc, cam, v):
+def set_view(sc, cam, v, daylight=None):
+    if daylight and v.lighting:
+        daylight.set(v.lighting)
     cam.matrix_world = Matrix(v.camera_matrix_world)
     cam.data.angle_y = math.radians(v.fov_y)
     cam.data.clip_start, cam.data.clip_end = v.near, v.far
@@ -261,7 +296,7 @@ def set_view(sc, cam, v):
 def render_views(sc, job, cam, passes, out, timing):
     passes.beauty(job.bare)
     for v in job.views:
-        set_view(sc, cam, v)
+        set_view(sc, cam, v, passes.daylight)
         t = time.perf_counter()
         if job.bare:  # benchmark baseline: the beauty render alone, nothing written
             bpy.ops.render.render(write_still=False)
@@ -293,7 +328,8 @@ def main(job_path):
     stuff = add_stuff(sc, job, warnings)
     things = add_instances(sc, job, warnings)
     cam, light = add_camera_and_light(sc, cfg)
-    passes = Passes(sc, cfg, light, job.gt_filter_width)
+    daylight = Daylight(sc, cfg) if cfg["lighting"] != "camera" else None
+    passes = Passes(sc, cfg, light, job.gt_filter_width, daylight)
     timing = {"build": time.perf_counter() - t0, "beauty": 0.0, "ids": 0.0}
     say(f"scene built in {timing['build']:.2f}s: {len(stuff)} stuff, {len(things)} instances")
     render_views(sc, job, cam, passes, out, timing)

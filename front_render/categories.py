@@ -1,4 +1,5 @@
-"""The one category table: 34 official 3D-FUTURE things, 3 stuff classes, and the mesh-type table.
+"""The one category table: 34 official 3D-FUTURE things, the stuff classes of each class set, the
+mesh-type table and the lamps that emit under natural lighting.
 
 Thing ids 1-34 follow the official 3D-FUTURE challenge order. Each class lists every source string
 (old and new model_info spellings, case-insensitive) that maps to it, so a house labelled with either
@@ -11,6 +12,8 @@ from dataclasses import dataclass
 
 VOID = 0
 WALL, FLOOR, CEILING = 35, 36, 37
+DOOR, WINDOW = 38, 39  # --classes extended only
+CLASS_SETS = ("seed", "extended")
 
 
 @dataclass(frozen=True)
@@ -72,10 +75,25 @@ CATEGORIES: tuple[Category, ...] = (
     Category(FLOOR, "floor", "structure", (152, 251, 152), False),
     Category(CEILING, "ceiling", "structure", (70, 130, 180), False),
 )
+EXTENDED: tuple[Category, ...] = (
+    Category(DOOR, "door", "opening", (200, 140, 60), False),
+    Category(WINDOW, "window", "opening", (90, 200, 230), False),
+)
 
-BY_ID: dict[int, Category] = {c.id: c for c in CATEGORIES}
+BY_ID: dict[int, Category] = {c.id: c for c in CATEGORIES + EXTENDED}
 THING_IDS: tuple[int, ...] = tuple(c.id for c in CATEGORIES if c.isthing)
-STUFF_IDS: tuple[int, ...] = (WALL, FLOOR, CEILING)
+STUFF_IDS: tuple[int, ...] = (WALL, FLOOR, CEILING)  # the seed's stuff; layout depth shows these in every class set
+
+
+def class_set(classes: str) -> tuple[Category, ...]:
+    """Every category of a dataset built with `--classes`: the seed's 37, or those plus door and window."""
+    if classes not in CLASS_SETS:
+        raise ValueError(f"--classes: must be one of {', '.join(CLASS_SETS)}, not {classes!r}")
+    return CATEGORIES + (EXTENDED if classes == "extended" else ())
+
+
+def stuff_ids(classes: str = "seed") -> tuple[int, ...]:
+    return tuple(c.id for c in class_set(classes) if not c.isthing)
 # Object pass index (= panoptic segment id) of stuff: base + category id. Things are 1..N per house, so
 # the two can never collide, and a stuff segment id says its class.
 STUFF_PASS_BASE = 30000
@@ -107,12 +125,17 @@ _MESH_EXACT: dict[str, int] = {
     "CustomizedFeatureWall": WALL, "ExtrusionCustomizedBackgroundWall": WALL,
 }
 _MESH_SUBSTRING: tuple[tuple[str, int], ...] = (("ceiling", CEILING),)
+# --classes extended: the opening meshes (door/window furniture is never shipped: only these exist)
+_MESH_EXTENDED: dict[str, int] = {"Door": DOOR, "Window": WINDOW, "BayWindow": WINDOW}
 
 
-def stuff_class(mesh_type: str) -> int:
-    """Stuff id of a layout mesh type; doors, windows, holes, cabinets, baseboards... are VOID."""
+def stuff_class(mesh_type: str, classes: str = "seed") -> int:
+    """Stuff id of a layout mesh type; holes, cabinets, baseboards... are VOID, and so are doors and
+    windows in the seed's class set."""
     if mesh_type in _MESH_EXACT:
         return _MESH_EXACT[mesh_type]
+    if classes == "extended" and mesh_type in _MESH_EXTENDED:
+        return _MESH_EXTENDED[mesh_type]
     low = mesh_type.lower()
     for key, cid in _MESH_SUBSTRING:
         if key in low:
@@ -121,5 +144,20 @@ def stuff_class(mesh_type: str) -> int:
 
 
 def stuff_index(category_id: int) -> int:
-    """1..3 for wall/floor/ceiling in detectron2's separated panoptic PNG (0 = thing, 255 = void)."""
-    return STUFF_IDS.index(category_id) + 1
+    """1..3 for wall/floor/ceiling (4, 5 for door, window) in detectron2's separated panoptic PNG
+    (0 = thing, 255 = void): the seed's values do not move when the extended set adds classes."""
+    return stuff_ids("extended").index(category_id) + 1
+
+
+# Lamps that emit under --lighting natural/mixed: model_info category -> power in W (Blender's radiant
+# watts, spread over the lamp's surface). Pendant and ceiling lamps light a room; floor and wall lamps
+# are accents. Floor and Wall Lamp are not among the 34 things: they emit but stay void.
+LAMP_POWER: dict[str, float] = {"pendant lamp": 60.0, "ceiling lamp": 80.0, "floor lamp": 40.0, "wall lamp": 25.0}
+
+
+def lamp_kind(label: str | None) -> str | None:
+    """The LAMP_POWER key of a model_info / house-JSON category string, None for anything else."""
+    if not isinstance(label, str):
+        return None
+    key = _norm(label)
+    return key if key in LAMP_POWER else None

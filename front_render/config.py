@@ -5,7 +5,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from .categories import CLASS_SETS
+
 MIN_SIDE, MAX_SIDE = 8, 8192
+LIGHTING = ("camera", "natural", "mixed")
+CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 32
 # Settings that change how a run is executed but not one pixel or annotation of its output.
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
 
@@ -29,7 +33,10 @@ class RenderConfig:
     # (bench/results/quality.json): the fastest setting with >= 38 dB mean and >= 35 dB worst view is
     # 12 spp + OIDN with 8/6 bounces (38.3 / 36.8 dB, 2.80 s/view at 320x240); 8 spp falls to 37.8 dB,
     # 4/3 bounces to 34.1 dB on the worst view; 16 spp buys 0.5 dB for 14 % more time.
-    samples: int = setting(12, "beauty samples per pixel", minimum=1)
+    # --lighting natural/mixed is noisier (small light sources, daylight through openings): the same rule
+    # on its own study (bench/results/quality_natural.json) picks NATURAL_SAMPLES.
+    samples: int | None = setting(None, f"beauty samples per pixel (default: {CAMERA_SAMPLES} with the camera "
+                                  f"light, {NATURAL_SAMPLES} with natural or mixed lighting)", minimum=1)
     adaptive_threshold: float = setting(0.0, "Cycles adaptive-sampling noise threshold, 0 = off (saves nothing "
                                         "at 12 spp)", minimum=0)
     denoise: bool = setting(True, "denoise the beauty render")
@@ -58,8 +65,19 @@ class RenderConfig:
     light_energy: float = setting(180.0, "camera point light, W", minimum=0)
     light_radius: float = setting(0.15, "camera light radius in m (soft shadows)", minimum=0)
     ambient: float = setting(0.15, "world ambient strength (a weak grey term; 0 = black)", minimum=0)
-    emissive_lamps: bool = setting(False, "pendant and ceiling lamps emit light")
-    lamp_strength: float = setting(4.0, "emission strength of lamps with --emissive-lamps", minimum=0)
+    lighting: str = setting("camera", "camera: the seed's point light at the camera; natural: the house's "
+                            "lamps plus sky and sun through its openings, sun and sky varied per view; mixed: "
+                            "natural plus a weak camera fill", choices=LIGHTING)
+    # natural/mixed: only relative strengths matter (post exposes each view to middle grey). On the sample
+    # houses' 21 views, sky 1 / sun 4 left the sky through a window at 0.6-1.3x the image's mean brightness
+    # (the lamps outshone the day); sky 6 / sun 24 gives 1.2-2.0x, sunlit patches, and lamps stay brightest.
+    sun_strength: float = setting(24.0, "sun irradiance in W/m² (natural, mixed)", minimum=0)
+    sky_strength: float = setting(6.0, "sky texture strength (natural, mixed)", minimum=0)
+    lamp_scale: float = setting(1.0, "multiplies every lamp's power of categories.LAMP_POWER (natural, mixed)",
+                                minimum=0)
+    fill_energy: float = setting(20.0, "camera fill light in W (mixed)", minimum=0)
+    classes: str = setting("seed", "seed: 34 things + wall, floor, ceiling; extended: + door and window stuff "
+                           "(ids 38, 39)", choices=CLASS_SETS)
     views_per_house: int | None = setting(None, "render only the first N views of each house", minimum=1)
     timeout_s: float = setting(3600.0, "seconds per house", above=0, option="timeout")
     # Input bounds: generous for real 3D-FUTURE (its largest raw models have well under 1M faces and
@@ -74,6 +92,8 @@ class RenderConfig:
                                          "models are missing (default: that house fails)")
 
     def __post_init__(self):
+        if self.samples is None:
+            self.samples = CAMERA_SAMPLES if self.lighting == "camera" else NATURAL_SAMPLES
         if not (MIN_SIDE <= self.width <= MAX_SIDE and MIN_SIDE <= self.height <= MAX_SIDE):
             raise ValueError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
         for f in dataclasses.fields(self):

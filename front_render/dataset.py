@@ -68,6 +68,7 @@ class ImageRecord:
     segments: list[dict]
     normal_path: Path | None = None  # built with --normals
     albedo_path: Path | None = None  # built with --albedo
+    lighting: dict | None = None  # built with --lighting natural/mixed: sun, sky and the exposure used
 
     def image(self) -> np.ndarray:
         return np.asarray(Image.open(self.image_path).convert("RGB"))
@@ -117,7 +118,7 @@ class FrontPanoptic3D(Sequence):
                 ds.path("panoptic", split, stem), np.array(im["K"]), np.array(im["world_to_camera"]),
                 np.array(im["camera_to_world"]), by_image.get(im["id"], []), pan[im["id"]]["segments_info"],
                 self.root / im["normal_file"] if "normal_file" in im else None,
-                self.root / im["albedo_file"] if "albedo_file" in im else None))
+                self.root / im["albedo_file"] if "albedo_file" in im else None, im.get("lighting")))
 
     def __len__(self) -> int:
         return len(self.records)

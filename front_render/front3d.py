@@ -224,7 +224,8 @@ def _instance(r: _Reader, child, cp, rid, fur, future_root, model_info, warnings
         return None
     # model_info (by model id) is authoritative; the house's own string only when it has no entry.
     label = model_info.get(jid)
-    cid = categories.thing_id(label if isinstance(label, str) else fur.get("category"))
+    label = label if isinstance(label, str) else fur.get("category")
+    cid = categories.thing_id(label)
     child_id = child.get("instanceid") if isinstance(child.get("instanceid"), str) else f"child-{cp.rsplit('[', 1)[1][:-1]}"
     return Instance(
         instance_key=f"{rid}/{child_id}",
@@ -233,6 +234,7 @@ def _instance(r: _Reader, child, cp, rid, fur, future_root, model_info, warnings
         room=rid,
         object_to_world=object_to_world(pos, rot, scale),
         model_dir=model_dir,
+        lamp=categories.lamp_kind(label),
     )
 
 

@@ -31,9 +31,10 @@ def image_scene(ds: Dataset, split: str, image: dict, anns: list[dict], future: 
     stuff = np.array(Image.open(ds.path("panoptic_stuff", split, Path(image["file_name"]).stem)))
     scene = trimesh.Scene()
     pts = backproject(depth, K)
-    sel = (depth > 0) & (stuff >= 1) & (stuff <= 3)
+    stuff_ids = categories.stuff_ids("extended")  # panoptic_stuff value k is stuff_ids[k - 1] in every class set
+    sel = (depth > 0) & (stuff >= 1) & (stuff <= len(stuff_ids))
     if sel.any():
-        colors = np.array([categories.BY_ID[categories.STUFF_IDS[s - 1]].color + (255,) for s in stuff[sel]], np.uint8)
+        colors = np.array([categories.BY_ID[stuff_ids[s - 1]].color + (255,) for s in stuff[sel]], np.uint8)
         scene.add_geometry(trimesh.PointCloud(pts[sel], colors=colors), geom_name="stuff")
     for a in anns:
         v, t = objio.read_mesh(Path(future) / a["model"])

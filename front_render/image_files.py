@@ -32,6 +32,46 @@ def beauty_to_srgb(combined: np.ndarray) -> np.ndarray:
     return linear_to_srgb(tonemap(combined[..., :3]))
 
 
+MIDDLE_GREY = 0.18  # --lighting natural/mixed: each view's log-average luminance is exposed to this
+CLIP_QUANTILE = 0.995  # ... and the shoulder's white rises so that at most 0.5 % of pixels clip
+KNEE = 1.0  # above it, a logarithmic shoulder up to the white point
+
+
+def highlight_curve(x: np.ndarray, white: float) -> np.ndarray:
+    """The camera mode's curve up to KNEE, then logarithmic up to `white`: a sky 100x brighter than the
+    room keeps its gradient instead of rounding to 255 (Reinhard's shoulder is within 1 % of white from
+    white/4 on)."""
+    base = tonemap(x)
+    if white <= TONE_WHITE:
+        return base
+    yk = float(tonemap(np.float32(KNEE)))
+    shoulder = yk + (1 - yk) * np.log(np.maximum(x, KNEE) / KNEE) / np.float32(np.log(white / KNEE))
+    return np.where(x <= KNEE, base, shoulder).astype(np.float32)
+
+
+def _white_point(q: float) -> float:
+    """The white of highlight_curve that maps `q` to code 254, so that only pixels above `q` reach 255."""
+    if q <= TONE_WHITE:
+        return TONE_WHITE
+    yk = float(tonemap(np.float32(KNEE)))
+    t = ((254 / 255 + 0.055) / 1.055) ** 2.4  # linear value of sRGB code 254
+    return KNEE * float(np.exp((1 - yk) * np.log(q / KNEE) / (t - yk)))
+
+
+def exposed_to_srgb(combined: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Linear radiance of any brightness -> 8-bit sRGB, exposed per view: daylight, lamps and a sunlit
+    floor span a range no fixed exposure holds. Returns the image and the exposure it used."""
+    x = np.maximum(np.asarray(combined[..., :3], dtype=np.float32), 0.0)
+    lum = x @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    lit = lum > 1e-6
+    key = float(np.exp(np.mean(np.log(lum[lit])))) if lit.any() else 1.0
+    exposure = MIDDLE_GREY / key
+    x *= np.float32(exposure)
+    white = _white_point(float(np.quantile(x.max(axis=-1), CLIP_QUANTILE)))
+    return linear_to_srgb(highlight_curve(x, white)), {"exposure": round(exposure, 6), "white": round(white, 4),
+                                                       "middle_grey": MIDDLE_GREY}
+
+
 def save_pil(img: Image.Image, path: Path, **kw) -> None:
     fmt = {".jpg": "JPEG", ".png": "PNG"}[Path(path).suffix]
     with atomic_path(path) as tmp:

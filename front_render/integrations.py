@@ -20,10 +20,10 @@ def thing_metadata() -> dict:
             "thing_dataset_id_to_contiguous_id": {c.id: k for k, c in enumerate(things)}}
 
 
-def panoptic_separated_metadata() -> dict:
+def panoptic_separated_metadata(classes: str = "seed") -> dict:
     """detectron2's separated format: semantic class 0 is "things", stuff classes follow in the order of
-    the values our panoptic_stuff PNGs hold (1..3; 255 = ignore)."""
-    stuff = [categories.BY_ID[c] for c in categories.STUFF_IDS]
+    the values our panoptic_stuff PNGs hold (1..3, 4..5 with --classes extended; 255 = ignore)."""
+    stuff = [categories.BY_ID[c] for c in categories.stuff_ids(classes)]
     return thing_metadata() | {
         "stuff_classes": ["things"] + [c.name for c in stuff],
         "stuff_colors": [[82, 18, 128]] + [list(c.color) for c in stuff],
@@ -61,7 +61,8 @@ def register_panoptic_separated(root: str | Path, prefix: str = "front3d_panopti
     names = []
     for split in SPLITS:
         register_coco_panoptic_separated(
-            f"{prefix}_{split}", panoptic_separated_metadata(), str(ds.root / "images" / split),
+            f"{prefix}_{split}", panoptic_separated_metadata(ds.built_with("classes", "seed")),
+            str(ds.root / "images" / split),
             str(ds.root / "panoptic" / split), str(ds.annotations("panoptic", split)),
             str(ds.root / "panoptic_stuff" / split), str(ds.annotations("instances", split)))
         names.append(f"{prefix}_{split}_separated")

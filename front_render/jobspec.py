@@ -10,18 +10,17 @@ import hashlib
 from pathlib import Path
 
 from .cameras import View
-from .categories import stuff_pass_index
+from .categories import stuff_class, stuff_pass_index
 from .config import RenderConfig
 from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object_matrix
-from .objio import count_faces, read_vertices, without_mtllib
+from .lighting import LAMP_COLOR, lamp_strength, surface_area, view_lighting
+from .objio import count_faces, read_mesh, read_vertices, without_mtllib
 from .paths import RawHouse
 from .raw_contract import InstanceSpec, Job, ModelSpec, StuffSpec, ViewSpec
 from .scene import Instance, Scene
 from .textures import image_problem
 
 INPUTS = "inputs"  # raw/<house>/inputs/: sanitised model copies the worker imports, then deletes
-
-LAMPS = (33, 34)  # Pendant Lamp, Ceiling Lamp
 
 
 def view_seed(seed: int, house: str, view_index: int) -> int:
@@ -51,11 +50,13 @@ def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelS
     return ModelSpec(str(obj), "" if problem else str(inst.texture)), problem
 
 
-def _stuff_specs(scene: Scene, stuff_materials: dict) -> list[StuffSpec]:
+def _stuff_specs(scene: Scene, stuff_materials: dict, classes: str) -> list[StuffSpec]:
+    """The layout meshes, labelled in the run's class set (doors and windows are stuff only in `extended`)."""
     c3 = FRONT_TO_BLENDER[:3, :3]
     out = []
     for m in scene.stuff:
-        spec = StuffSpec(m.uid, m.mesh_type, m.category_id, stuff_pass_index(m.category_id), list(m.color),
+        cid = stuff_class(m.mesh_type, classes)
+        spec = StuffSpec(m.uid, m.mesh_type, cid, stuff_pass_index(cid), list(m.color),
                          (m.vertices @ c3.T).round(6).ravel().tolist(), m.faces.ravel().tolist())
         tex = stuff_materials.get(m.uid)
         if tex:
@@ -90,8 +91,9 @@ def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: li
         except (OSError, ValueError, IndexError) as e:
             warnings.append(f"{inst.instance_key}: model {inst.jid} unreadable ({e}); skipped")
             continue
-        if cfg.emissive_lamps and inst.category_id in LAMPS:
-            models[inst.jid].emission = cfg.lamp_strength
+        if cfg.lighting != "camera" and inst.lamp and not models[inst.jid].emission:
+            if why := _light_up(models[inst.jid], inst, cfg):
+                warnings.append(why)
         instances.append(InstanceSpec(
             pass_index if is_thing else 0, inst.instance_key, inst.jid, inst.category_id, is_thing,
             inst.object_to_world.tolist(), blender_object_matrix(inst.object_to_world).tolist(),
@@ -99,11 +101,24 @@ def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: li
     return models, instances
 
 
+def _light_up(spec: ModelSpec, inst: Instance, cfg: RenderConfig) -> str | None:
+    """A lamp's model emits its class's power over its surface (model frame: instances share the model);
+    or why it cannot."""
+    try:
+        area = surface_area(*read_mesh(inst.raw_model))
+    except (OSError, ValueError) as e:
+        return f"{inst.instance_key}: lamp model {inst.jid} has unreadable faces ({e}); it does not emit"
+    spec.emission = lamp_strength(inst.lamp, area, cfg.lamp_scale)
+    spec.emission_color = list(LAMP_COLOR)
+    return None
+
+
 def _view_spec(v: View, cfg: RenderConfig, house: str, raw: RawHouse) -> ViewSpec:
     K = v.K(cfg.width, cfg.height)
+    seed = view_seed(cfg.seed, house, v.index)
     return ViewSpec(v.index, v.fov_y, v.near, v.far, K.tolist(), v.world_to_camera.tolist(),
-                    blender_camera_matrix(v.world_to_camera).tolist(), view_seed(cfg.seed, house, v.index),
-                    raw.view_files(v.index))
+                    blender_camera_matrix(v.world_to_camera).tolist(), seed, raw.view_files(v.index),
+                    view_lighting(cfg, seed))
 
 
 def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
@@ -112,6 +127,6 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
     warnings: list[str] = []
     models, instances = _instance_specs(scene, cfg, Path(out_dir), warnings)
     raw = RawHouse(Path(out_dir))
-    return Job(scene.uid, str(out_dir), cfg.as_dict(), _stuff_specs(scene, stuff_materials or {}), models,
+    return Job(scene.uid, str(out_dir), cfg.as_dict(), _stuff_specs(scene, stuff_materials or {}, cfg.classes), models,
                instances, [_view_spec(v, cfg, scene.uid, raw) for v in views], warnings,
                meta_file=raw.meta.name, done_file=raw.done.name, job_file=raw.job.name)

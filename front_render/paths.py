@@ -112,15 +112,19 @@ class Dataset:
     def settings(self) -> Path:
         return self.root / "settings.json"
 
+    def built_with(self, key: str, default=None):
+        """One setting the build recorded in dataset_info.json's config (default when unreadable)."""
+        try:
+            return json.loads(self.dataset_info.read_text()).get("config", {}).get(key, default)
+        except (OSError, ValueError, AttributeError):
+            return default
+
     def future_root(self, override: str | Path | None = None) -> Path | None:
         """The 3D-FUTURE root the `model` paths are relative to: `override`, else the absolute path the
         build recorded in dataset_info.json (so a moved or copied dataset still finds its models)."""
         if override is not None:
             return Path(override)
-        try:
-            root = json.loads(self.dataset_info.read_text()).get("config", {}).get("future_root")
-        except (OSError, ValueError, AttributeError):
-            return None
+        root = self.built_with("future_root")
         return Path(root) if isinstance(root, str) else None
 
     def require(self, what: str = "dataset_info.json") -> None:

@@ -28,6 +28,7 @@ from .front3d import read_json
 from .house_rays import HouseRays
 from .image_files import (
     beauty_to_srgb,
+    exposed_to_srgb,
     linear_to_srgb,
     save_depth,
     save_gray,
@@ -133,7 +134,13 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
     beauty = read_passes(raw.root / view.files[0])
     ids = read_passes(raw.root / view.files[1])
     index = ids["IndexOB"]
-    save_jpeg(beauty_to_srgb(beauty["Combined"]), ds.path("images", split, s))
+    lighting = dict(view.lighting)
+    if lighting:  # natural or mixed: exposed per view, and the exposure is part of the record
+        rgb, exposure = exposed_to_srgb(beauty["Combined"])
+        lighting.update(exposure)
+    else:
+        rgb = beauty_to_srgb(beauty["Combined"])
+    save_jpeg(rgb, ds.path("images", split, s))
     save_depth(_depth(ids["Depth"], view.far), ds.path("depth", split, s), ds.path("depth_mm", split, s))
     save_depth(rays.layout_depth(view, W, H), ds.path("layout_depth", split, s))
     extra = _optional_files(ds, meta, view, split, s, beauty, ids)
@@ -151,7 +158,7 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
         pan[modal] = inst.pass_index
         sem[modal] = 0
     stuff = []
-    for cid in categories.STUFF_IDS:
+    for cid in categories.stuff_ids(meta.config.get("classes", "seed")):
         m = index == categories.STUFF_PASS_BASE + cid
         if m.any():
             pan[m] = categories.STUFF_PASS_BASE + cid
@@ -165,6 +172,7 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
         "K": view.K, "world_to_camera": view.world_to_camera,
         "camera_to_world": camera_to_world(w2c).round(9).tolist(),
         "near": view.near, "far": view.far, "instances": instances, "stuff": stuff, "optional": extra,
+        **({"lighting": lighting} if lighting else {}),
     }
 
 
@@ -228,8 +236,8 @@ def _remove_view_files(ds: Dataset, split: str, house: str) -> None:
                 ds.remove_view_files(split, p.stem)
 
 
-def _categories(things_only: bool) -> list[dict]:
-    cats = [c.as_coco() for c in categories.CATEGORIES if c.isthing or not things_only]
+def _categories(things_only: bool, classes: str) -> list[dict]:
+    cats = [c.as_coco() for c in categories.class_set(classes) if c.isthing or not things_only]
     if things_only:
         for c in cats:
             c.pop("isthing"), c.pop("color")
@@ -250,6 +258,8 @@ def _image_entries(ds: Dataset, sp: str, im: dict, img_id: int, first_ann_id: in
     for kind, key in (("normals", "normal_file"), ("albedo", "albedo_file")):
         if kind in im.get("optional", []):
             image[key] = ds.rel(kind, sp, im["stem"])
+    if "lighting" in im:
+        image["lighting"] = im["lighting"]
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
         geo = {k: inst[k] for k in GEO_KEYS}
@@ -300,12 +310,13 @@ def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | Non
 
 def _write(ds: Dataset, files, houses, shared, counts, opt: SplitOptions, config, settings_fp) -> None:
     info = {"description": "Panoptic 3D 3D-FRONT (front-render)", "version": __version__}
+    classes = (config or {}).get("classes", "seed")
     for sp in SPLITS:
         f = files[sp]
         for kind, things_only in (("instances", True), ("amodal", True), ("panoptic", False)):
             write_json(ds.annotations(kind, sp), {"info": info, "licenses": [], "images": f["images"],
-                                                  "annotations": f[kind], "categories": _categories(things_only)})
-    write_json(ds.panoptic_categories, _categories(False))
+                                                  "annotations": f[kind], "categories": _categories(things_only, classes)})
+    write_json(ds.panoptic_categories, _categories(False, classes))
     write_json(ds.splits, {**houses, "shared_models": shared}, indent=1)
     write_json(ds.dataset_info, {
         "name": "Panoptic 3D 3D-FRONT", "generator": "front-render", "version": __version__,
@@ -313,9 +324,21 @@ def _write(ds: Dataset, files, houses, shared, counts, opt: SplitOptions, config
                                          "splits_file": str(opt.splits_file) if opt.splits_file else None,
                                          "keep_empty": opt.keep_empty, "splits_subset": opt.subset},
         "settings_fingerprint": settings_fp,
-        "conventions": CONVENTIONS, "categories": _categories(False), "counts": counts,
-        "shared_models": len(shared),
+        "conventions": CONVENTIONS, "categories": _categories(False, classes), "counts": counts,
+        "shared_models": len(shared), **_class_notes(classes),
     }, indent=1)
+
+
+def _class_notes(classes: str) -> dict:
+    """What `--classes extended` changes, stated where consumers look (docs/output_contract.md)."""
+    if classes == "seed":
+        return {}
+    return {"classes": {"set": classes, "stuff": list(categories.stuff_ids(classes)),
+                        "void": "id 0 in the panoptic PNGs and 255 in panoptic_stuff: sky seen through window and "
+                                "door openings (no surface: depth 0), and meshes of no class (holes, baseboards, "
+                                "built-in cabinets, objects outside the 34 things)",
+                        "layout_depth": "walls, floors and ceilings only, as in the seed: doors and windows are "
+                                        "openings in the layout"}}
 
 
 def _resolved_config(metas: dict[str, Meta]) -> dict:

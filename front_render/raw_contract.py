@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-FORMAT = 3  # bump when a field changes meaning; part of every settings fingerprint
+FORMAT = 4  # bump when a field changes meaning; part of every settings fingerprint
 DONE_FORMAT = 1
 PROGRESS_MARKER = "front-render: view done"  # one line per finished view in the worker's log
 
@@ -39,7 +39,8 @@ class StuffSpec:
 class ModelSpec:
     obj: str  # the OBJ Blender imports (a copy without mtllib when the original has one)
     texture: str  # "" = plain colour (absent or refused in the parent, with a warning)
-    emission: float = 0.0
+    emission: float = 0.0  # W/m² (a lamp under natural lighting), in emission_color
+    emission_color: list[float] | None = None
 
 
 @dataclass
@@ -66,6 +67,7 @@ class ViewSpec:
     camera_matrix_world: list[list[float]]
     seed: int
     files: list[str]  # beauty (RGB), ids (depth + object index at the pixel centres): names in the folder
+    lighting: dict = field(default_factory=dict)  # lighting.view_lighting: sun, sky, fill; {} = camera light
 
 
 @dataclass

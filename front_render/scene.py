@@ -33,6 +33,7 @@ class Instance:
     room: str
     object_to_world: np.ndarray  # 4x4 = T(pos) R(q) S(scale)
     model_dir: Path
+    lamp: str | None = None  # categories.LAMP_POWER key: emits under natural lighting
 
     @property
     def raw_model(self) -> Path:

@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image
 
 from . import categories, masks, objio, raycast
+from .config import LIGHTING
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import SPLITS, Dataset
@@ -32,7 +33,10 @@ PANOPTIC_KEYS = {"image_id": int, "file_name": str, "segments_info": list}
 CHECKS = ("files", "structure", "json_fields", "categories", "ids", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
           "pose_reprojection")
-STUFF_PNG_VALUES = {0, 255} | {categories.stuff_index(c) for c in categories.STUFF_IDS}
+
+
+def _stuff_png_values(classes: str) -> set[int]:
+    return {0, 255} | {categories.stuff_index(c) for c in categories.stuff_ids(classes)}
 
 
 @dataclass
@@ -51,6 +55,8 @@ class Check:
 @dataclass
 class Report:
     checks: dict[str, Check] = field(default_factory=lambda: {c: Check() for c in CHECKS})
+    classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
+    lighting: str = "camera"
 
     @property
     def ok(self) -> bool:
@@ -104,6 +110,7 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     info = _load(ds.dataset_info, c["files"])
     splits_doc = _load(ds.splits, c["files"])
     future = ds.future_root(future) if isinstance(info, dict) else future
+    _read_settings(info, rep)
     img_ids, ann_ids = set(), set()
     per_split: dict[str, dict] = {}
     pose_jobs: list = []
@@ -126,8 +133,19 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     return rep
 
 
-def _check_categories(split, inst, amod, pan, c: Check) -> None:
-    want_all = [(x.id, x.name) for x in categories.CATEGORIES]
+def _read_settings(info, rep: Report) -> None:
+    """The class set and lighting the dataset says it was built with: they decide what is expected."""
+    config = info.get("config") if isinstance(info, dict) else None
+    config = config if isinstance(config, dict) else {}
+    for key, allowed in (("classes", categories.CLASS_SETS), ("lighting", LIGHTING)):
+        value = config.get(key, getattr(rep, key))
+        if rep.checks["structure"](value in allowed, f"dataset_info.json: config.{key} {value!r} is not one of "
+                                   f"{', '.join(allowed)}"):
+            setattr(rep, key, value)
+
+
+def _check_categories(split, inst, amod, pan, c: Check, classes: str) -> None:
+    want_all = [(x.id, x.name) for x in categories.class_set(classes)]
     want_things = [(x.id, x.name) for x in categories.CATEGORIES if x.isthing]
     for name, doc, want in (("instances", inst, want_things), ("amodal", amod, want_things), ("panoptic", pan, want_all)):
         got = [(x.get("id"), x.get("name")) for x in doc["categories"]]
@@ -143,11 +161,15 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
     c = rep.checks
     inst, amod, pan = files["instances"], files["amodal"], files["panoptic"]
     c["ids"](inst["images"] == amod["images"] == pan["images"], lambda: f"{split}: image lists differ between files")
-    _check_categories(split, inst, amod, pan, c["categories"])
+    _check_categories(split, inst, amod, pan, c["categories"], rep.classes)
     images = {}
     for im in inst["images"]:
         if not _types(im, IMAGE_KEYS, f"instances_{split} image {im.get('id')}", c["json_fields"]):
             continue
+        if rep.lighting != "camera":
+            c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting,
+                             lambda im=im: f"instances_{split} image {im['id']}: no lighting record of the "
+                             f"{rep.lighting} lighting the dataset was built with")
         c["ids"](im["id"] >= 1 and im["id"] not in img_ids, lambda im=im: f"image id {im['id']} < 1 or duplicated")
         img_ids.add(im["id"])
         images[im["id"]] = im
@@ -160,11 +182,11 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
         if _annotation(a, split, images, amodal_by_id, ann_ids, c):
             inst_by_id[a["id"]] = a
     for im in images.values():
-        _image_files(ds, split, im, c)
+        _image_files(ds, split, im, c, rep.classes)
     for a in inst_by_id.values():
         _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, pose_jobs, c)
     for pa in pan["annotations"]:
-        _panoptic(ds, split, pa, images, inst_by_id, c)
+        _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
 
 
 def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
@@ -235,7 +257,7 @@ def _pose_checks(jobs: list, iou_min: float, workers: int, c: Check) -> None:
               f"amodal mask with IoU {iou:.3f} < {iou_min}")
 
 
-def _panoptic(ds, split, pa, images, inst_by_id, c) -> None:
+def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
     if not _types(pa, PANOPTIC_KEYS, f"panoptic_{split} entry {pa.get('image_id')}", c["json_fields"]):
         return
     im = images.get(pa["image_id"])
@@ -262,7 +284,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c) -> None:
         c["panoptic"](int(sm.sum()) == s["area"], lambda s=s, sm=sm: f"panoptic image {im['id']} segment "
                       f"{s['id']}: area {s['area']} != {int(sm.sum())} pixels")
         is_thing = "instance_id" in s
-        c["categories"](s["category_id"] in (categories.THING_IDS if is_thing else categories.STUFF_IDS),
+        c["categories"](s["category_id"] in (categories.THING_IDS if is_thing else categories.stuff_ids(classes)),
                         lambda s=s, is_thing=is_thing: f"panoptic image {im['id']} segment {s['id']}: category "
                         f"{s['category_id']} is not a {'thing' if is_thing else 'stuff'} class")
         if is_thing:
@@ -287,7 +309,7 @@ def _open_image(p: Path, c: Check):
         return None
 
 
-def _image_files(ds, split, im, c) -> None:
+def _image_files(ds, split, im, c, classes: str) -> None:
     """Every per-view file opens, has the image's size and sane content."""
     stem = Path(im["file_name"]).stem
     W, H = im["width"], im["height"]
@@ -297,7 +319,7 @@ def _image_files(ds, split, im, c) -> None:
         arr = np.asarray(rgb.convert("RGB"))
         c["files"](int(arr.max()) > 8 and float(arr.std()) > 1.0,
                    lambda: f"images/{split}/{im['file_name']}: image is black or uniform")
-    for kind, values in (("depth_mm", None), ("panoptic_stuff", STUFF_PNG_VALUES)):
+    for kind, values in (("depth_mm", None), ("panoptic_stuff", _stuff_png_values(classes))):
         png = _open_image(ds.path(kind, split, stem), c["files"])
         if png is not None and size_ok(png.size == (W, H), lambda kind=kind, png=png: f"{kind}/{split}/{stem}.png: "
                                        f"{png.size} != {(W, H)}") and values is not None:

@@ -35,12 +35,16 @@ def test_job_for_a_sample_house(sample_data):
     house = sorted((sample_data / "3D-FRONT").glob("*.json"))[-1]
     scene = load_house(house, sample_data / "3D-FUTURE-model", mi)
     views = load_camera_file(sample_data / "camera_data.json")[scene.uid]
-    job = build_job(scene, views, RenderConfig(emissive_lamps=True), sample_data)
+    job = build_job(scene, views, RenderConfig(lighting="natural"), sample_data)
     things = [i for i in job.instances if i.thing]
     assert [i.pass_index for i in things] == list(range(1, len(things) + 1))
     assert len(job.models) == len({i.jid for i in job.instances}) < len(job.instances)  # instancing
-    lamps = {i.jid for i in things if i.category_id in (33, 34)}
+    lamps = {i.jid for i in scene.instances if i.lamp}  # pendant and ceiling lamps (things), floor lamps (void)
+    assert {i.category_id for i in job.instances if i.jid in lamps} <= {0, 33, 34}
     assert lamps and all((job.models[j].emission > 0) == (j in lamps) for j in job.models)
+    assert all(v.lighting["mode"] == "natural" for v in job.views)
+    seed_job = build_job(scene, views, RenderConfig(), sample_data)  # the camera light: nothing glows
+    assert not any(m.emission for m in seed_job.models.values()) and all(v.lighting == {} for v in seed_job.views)
     assert len({v.seed for v in job.views}) == len(views)
     assert job.views[0].seed == view_seed(0, scene.uid, views[0].index)
     # the raw file names travel in the job: the beauty render and the id pass
