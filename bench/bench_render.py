@@ -53,12 +53,13 @@ def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple
         run_post(tmp / f"full{i}", SplitOptions(workers=os.cpu_count() or 1), progress=False)
         posts.append(time.perf_counter() - t)
     bare = min(bares, key=lambda r: r["beauty"])
-    k = min(range(repeat), key=lambda i: fulls[i]["worker_wall"] + posts[i])
+    k = min(range(repeat), key=lambda i: fulls[i]["wall"] + posts[i])
     full, post_s = fulls[k], posts[k]
     n = full["views"]
     base = bare["beauty"] / n
-    stage = (full["worker_wall"] + post_s) / n
+    stage = (full["wall"] + post_s) / n  # the whole render command, parent included
     extra = {  # each measured on its own in the fastest full run; the beauty delta is mostly machine noise
+        "parent (plan, load houses, write jobs)": (full["wall"] - full["worker_wall"]) / n,
         "scene build": full["build"] / n, "id pass": full["ids"] / n,
         "beauty EXR write": (full["beauty"] - bare["beauty"]) / n,
         "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["ids"]) / n,
@@ -71,7 +72,7 @@ def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple
             "measured_extras_s_per_view": round(measured, 3),
             "measured_extras_pct_of_bare": round(100 * measured / base, 2),
             "bare_runs_beauty_s_per_view": [round(b["beauty"] / n, 3) for b in bares],
-            "full_runs_stage_s_per_view": [round((f["worker_wall"] + p) / n, 3) for f, p in zip(fulls, posts, strict=True)],
+            "full_runs_stage_s_per_view": [round((f["wall"] + p) / n, 3) for f, p in zip(fulls, posts, strict=True)],
             "bare_beauty_s_per_view": round(base, 3), "render_stage_and_post_s_per_view": round(stage, 3),
             "ratio": round(stage / base, 4), "overhead_pct": round(100 * (stage / base - 1), 2),
             "breakdown_s_per_view": {k: round(v, 3) for k, v in extra.items()},

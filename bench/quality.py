@@ -42,12 +42,15 @@ SETTINGS = {
     "12 spp": {"samples": 12},
     "64 spp, no denoiser": {"samples": 64, "denoise": False},
 }
-# natural/mixed lighting: lamps, sky and sun through openings converge slower than a camera light
-SETTINGS_NATURAL = {f"{n} spp": {"samples": n} for n in (12, 24, 32, 48, 64)} | {
-    "32 spp, no light tree": {"samples": 32, "light_tree": False},
-    "32 spp, path guiding": {"samples": 32, "path_guiding": True},
-}
+# natural/mixed lighting: lamps, sky and sun through openings converge slower than a camera light, and
+# Cycles' light tree over the lamps' many emitting triangles costs more than it saves (first study:
+# 32 spp 3.24 s/view with it, 2.15 s without, and 0.35 dB better)
+SETTINGS_NATURAL = {f"{n} spp": {"samples": n, "light_tree": True} for n in (16, 32, 64)} | {
+    f"{n} spp, no light tree": {"samples": n, "light_tree": False} for n in (16, 32, 64, 128)}
 REFERENCE = {"samples": 1024, "denoise": False, "max_bounces": 12, "diffuse_bounces": 8}
+# 1024 undenoised samples leave daylight through a window grainy (every candidate from 32 to 64 spp
+# scored 33-34 dB against it: the reference's own noise): the natural reference is denoised
+REFERENCE_NATURAL = REFERENCE | {"denoise": True}
 MIN_MEAN, MIN_WORST = 38.0, 35.0
 
 
@@ -89,7 +92,8 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="fr-quality-"))
     try:
         base = dict(width=w, height=h, views_per_house=a.views, lighting=a.lighting)
-        ref, ref_s = render_set(a.data, tmp / "ref", houses, RenderConfig(**base, **REFERENCE))
+        reference = REFERENCE if a.lighting == "camera" else REFERENCE_NATURAL
+        ref, ref_s = render_set(a.data, tmp / "ref", houses, RenderConfig(**base, **reference))
         rows, strips = [], [np.concatenate([ref[k] for k in sorted(ref)], axis=1)]
         for i, (label, extra) in enumerate(settings.items()):
             imgs, s = render_set(a.data, tmp / f"s{i}", houses, RenderConfig(**base, **extra))
@@ -106,7 +110,7 @@ def main() -> None:
         a.out.write_text(json.dumps({
             "command": f"make quality ARGS='--resolution {a.resolution} --views {a.views} --lighting {a.lighting}'"
                        f" (data: {a.data})", "lighting": a.lighting,
-            "resolution": a.resolution, "reference": REFERENCE | {"s_per_view": round(ref_s, 1)},
+            "resolution": a.resolution, "reference": reference | {"s_per_view": round(ref_s, 1)},
             "views": len(ref), "rule": f"fastest with mean >= {MIN_MEAN} dB and worst >= {MIN_WORST} dB",
             "fastest_passing": pick, "rows": rows, "image": str(a.out.with_suffix(".jpg"))}, indent=1))
         print(f"reference: {ref_s:.1f} s/view; fastest passing: {pick}; wrote {a.out}")

@@ -1,15 +1,19 @@
-"""Runs under bpy (one process per house): executes a job spec written by front_render.jobspec.
+"""Runs under bpy: executes job specs written by front_render.jobspec.
 
-Thin on purpose: every decision (pass indices, amodal groups, matrices, seeds) is in the job.
-Writes raw/<house>/{beauty,layout,amodal}_*.exr, meta.json, then DONE last.
-Usage: python render_house.py JOB.json
+Thin on purpose: every decision (pass indices, matrices, seeds, lights) is in the job.
+Writes raw/<house>/{beauty,ids}_*.exr, meta.json, then DONE last.
+Usage: python render_house.py JOB.json        one house
+       python render_house.py --serve FD      house after house: "JOB<TAB>LOG" lines on stdin, one
+                                              status line per house on file descriptor FD
 """
 
 import json
 import math
 import os
+import resource
 import sys
 import time
+import traceback
 from pathlib import Path
 
 import bpy
@@ -70,7 +74,7 @@ def setup_scene(cfg, warnings):
     st = sc.render.image_settings
     st.media_type = "MULTI_LAYER_IMAGE"
     st.color_depth = "16"  # half-float RGB; Blender keeps Depth and Object Index float32 regardless
-    st.exr_codec = "ZIP"
+    st.exr_codec = "ZIP"  # per pass (Passes)
     world = bpy.data.worlds.new("world")
     world.use_nodes = True
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (1, 1, 1, 1)
@@ -105,8 +109,10 @@ def principled(name, color=(0.8, 0.8, 0.8), texture=None, warnings=None, emissio
 
 
 def flat_material():
-    """Emission-only override for the 1-sample id passes: no light sampling, no bounces."""
+    """Emission-only override for the 1-sample id passes: no light sampling, no bounces. Not a light
+    source either: Cycles would otherwise build a light tree over every triangle of the house."""
     mat = bpy.data.materials.new("flat")
+    mat.cycles.emission_sampling = "NONE"
     mat.use_nodes = True
     nt = mat.node_tree
     nt.nodes.clear()
@@ -250,12 +256,15 @@ class Passes:
         self.flat = flat_material()
         self.background = sc.world.node_tree.nodes["Background"].inputs["Strength"]
         self.layer = sc.view_layers[0]
+        self.exr = sc.render.image_settings
 
     def beauty(self, bare):
         cfg, cy = self.cfg, self.sc.cycles
         self.layer.material_override = None
         self.layer.use_pass_z = self.layer.use_pass_object_index = self.layer.use_pass_normal = False
         self.layer.use_pass_diffuse_color = cfg["albedo"] and not bare
+        # noisy radiance does not compress (ZIP: 2.4 of 2.5 MB at 640x480) but costs ~35 ms to try
+        self.exr.exr_codec = "NONE"
         natural = cfg["lighting"] != "camera"
         self.light.data.energy = cfg["fill_energy"] if cfg["lighting"] == "mixed" else cfg["light_energy"]
         self.light.hide_render = cfg["lighting"] == "natural"
@@ -274,6 +283,7 @@ class Passes:
         self.layer.use_pass_z = self.layer.use_pass_object_index = True
         self.layer.use_pass_normal = self.cfg["normals"]
         self.layer.use_pass_diffuse_color = False
+        self.exr.exr_codec = "ZIP"  # flat ids and depth: 0.75 MB instead of 4.9
         self.light.hide_render = True
         if self.daylight:
             self.daylight.sun.hide_render = True
@@ -331,7 +341,7 @@ def main(job_path):
     daylight = Daylight(sc, cfg) if cfg["lighting"] != "camera" else None
     passes = Passes(sc, cfg, light, job.gt_filter_width, daylight)
     timing = {"build": time.perf_counter() - t0, "beauty": 0.0, "ids": 0.0}
-    say(f"scene built in {timing['build']:.2f}s: {len(stuff)} stuff, {len(things)} instances")
+    say(f"scene built in {timing['build']:.2f}s by process {os.getpid()}: {len(stuff)} stuff, {len(things)} instances")
     render_views(sc, job, cam, passes, out, timing)
     meta = Meta(job.house, cfg, bpy.app.version_string, job.future_root, job.views, [i for _, i in things],
                 timing, warnings, job.loader_warnings)
@@ -342,5 +352,36 @@ def main(job_path):
     say("house done")
 
 
+def _log_to(path):
+    """This process's stdout and stderr (Blender's own output included) go to one house's log."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+
+
+def serve(status_fd):
+    """Many houses in one process: Blender's start-up is paid once. Each house starts from factory
+    settings, so nothing of the one before survives; a crash ends the process and the parent starts
+    another for the next house."""
+    status = os.fdopen(status_fd, "w", buffering=1)
+    for line in sys.stdin:
+        job_path, log_path = line.rstrip("\n").split("\t")
+        _log_to(log_path)
+        try:
+            main(job_path)
+            ok = "ok"
+        except Exception:  # the house failed (its log says why); the process serves the next one
+            traceback.print_exc()
+            ok = "failed"
+        _log_to(os.devnull)
+        status.write(f"{ok} {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}\n")
+
+
 if __name__ == "__main__":
-    main(sys.argv[-1])
+    if "--serve" in sys.argv:
+        serve(int(sys.argv[-1]))
+    else:
+        main(sys.argv[-1])

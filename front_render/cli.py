@@ -111,6 +111,10 @@ def _config_args(p: argparse.ArgumentParser) -> None:
         m, name = f.metadata, option_name(f)
         if name == "resolution":
             continue
+        if m.get("flag"):
+            p.add_argument(f"--{name}", dest=f.name, action=argparse.BooleanOptionalAction, default=None,
+                           help=m["help"])
+            continue
         if isinstance(f.default, bool):
             flag = f"--no-{name}" if f.default else f"--{name}"
             p.add_argument(flag, dest=f.name, action="store_false" if f.default else "store_true",

@@ -14,11 +14,13 @@ CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 32
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
 
 
-def setting(default, help: str, *, minimum=None, above=None, choices=None, option: str | None = None):
+def setting(default, help: str, *, minimum=None, above=None, choices=None, option: str | None = None,
+            flag: bool = False):
     """A RenderConfig field with what the CLI needs to offer it (`front-render build --help` lists every
-    one) and the bounds __post_init__ checks."""
+    one) and the bounds __post_init__ checks. `flag`: an on/off setting whose default (None) depends
+    on others, offered as --name / --no-name."""
     return field(default=default, metadata={"help": help, "minimum": minimum, "above": above, "choices": choices,
-                                            "option": option})
+                                            "option": option, "flag": flag})
 
 
 def option_name(f: dataclasses.Field) -> str:
@@ -33,8 +35,10 @@ class RenderConfig:
     # (bench/results/quality.json): the fastest setting with >= 38 dB mean and >= 35 dB worst view is
     # 12 spp + OIDN with 8/6 bounces (38.3 / 36.8 dB, 2.80 s/view at 320x240); 8 spp falls to 37.8 dB,
     # 4/3 bounces to 34.1 dB on the worst view; 16 spp buys 0.5 dB for 14 % more time.
-    # --lighting natural/mixed is noisier (small light sources, daylight through openings): the same rule
-    # on its own study (bench/results/quality_natural.json) picks NATURAL_SAMPLES.
+    # --lighting natural/mixed is noisier (lamps, daylight through openings): the same rule on its own
+    # study (bench/results/quality_natural.json, 200x150 against a denoised 1024-spp reference) picks
+    # 32 spp without the light tree (38.0 / 36.0 dB, 2.12 s/view); with the light tree 32 spp falls to
+    # 37.2 dB and costs 3.13 s (its tree over the lamps' emitting triangles does not pay); 64 spp: 39.6 dB.
     samples: int | None = setting(None, f"beauty samples per pixel (default: {CAMERA_SAMPLES} with the camera "
                                   f"light, {NATURAL_SAMPLES} with natural or mixed lighting)", minimum=1)
     adaptive_threshold: float = setting(0.0, "Cycles adaptive-sampling noise threshold, 0 = off (saves nothing "
@@ -44,7 +48,8 @@ class RenderConfig:
     denoise_prefilter: str = setting("ACCURATE", "OIDN prefilter of the albedo and normal guides",
                                      choices=("NONE", "FAST", "ACCURATE"))
     denoise_quality: str = setting("HIGH", "OIDN quality", choices=("HIGH", "BALANCED", "FAST"))
-    light_tree: bool = setting(True, "use Cycles' light tree for light sampling")
+    light_tree: bool | None = setting(None, "Cycles' light tree for light sampling (default: on with the camera "
+                                      "light, off with natural or mixed lighting)", flag=True)
     path_guiding: bool = setting(False, "use path guiding (CPU only)")
     max_bounces: int = setting(8, "total light bounces", minimum=0)
     diffuse_bounces: int = setting(6, "diffuse bounces", minimum=0)
@@ -92,8 +97,11 @@ class RenderConfig:
                                          "models are missing (default: that house fails)")
 
     def __post_init__(self):
+        camera = self.lighting == "camera"
         if self.samples is None:
-            self.samples = CAMERA_SAMPLES if self.lighting == "camera" else NATURAL_SAMPLES
+            self.samples = CAMERA_SAMPLES if camera else NATURAL_SAMPLES
+        if self.light_tree is None:
+            self.light_tree = camera
         if not (MIN_SIDE <= self.width <= MAX_SIDE and MIN_SIDE <= self.height <= MAX_SIDE):
             raise ValueError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
         for f in dataclasses.fields(self):

@@ -3,11 +3,12 @@
 Rendering each thing alone (and the walls alone) costs Cycles a BVH rebuild per pass and a render
 per group; casting the same rays against the very triangles Blender rendered (the job's stuff meshes,
 the raw models placed by their instance matrices) costs a fraction of that and is exact at the pixel
-centres K describes. Built once per house, lazily per thing.
+centres K describes. The layout BVH is built once per house; a model's lazily, kept for the houses after.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -28,20 +29,21 @@ class HouseRays:
                 v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
                 tris.append(v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)])
         self.layout = RayScene(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
-        self._models: dict[str, tuple[RayScene, np.ndarray]] = {}  # one BVH per model, shared by instances
 
     def layout_depth(self, view: ViewSpec, width: int, height: int) -> np.ndarray:
         return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
                            view.near, view.far)
 
-    def _model(self, obj_path: str) -> tuple[RayScene, np.ndarray]:
-        if obj_path not in self._models:
-            v, t = read_mesh(Path(obj_path))
-            self._models[obj_path] = (RayScene(v[t]), v)
-        return self._models[obj_path]
-
     def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int) -> np.ndarray:
         """The thing's full silhouette in the view, nothing else in the way."""
-        scene, v = self._model(inst.obj_path)
+        scene, v = model_bvh(inst.obj_path)
         o2c = np.array(view.world_to_camera) @ np.array(inst.object_to_world)  # model frame -> camera
         return model_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far)
+
+
+@lru_cache(maxsize=64)
+def model_bvh(obj_path: str) -> tuple[RayScene, np.ndarray]:
+    """One BVH per model in its own frame, shared by its instances and, within a post process, by the
+    houses that place it again (3D-FUTURE models recur from house to house)."""
+    v, t = read_mesh(Path(obj_path))
+    return RayScene(v[t]), v

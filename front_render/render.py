@@ -14,12 +14,8 @@ import logging
 import os
 import re
 import shutil
-import signal
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
-from importlib.resources import files
 from pathlib import Path
 
 from tqdm import tqdm
@@ -34,10 +30,9 @@ from .front3d import load_house, load_model_info, safe_id
 from .jobspec import INPUTS, build_job
 from .lock import OutLock
 from .paths import Dataset
-from .raw_contract import PROGRESS_MARKER, Meta
+from .workers import SERVE_HOUSES, HouseResult, OneHouse, ServedHouse, Server
 
 log = logging.getLogger(__name__)
-WORKER = Path(str(files("front_render._blender_scripts") / "render_house.py"))
 
 
 @dataclass
@@ -47,21 +42,6 @@ class Sampling:
     config: SamplerConfig
     force: bool = False
     reports: dict[str, dict] = field(default_factory=dict)  # house -> seconds and per-room outcome
-
-
-@dataclass
-class HouseResult:
-    house: str
-    status: str  # ok | failed | skipped (complete from an earlier run)
-    views: int = 0
-    seconds: float = 0.0
-    peak_rss_mb: float = 0.0
-    reason: str = ""
-    timing: dict = field(default_factory=dict)
-    stage: str = "render"  # where a failure happened: load | render | earlier (a previous run, not retried)
-    warnings: list[str] = field(default_factory=list)  # the worker's: models skipped, textures refused
-    sampler: dict = field(default_factory=dict)  # camera sampling of this house: seconds, views per room
-    loader_warnings: dict = field(default_factory=dict)  # the loader's counted ones (missing models, ...)
 
 
 def list_houses(front: Path, houses: list[str] | None) -> tuple[list[str], dict[str, str]]:
@@ -129,76 +109,6 @@ def tail(path: Path, n: int = 3000) -> str:
             return f.read().decode("utf-8", "replace")
     except OSError:
         return ""
-
-
-def _die_with_parent() -> None:
-    """Linux: the worker gets SIGKILL when its parent dies, so a killed run leaves no Blender behind."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-
-
-class _Worker:
-    """One Blender subprocess rendering one house."""
-
-    def __init__(self, house: str, job: Path, ds: Dataset, threads: int, timeout: float):
-        self.house, self.raw = house, ds.raw(house)
-        self.timeout = timeout
-        env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-        self.logf = open(self.raw.log, "wb")
-        self.t0 = time.monotonic()
-        self.proc = subprocess.Popen([sys.executable, str(WORKER), str(job)], stdout=self.logf,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                     preexec_fn=_die_with_parent)
-        self._log_pos = 0
-
-    def new_views(self) -> int:
-        """Views finished since the last call, read from where the previous call stopped in the log."""
-        try:
-            with open(self.raw.log, "rb") as f:
-                f.seek(self._log_pos)
-                chunk = f.read()
-        except OSError:
-            return 0
-        end = chunk.rfind(b"\n") + 1  # whole lines only; a half-written marker is counted next time
-        self._log_pos += end
-        return chunk[:end].count(PROGRESS_MARKER.encode())
-
-    def poll(self) -> HouseResult | None:
-        pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
-        elapsed = time.monotonic() - self.t0
-        if pid == 0:
-            if elapsed > self.timeout:
-                self.proc.kill()
-                _, status, usage = os.wait4(self.proc.pid, 0)
-                self.proc.returncode = -9
-                return self._finish(f"timeout after {self.timeout:.0f}s", usage, elapsed)
-            return None
-        self.proc.returncode = os.waitstatus_to_exitcode(status)
-        rc = self.proc.returncode
-        if rc != 0:
-            what = f"killed by signal {-rc}" if rc < 0 else f"exit code {rc}"
-            return self._finish(f"Blender worker failed ({what})", usage, elapsed)
-        if not self.raw.done.exists():
-            return self._finish("Blender worker exited without writing DONE", usage, elapsed)
-        return self._finish("", usage, elapsed)
-
-    def wait(self, poll_s: float = 0.5) -> HouseResult:
-        while (res := self.poll()) is None:
-            time.sleep(poll_s)
-        return res
-
-    def _finish(self, reason: str, usage, elapsed: float) -> HouseResult:
-        self.logf.close()
-        rss = usage.ru_maxrss / 1024.0
-        if reason:
-            return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss, reason=reason)
-        meta = Meta.load(self.raw.meta)
-        return HouseResult(self.house, "ok", views=len(meta.views), seconds=elapsed, peak_rss_mb=rss,
-                           timing=meta.timing_s, warnings=meta.warnings, loader_warnings=meta.loader_warnings)
 
 
 def default_workers() -> int:
@@ -408,24 +318,49 @@ class _Run:
 
 
 def _run_local(run: _Run, workers: int) -> None:
-    """N Blender processes at a time on this machine, polled for progress, timeouts and exits."""
-    running: list[_Worker] = []
+    """N Blender processes at a time on this machine, each serving house after house, polled for
+    progress, timeouts and exits. The next house's job is prepared while the workers render, so a
+    finished house is followed at once."""
+    servers: list[Server | None] = [None] * workers
+    running: dict[int, OneHouse | ServedHouse] = {}
+    ahead = None  # (house, job) prepared for the next free slot
     try:
-        while run.queue or running:
-            while len(running) < workers and (nxt := run.next_job()):
-                running.append(_Worker(*nxt, run.ds, run.threads, run.cfg.timeout_s))
-            time.sleep(0.2)
-            for w in list(running):
-                if n := w.new_views():
+        while run.queue or running or ahead:
+            for slot in range(workers):
+                if slot not in running and (nxt := ahead or run.next_job()):
+                    ahead = None
+                    running[slot] = _start(run, servers, slot, *nxt)
+            if ahead is None and run.queue:
+                ahead = run.next_job()
+            time.sleep(0.05)  # a finished house is seen within 50 ms
+            for slot, h in list(running.items()):
+                if n := h.new_views():
                     run.bar.update(n)
-                res = w.poll()
+                res = h.poll()
                 if res is not None:
-                    running.remove(w)
+                    del running[slot]
                     run.finished(res)
     finally:
-        for w in running:  # interrupted: leave no orphan Blender behind
-            w.proc.kill()
-            w.proc.wait()
+        for h in running.values():  # interrupted: leave no orphan Blender behind
+            h.kill()
+        for s in servers:
+            if s is not None and s.alive:
+                s.close()
+
+
+def _start(run: _Run, servers: list, slot: int, house: str, job: Path) -> OneHouse | ServedHouse:
+    """The house on the slot's server: a new one when there is none, it died, or it served its share."""
+    ds = run.ds
+    if not Server.can_serve(job, ds.raw(house).log):  # a tab or newline in OUT's path: its own process
+        return OneHouse(house, job, ds, run.threads, run.cfg.timeout_s)
+    s = servers[slot]
+    if s is not None and (not s.alive or s.served >= SERVE_HOUSES):
+        if s.alive:
+            s.close()
+        s = None
+    if s is None:
+        s = servers[slot] = Server(run.threads)
+    return ServedHouse(house, job, ds, s, run.cfg.timeout_s)
 
 
 def ray_render_house(house: str, job: str, root: str, threads: int, timeout: float) -> dict:
@@ -433,7 +368,7 @@ def ray_render_house(house: str, job: str, root: str, threads: int, timeout: flo
     (after the loss of its node) starts the house from scratch."""
     ds = Dataset(Path(root))
     ds.reset_raw(house, keep=("job.json", INPUTS))
-    return dataclasses.asdict(_Worker(house, Path(job), ds, threads, timeout).wait())
+    return dataclasses.asdict(OneHouse(house, Path(job), ds, threads, timeout).wait())
 
 
 def _run_ray(run: _Run, address: str | None) -> None:

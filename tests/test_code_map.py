@@ -11,7 +11,7 @@ LAYERS = {
              "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "shapes",
              "__init__"},
     "load": {"front3d", "cameras", "textures", "sample_houses"},
-    "render": {"jobspec", "lighting", "camera_sampler", "render", "report"},
+    "render": {"jobspec", "lighting", "camera_sampler", "render", "workers", "report"},
     "post": {"post", "instance3d", "house_rays"},
     "consume": {"dataset", "validate", "stats", "preview", "consumer_exports", "glb_export", "integrations"},
 }

@@ -137,7 +137,7 @@ def test_installed_wheel_finds_its_script_and_textures_and_renders(tmp_path):
                         str(wheel)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
     env = dict(os.environ, PYTHONPATH=str(target))
-    probe = ("import front_render, front_render.render as r, front_render.textures as t;"
+    probe = ("import front_render, front_render.workers as r, front_render.textures as t;"
              "print(front_render.__file__); print(r.WORKER.is_file(), (t.BUNDLED / 'manifest.json').is_file())")
     r = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -38,6 +38,8 @@ def test_lighting_modes_and_their_defaults():
     assert nat["sun_direction_world"] == mix["sun_direction_world"]  # same view, same sun
     assert RenderConfig().samples == CAMERA_SAMPLES and RenderConfig(lighting="natural").samples == NATURAL_SAMPLES
     assert RenderConfig(lighting="natural", samples=5).samples == 5
+    assert RenderConfig().light_tree is True and RenderConfig(lighting="mixed").light_tree is False
+    assert RenderConfig(lighting="natural", light_tree=True).light_tree is True
     with pytest.raises(ValueError, match="--lighting"):
         RenderConfig(lighting="sunny")
     with pytest.raises(ValueError, match="--classes"):
@@ -179,3 +181,22 @@ def test_the_seed_build_has_neither_new_classes_nor_light_records(built_dataset)
     assert all("lighting" not in im for im in pan["images"])
     info = json.loads(built_dataset.dataset_info.read_text())
     assert "classes" not in info and info["config"]["lighting"] == "camera"
+
+
+def test_mixed_adds_a_camera_fill_to_the_same_daylight(natural_extended, sample_data, tmp_path):
+    from front_render.exrio import read_passes
+
+    house = sorted(p.stem for p in (sample_data / "3D-FRONT").glob("*.json"))[0]
+    out = tmp_path / "mixed"
+    assert main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                 "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--houses", house,
+                 "--resolution", "96x72", "--samples", "4", "--lighting", "mixed", "--views-per-house", "2",
+                 "--keep-empty"]) == 0
+    mixed, natural = Dataset(out), natural_extended
+    images = [im for _, im in _images(mixed)]
+    assert images and all(im["lighting"]["mode"] == "mixed" and im["lighting"]["fill_energy"] > 0 for im in images)
+    for im in images:  # the same view under the same sun and sky, plus the fill: more light everywhere
+        k = im["view_index"]
+        lin = {name: read_passes(ds.raw(house).beauty(k))["Combined"][..., :3].mean() for name, ds in
+               (("mixed", mixed), ("natural", natural))}
+        assert lin["mixed"] > 1.02 * lin["natural"], lin

@@ -378,6 +378,11 @@ def test_every_render_setting_can_be_set_from_the_cli(tmp_path):
         if isinstance(f.default, bool):
             argv = [f"--no-{option_name(f)}" if f.default else f"--{option_name(f)}"]
             want = not f.default
+        elif f.metadata["flag"]:  # its default depends on other settings: both ways must reach it
+            for want in (True, False):
+                argv = [f"--{'' if want else 'no-'}{option_name(f)}"]
+                assert getattr(_config(p.parse_args(base + argv)), f.name) is want, f.name
+            continue
         elif f.metadata["choices"]:
             want = f.metadata["choices"][-1]
             argv = [f"--{option_name(f)}", want]

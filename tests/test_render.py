@@ -181,3 +181,39 @@ def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
         np.testing.assert_array_equal(a["Depth"], b["Depth"])
     else:
         assert "device" in raw2.log.read_text()
+
+
+@pytest.mark.render
+def test_one_served_process_renders_house_after_house_as_fresh_ones_would(sample_data, tmp_path, monkeypatch):
+    import re
+
+    from front_render import render, workers
+
+    cfg = RenderConfig(width=32, height=24, samples=1)
+    args = (sample_data / "3D-FRONT", sample_data / "3D-FUTURE-model")
+    served = render_houses(*args, tmp_path / "served", cfg, cameras=sample_data / "camera_data.json", progress=False)
+    monkeypatch.setattr(render, "SERVE_HOUSES", 0)  # a new process for every house
+    fresh = render_houses(*args, tmp_path / "fresh", cfg, cameras=sample_data / "camera_data.json", progress=False)
+    assert [r.status for r in served] == [r.status for r in fresh] == ["ok"] * 3
+    pids = {}
+    for name in ("served", "fresh"):
+        ds = Dataset(tmp_path / name)
+        pids[name] = {re.search(r"by process (\d+)", ds.raw(r.house).log.read_text()).group(1) for r in served}
+    assert len(pids["served"]) == 1 and len(pids["fresh"]) == 3
+    for r in served:  # nothing of one house leaks into the next: the same pixels as a fresh process
+        a, b = Dataset(tmp_path / "served").raw(r.house), Dataset(tmp_path / "fresh").raw(r.house)
+        for k in range(r.views):
+            for pa, pb in ((a.beauty(k), b.beauty(k)), (a.ids(k), b.ids(k))):
+                x, y = read_passes(pa), read_passes(pb)
+                assert x.keys() == y.keys() and all(np.array_equal(x[n], y[n]) for n in x)
+    assert workers.SERVE_HOUSES > 1
+
+
+@pytest.mark.render
+def test_a_house_the_served_process_cannot_run_fails_alone(sample_data, tmp_path):
+    cfg = RenderConfig(width=32, height=24, samples=1)
+    res = render_houses(sample_data / "3D-FRONT", sample_data / "3D-FUTURE-model", tmp_path / "out", cfg,
+                        cameras=sample_data / "camera_data.json", progress=False, job_extra={"format": 99})
+    assert [r.status for r in res] == ["failed"] * 3  # every job refused, each one named, no hang
+    assert all("see its log" in r.reason for r in res)
+    assert all("ContractError" in Dataset(tmp_path / "out").raw(r.house).log.read_text() for r in res)
