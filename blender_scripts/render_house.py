@@ -262,7 +262,7 @@ class Passes:
         cfg, cy = self.cfg, self.sc.cycles
         self.layer.material_override = None
         self.layer.use_pass_z = self.layer.use_pass_object_index = self.layer.use_pass_normal = False
-        self.layer.use_pass_diffuse_color = cfg["albedo"] and not bare
+        self.layer.use_pass_diffuse_color = False  # albedo comes from the id pass (see ids)
         # noisy radiance does not compress (ZIP: 2.4 of 2.5 MB at 640x480) but costs ~35 ms to try
         self.exr.exr_codec = "NONE"
         natural = cfg["lighting"] != "camera"
@@ -276,13 +276,18 @@ class Passes:
         cy.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
         cy.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
         cy.use_denoising = cfg["denoise"]
+        cy.max_bounces, cy.diffuse_bounces = cfg["max_bounces"], cfg["diffuse_bounces"]
 
     def ids(self):
-        cy = self.sc.cycles
-        self.layer.material_override = self.flat
+        """With --albedo the materials stay (their diffuse colour at the pixel centres, 0 bounces): a
+        Diffuse Color pass in the beauty render would switch Cycles to its light-pass kernels there
+        (+7.5 % beauty time on real-sized rooms); here it costs one sample."""
+        cy, albedo = self.sc.cycles, self.cfg["albedo"]
+        self.layer.material_override = None if albedo else self.flat
         self.layer.use_pass_z = self.layer.use_pass_object_index = True
         self.layer.use_pass_normal = self.cfg["normals"]
-        self.layer.use_pass_diffuse_color = False
+        self.layer.use_pass_diffuse_color = albedo
+        cy.max_bounces = cy.diffuse_bounces = 0
         self.exr.exr_codec = "ZIP"  # flat ids and depth: 0.75 MB instead of 4.9
         self.light.hide_render = True
         if self.daylight:

@@ -92,7 +92,8 @@ class RenderConfig:
                                       minimum=1)
     normals: bool = setting(False, "write surface normals (unit, OpenCV camera frame) from the id pass's "
                             "rays through the pixel centres: normals/<split>/<stem>.exr")
-    albedo: bool = setting(False, "write the diffuse colour (sRGB) of the beauty render: albedo/<split>/<stem>.png")
+    albedo: bool = setting(False, "write the diffuse colour (sRGB) at the pixel centres, from the id pass: "
+                           "albedo/<split>/<stem>.png")
     allow_missing_models: bool = setting(False, "render houses even when more than half of their furniture "
                                          "models are missing (default: that house fails)")
 

@@ -177,8 +177,8 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
 
 
 def _optional_files(ds: Dataset, meta: Meta, view: ViewSpec, split: str, s: str, beauty: dict, ids: dict) -> list:
-    """normals (the id pass's, at the pixel centres, turned into the OpenCV camera frame) and albedo (the
-    beauty render's diffuse colour, anti-aliased like the RGB), when the config asks for them."""
+    """normals (turned into the OpenCV camera frame) and albedo (the diffuse colour), both from the id
+    pass's rays through the pixel centres, when the config asks for them."""
     kinds = []
     if meta.config.get("normals"):
         n = ids["Normal"].reshape(-1, 3) @ FRONT_TO_BLENDER[:3, :3]  # Blender world -> 3D-FRONT world
@@ -189,7 +189,7 @@ def _optional_files(ds: Dataset, meta: Meta, view: ViewSpec, split: str, s: str,
         write_vectors(ds.path("normals", split, s), n.astype(np.float32))
         kinds.append("normals")
     if meta.config.get("albedo"):
-        save_png_rgb(linear_to_srgb(beauty["Diffuse Color"][..., :3]), ds.path("albedo", split, s))
+        save_png_rgb(linear_to_srgb(ids["Diffuse Color"][..., :3]), ds.path("albedo", split, s))
         kinds.append("albedo")
     return kinds
 

@@ -200,3 +200,13 @@ def test_mixed_adds_a_camera_fill_to_the_same_daylight(natural_extended, sample_
         lin = {name: read_passes(ds.raw(house).beauty(k))["Combined"][..., :3].mean() for name, ds in
                (("mixed", mixed), ("natural", natural))}
         assert lin["mixed"] > 1.02 * lin["natural"], lin
+
+
+def test_detectron2_metadata_follows_the_class_set():
+    from front_render.integrations import panoptic_separated_metadata
+
+    seed, ext = panoptic_separated_metadata(), panoptic_separated_metadata("extended")
+    assert seed["stuff_classes"] == ["things", "wall", "floor", "ceiling"]
+    assert ext["stuff_classes"] == seed["stuff_classes"] + ["door", "window"]
+    # the contiguous id is the value panoptic_stuff holds, in both sets
+    assert ext["stuff_dataset_id_to_contiguous_id"] == {c: categories.stuff_index(c) for c in categories.stuff_ids("extended")}
