@@ -104,14 +104,18 @@ def sampler_speed(data: Path, aspect: float, views_per_room: int) -> dict:
 
 
 def quality_table() -> str:
-    p = Path(__file__).parent / "results" / "quality.json"
-    if not p.exists():
-        return "(no bench/results/quality.json yet: make quality)"
-    q = json.loads(p.read_text())
-    rows = [f"quality ({q.get('command', 'make quality')}); reference {q.get('reference')}; "
-            f"fastest passing the rule: {q.get('fastest_passing')}"]
-    rows += [f"  {r.get('label', r.get('samples')):<32} {r['s_per_view']:>6.2f} s/view  PSNR mean "
-             f"{r['psnr_mean']:.1f}  min {r['psnr_min']:.1f}" for r in q["rows"]]
+    """The camera light's study and the natural lighting's (make quality, make quality ARGS=--lighting natural)."""
+    rows = []
+    for name in ("quality.json", "quality_natural.json"):
+        p = Path(__file__).parent / "results" / name
+        if not p.exists():
+            rows.append(f"(no bench/results/{name} yet: make quality)")
+            continue
+        q = json.loads(p.read_text())
+        rows.append(f"quality ({q.get('command', 'make quality')}); reference {q.get('reference')}; "
+                    f"fastest passing the rule: {q.get('fastest_passing')}")
+        rows += [f"  {r.get('label', r.get('samples')):<32} {r['s_per_view']:>6.2f} s/view  PSNR mean "
+                 f"{r['psnr_mean']:.1f}  min {r['psnr_min']:.1f}" for r in q["rows"]]
     return "\n".join(rows)
 
 

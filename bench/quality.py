@@ -27,17 +27,17 @@ from front_render.render import render_houses
 from front_render.textures import TextureLibrary
 
 # label -> the settings that differ from RenderConfig's defaults
-SETTINGS = {
+SETTINGS = {  # every row names its samples: the default moved from 16 to 12 spp after this study
     "8 spp": {"samples": 8},
-    "16 spp (default)": {},
+    "16 spp": {"samples": 16},
     "32 spp": {"samples": 32},
-    "16 spp, 4/3 bounces": {"max_bounces": 4, "diffuse_bounces": 3},
-    "16 spp, 12/8 bounces": {"max_bounces": 12, "diffuse_bounces": 8},
-    "16 spp, no light tree": {"light_tree": False},
-    "16 spp, path guiding": {"path_guiding": True},
-    "16 spp, prefilter fast": {"denoise_prefilter": "FAST"},
-    "16 spp, prefilter none": {"denoise_prefilter": "NONE"},
-    "16 spp, denoiser balanced": {"denoise_quality": "BALANCED"},
+    "16 spp, 4/3 bounces": {"samples": 16, "max_bounces": 4, "diffuse_bounces": 3},
+    "16 spp, 12/8 bounces": {"samples": 16, "max_bounces": 12, "diffuse_bounces": 8},
+    "16 spp, no light tree": {"samples": 16, "light_tree": False},
+    "16 spp, path guiding": {"samples": 16, "path_guiding": True},
+    "16 spp, prefilter fast": {"samples": 16, "denoise_prefilter": "FAST"},
+    "16 spp, prefilter none": {"samples": 16, "denoise_prefilter": "NONE"},
+    "16 spp, denoiser balanced": {"samples": 16, "denoise_quality": "BALANCED"},
     "32 spp, adaptive 0.02": {"samples": 32, "adaptive_threshold": 0.02},
     "12 spp": {"samples": 12},
     "64 spp, no denoiser": {"samples": 64, "denoise": False},
