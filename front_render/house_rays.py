@@ -34,11 +34,13 @@ class HouseRays:
         return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
                            view.near, view.far)
 
-    def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int) -> np.ndarray:
-        """The thing's full silhouette in the view, nothing else in the way."""
+    def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int,
+                   visible: np.ndarray | None = None) -> np.ndarray:
+        """The thing's full silhouette in the view, nothing else in the way, united with its `visible`
+        pixels (no ray is cast there: they are on it)."""
         scene, v = model_bvh(inst.obj_path)
         o2c = np.array(view.world_to_camera) @ np.array(inst.object_to_world)  # model frame -> camera
-        return model_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far)
+        return model_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far, visible)
 
 
 @lru_cache(maxsize=64)

@@ -153,7 +153,7 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
             continue
         # modal pixels are Cycles' rays, at most 0.005 px off the centres the silhouette's rays go through:
         # a pixel on the very edge can differ, so the union keeps modal inside amodal exactly
-        full = rays.silhouette(inst, view, W, H) | modal
+        full = rays.silhouette(inst, view, W, H, visible=modal)
         instances.append(_thing(inst, modal, full, view, W, H))
         pan[modal] = inst.pass_index
         sem[modal] = 0

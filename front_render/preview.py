@@ -85,6 +85,16 @@ def contact_sheet(ds: Dataset, split: str, image: dict, pan_ann: dict, amodal_an
     return sheet
 
 
+def _light_caption(image: dict) -> str:
+    """Natural or mixed lighting: the sun, the sky and the exposure of this view, so odd ones stand out."""
+    light = image.get("lighting")
+    if not light:
+        return ""
+    return html.escape(f" · {light['mode']} light: sun {light['sun_elevation_deg']:.0f}° up, "
+                       f"{light['sun_azimuth_deg']:.0f}° azimuth, turbidity {light['turbidity']:.1f}, "
+                       f"exposure x{light['exposure']:.3g}")
+
+
 def write_preview(out: Path, max_images: int | None = None) -> Path:
     ds = Dataset(Path(out))
     folder = ds.root / "preview"
@@ -102,7 +112,7 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
             save_pil(sheet, folder / rel)
             n = len(by_img.get(image["id"], []))
             rows.append(f"<h3>{html.escape(split)} · image {image['id']} · {html.escape(image['file_name'])} · "
-                        f"{n} things</h3><img src='{html.escape(rel)}' style='max-width:100%'>")
+                        f"{n} things{_light_caption(image)}</h3><img src='{html.escape(rel)}' style='max-width:100%'>")
     page = ("<!doctype html><meta charset='utf-8'><title>front-render preview</title><body style='background:#222;"
             "color:#eee;font-family:sans-serif'><h1>front-render preview</h1>" + "\n".join(rows) + "</body>")
     write_bytes(folder / "index.html", page.encode())

@@ -9,6 +9,8 @@ instance matrices), and the rays go exactly through the pixel centres K describe
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
@@ -38,46 +40,64 @@ class RayScene:
         return t, np.where(hit, res["primID"].astype(np.int64), -1)
 
 
-def pixel_rays(K: np.ndarray, world_to_camera: np.ndarray, pixels: np.ndarray,
-               near: float) -> tuple[np.ndarray, np.ndarray]:
-    """World-space origins on the near plane and directions for pixel centres (u, v) = (column, row).
-    Each direction has camera-frame z = 1, so a hit at t lies at planar depth near + t. Any affine
-    `world_to_camera` works (e.g. model -> camera with scale): the ray parameter survives affine maps."""
-    K_inv = np.linalg.inv(K)
-    d_cam = np.column_stack([pixels[:, 0], pixels[:, 1], np.ones(len(pixels))]) @ K_inv.T
-    d_cam /= d_cam[:, 2:3]
+def _to_world(d_cam: np.ndarray, world_to_camera: np.ndarray, near: float) -> tuple[np.ndarray, np.ndarray]:
+    """World-space origins on the near plane and directions for camera-frame directions with z = 1, so a
+    hit at t lies at planar depth near + t. Any affine `world_to_camera` works (e.g. model -> camera with
+    scale): the ray parameter survives affine maps."""
     c2w = np.linalg.inv(world_to_camera)
     dirs = d_cam @ c2w[:3, :3].T
     return c2w[:3, 3] + near * dirs, dirs
 
 
 def depth_image(scene: RayScene, K: np.ndarray, world_to_camera: np.ndarray, width: int, height: int,
-                near: float, far: float, box: tuple[int, int, int, int] | None = None) -> np.ndarray:
+                near: float, far: float, box: tuple[int, int, int, int] | None = None,
+                only: np.ndarray | None = None) -> np.ndarray:
     """Planar depth of the first hit through every pixel centre (0 = none within [near, far]).
-    `box` = (x0, y0, x1, y1) limits the rays to that pixel range (inclusive); outside it stays 0."""
+    `box` = (x0, y0, x1, y1) limits the rays to that pixel range (inclusive), `only` (H, W bool) to
+    those pixels; elsewhere it stays 0."""
     x0, y0, x1, y1 = box if box is not None else (0, 0, width - 1, height - 1)
     out = np.zeros((height, width), np.float32)
     if x1 < x0 or y1 < y0:
         return out
-    vs, us = np.mgrid[y0:y1 + 1, x0:x1 + 1]
-    pix = np.column_stack([us.ravel(), vs.ravel()]).astype(np.float64)
-    o, d = pixel_rays(K, world_to_camera, pix, near)
+    sel = np.ones((y1 - y0 + 1, x1 - x0 + 1), bool) if only is None else only[y0:y1 + 1, x0:x1 + 1]
+    d_cam = camera_directions(_key(K), width, height)[y0:y1 + 1, x0:x1 + 1][sel]
+    o, d = _to_world(d_cam, world_to_camera, near)
     t, _ = scene.first_hits(o, d)
     z = near + t
-    z = np.where(np.isfinite(t) & (z < far), z, 0.0)
-    out[y0:y1 + 1, x0:x1 + 1] = z.reshape(us.shape)
+    out[y0:y1 + 1, x0:x1 + 1][sel] = np.where(np.isfinite(t) & (z < far), z, 0.0)
     return out
 
 
+def _key(K: np.ndarray) -> tuple:
+    return tuple(np.asarray(K, dtype=np.float64).ravel().tolist())
+
+
+@lru_cache(maxsize=8)
+def camera_directions(K: tuple, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) camera-frame ray directions (z = 1) through every pixel centre: the same for every
+    ray cast of a view, so computed once per intrinsics."""
+    vs, us = np.mgrid[0:height, 0:width]
+    pix = np.column_stack([us.ravel(), vs.ravel()]).astype(np.float64)
+    K_inv = np.linalg.inv(np.array(K).reshape(3, 3))
+    d = np.column_stack([pix, np.ones(len(pix))]) @ K_inv.T
+    d /= d[:, 2:3]
+    d.flags.writeable = False
+    return d.reshape(height, width, 3)
+
+
 def model_silhouette(scene: RayScene, vertices: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
-                     width: int, height: int, near: float, far: float = np.inf) -> np.ndarray:
+                     width: int, height: int, near: float, far: float = np.inf,
+                     known: np.ndarray | None = None) -> np.ndarray:
     """Pixels whose centre ray hits a model whose BVH (`scene`) is built in its own frame, placed by
     `object_to_camera`. Rays go into the model frame (an affine map keeps their parameter), so one BVH
-    serves every instance; only the pixel box of the placed vertices is cast."""
+    serves every instance; only the pixel box of the placed vertices is cast, and not the `known`
+    pixels (already known to be on it: they are in the result without a ray)."""
     box = pixel_box(transform_points(object_to_camera, vertices), K, width, height, near)
     if box is None:
-        return np.zeros((height, width), bool)
-    return depth_image(scene, K, object_to_camera, width, height, near, far, box) > 0
+        return np.zeros((height, width), bool) if known is None else known.copy()
+    hit = depth_image(scene, K, object_to_camera, width, height, near, far, box,
+                      None if known is None else ~known) > 0
+    return hit if known is None else hit | known
 
 
 def silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,

@@ -30,7 +30,7 @@ class HouseResult:
     status: str  # ok | failed | skipped (complete from an earlier run)
     views: int = 0
     seconds: float = 0.0
-    peak_rss_mb: float = 0.0
+    peak_rss_mb: float = 0.0  # of the worker process: a served one reports its peak over its houses so far
     reason: str = ""
     timing: dict = field(default_factory=dict)
     stage: str = "render"  # where a failure happened: load | render | earlier (a previous run, not retried)

@@ -111,6 +111,8 @@ def test_natural_build_is_valid_exposed_and_records_its_light(natural_extended):
         assert 40 < rgb.mean() < 200, im["file_name"]
         assert (rgb >= 254).all(-1).mean() < 0.01, im["file_name"]  # fewer than 1 % of pixels clip
     assert len(suns) == len(_images(ds))  # the sun moves from view to view
+    assert main(["preview", str(ds.root), "--max", "1"]) == 0
+    assert "natural light: sun" in (ds.root / "preview" / "index.html").read_text()
 
 
 def _luma(ds, sp, im):
