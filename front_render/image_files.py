@@ -35,6 +35,9 @@ def beauty_to_srgb(combined: np.ndarray) -> np.ndarray:
 MIDDLE_GREY = 0.18  # --lighting natural/mixed: each view's log-average luminance is exposed to this
 CLIP_QUANTILE = 0.995  # ... and the shoulder's white rises so that at most 0.5 % of pixels clip
 KNEE = 1.0  # above it, a logarithmic shoulder up to the white point
+# The 99.5th percentile lands on this code, not 254: JPEG's error near white pushes a channel to 255
+# (natural views of real-sized rooms: 1.8 % of pixels clipped in the JPEG with 254, 0.5 % with 250)
+WHITE_CODE = 250
 
 
 def highlight_curve(x: np.ndarray, white: float) -> np.ndarray:
@@ -50,11 +53,12 @@ def highlight_curve(x: np.ndarray, white: float) -> np.ndarray:
 
 
 def _white_point(q: float) -> float:
-    """The white of highlight_curve that maps `q` to code 254, so that only pixels above `q` reach 255."""
+    """The white of highlight_curve that maps `q` to code WHITE_CODE, so that only pixels above `q` come
+    near 255."""
     if q <= TONE_WHITE:
         return TONE_WHITE
     yk = float(tonemap(np.float32(KNEE)))
-    t = ((254 / 255 + 0.055) / 1.055) ** 2.4  # linear value of sRGB code 254
+    t = ((WHITE_CODE / 255 + 0.055) / 1.055) ** 2.4  # linear value of that sRGB code
     return KNEE * float(np.exp((1 - yk) * np.log(q / KNEE) / (t - yk)))
 
 

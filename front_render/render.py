@@ -1,4 +1,5 @@
-"""The render stage: one Blender worker process per house, in parallel, fault-isolated and resumable.
+"""The render stage: Blender workers (served house after house, see workers.py), in parallel, fault-isolated
+and resumable.
 
 A house is done when raw/<house>/DONE (written last by the worker) lists files that are all there,
 with its sizes, and carries this run's fingerprint. Anything else in a house folder is a partial or

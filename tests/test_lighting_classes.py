@@ -109,7 +109,7 @@ def test_natural_build_is_valid_exposed_and_records_its_light(natural_extended):
         suns.add(tuple(light["sun_direction_world"]))
         rgb = np.asarray(Image.open(ds.path("images", sp, im["file_name"][:-4])).convert("RGB"))
         assert 40 < rgb.mean() < 200, im["file_name"]
-        assert (rgb >= 254).all(-1).mean() < 0.01, im["file_name"]  # fewer than 1 % of pixels clip
+        assert (rgb == 255).any(-1).mean() < 0.01, im["file_name"]  # fewer than 1 % of pixels clip (the JPEG)
     assert len(suns) == len(_images(ds))  # the sun moves from view to view
     assert main(["preview", str(ds.root), "--max", "1"]) == 0
     assert "natural light: sun" in (ds.root / "preview" / "index.html").read_text()
