@@ -38,6 +38,7 @@ KNEE = 1.0  # above it, a logarithmic shoulder up to the white point
 # The 99.5th percentile lands on this code, not 254: JPEG's error near white pushes a channel to 255
 # (natural views of real-sized rooms: 1.8 % of pixels clipped in the JPEG with 254, 0.5 % with 250)
 WHITE_CODE = 250
+KNEE_Y = float(tonemap(np.float32(KNEE)))  # where the shoulder starts: the two curves meet there
 
 
 def highlight_curve(x: np.ndarray, white: float) -> np.ndarray:
@@ -47,8 +48,7 @@ def highlight_curve(x: np.ndarray, white: float) -> np.ndarray:
     base = tonemap(x)
     if white <= TONE_WHITE:
         return base
-    yk = float(tonemap(np.float32(KNEE)))
-    shoulder = yk + (1 - yk) * np.log(np.maximum(x, KNEE) / KNEE) / np.float32(np.log(white / KNEE))
+    shoulder = KNEE_Y + (1 - KNEE_Y) * np.log(np.maximum(x, KNEE) / KNEE) / np.float32(np.log(white / KNEE))
     return np.where(x <= KNEE, base, shoulder).astype(np.float32)
 
 
@@ -57,9 +57,8 @@ def _white_point(q: float) -> float:
     near 255."""
     if q <= TONE_WHITE:
         return TONE_WHITE
-    yk = float(tonemap(np.float32(KNEE)))
     t = ((WHITE_CODE / 255 + 0.055) / 1.055) ** 2.4  # linear value of that sRGB code
-    return KNEE * float(np.exp((1 - yk) * np.log(q / KNEE) / (t - yk)))
+    return KNEE * float(np.exp((1 - KNEE_Y) * np.log(q / KNEE) / (t - KNEE_Y)))
 
 
 def exposed_to_srgb(combined: np.ndarray) -> tuple[np.ndarray, dict]:
