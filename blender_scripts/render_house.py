@@ -19,7 +19,7 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix, Vector
 
-from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, done_record
+from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, done_record, file_record
 
 
 def say(msg):
@@ -235,7 +235,7 @@ class Daylight:
 
 
 def render_to(sc, path):
-    tmp = str(path) + ".part.exr"
+    tmp = str(path.with_name(f".{path.name}.tmp.exr"))  # a hidden temporary name: post's sweep knows it
     sc.render.filepath = tmp
     t = time.perf_counter()
     bpy.ops.render.render(write_still=True)
@@ -329,7 +329,7 @@ def render_views(sc, job, cam, passes, out, timing):
 
 
 def write_atomic(path, text):
-    tmp = path.with_name(path.name + ".part")
+    tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
 
@@ -352,7 +352,7 @@ def main(job_path):
                 timing, warnings, job.loader_warnings)
     write_atomic(out / job.meta_file, json.dumps(meta.to_dict()))
     names = [job.meta_file, job.job_file] + ([] if job.bare else [n for v in job.views for n in v.files])
-    done = done_record(job, {n: os.path.getsize(out / n) for n in names})
+    done = done_record(job, {n: file_record(out / n) for n in names})
     write_atomic(out / job.done_file, json.dumps(done))  # last
     say("house done")
 

@@ -84,6 +84,9 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--retry-failed", action="store_true", help="retry houses listed in failures.jsonl")
     p.add_argument("--rerender-changed", action="store_true",
                    help="re-render houses of OUT that were made with other settings or inputs (default: refuse)")
+    p.add_argument("--forget-missing", action="store_true",
+                   help="houses OUT holds whose files are no longer houses of --front are removed from OUT "
+                   "(default: refuse)")
     p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
                    "(default: the bundled one)")
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
@@ -174,7 +177,7 @@ def cmd_inspect(a) -> int:
 
 
 def _render(a):
-    from .render import Sampling, render_houses
+    from .render import Resume, Sampling, render_houses
     from .textures import BUNDLED, TextureLibrary
 
     if importlib.util.find_spec("bpy") is None:
@@ -193,8 +196,9 @@ def _render(a):
     sampling = Sampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
     t = time.monotonic()
     results = render_houses(a.front, a.future, a.out, cfg, houses=houses, cameras=a.cameras,
-                            workers=a.workers, retry_failed=a.retry_failed, texture_lib=lib, sampler=sampling,
-                            executor=a.executor, ray_address=a.ray_address, rerender_changed=a.rerender_changed)
+                            workers=a.workers, texture_lib=lib, sampler=sampling, executor=a.executor,
+                            ray_address=a.ray_address, resume=Resume(a.retry_failed, a.rerender_changed,
+                                                                     a.forget_missing))
     return results, time.monotonic() - t, (lib.warnings if lib else [])
 
 
@@ -209,6 +213,8 @@ def _print_render_summary(results, seconds, run_warnings=()) -> None:
           else "") + f", {len(skipped)} already done; {views} views in {seconds:.1f}s{rate}")
     for r in failed:
         print(f"  FAILED {r.house}: {r.reason}")
+    if ignored := [r for r in results if r.status == "not_a_house"]:
+        print(f"render: {len(ignored)} JSON files of --front are no house and were skipped, e.g. {ignored[0].reason}")
     warned = [r for r in ok if r.warnings]
     if warned or run_warnings:
         print(f"render warnings: {len(warned)} houses, e.g. " + "; ".join(
@@ -278,20 +284,32 @@ def cmd_preview(a) -> int:
     from .preview import write_preview
 
     Dataset(a.out).require()
+    _warn_if_being_written(a.out)
     index = write_preview(a.out, a.max)
     print(f"preview: {index}")
     return 0
 
 
+def _warn_if_being_written(out: Path) -> None:
+    """Readers: a live writer may change what they read under them; say so (they still read)."""
+    from .lock import active_writer
+
+    if who := active_writer(out):
+        log.warning("%s is being written right now (%s): what is read may change under this command", out, who)
+
+
 def cmd_validate(a) -> int:
     from .validate import validate
 
+    _warn_if_being_written(a.out)
     rep = validate(a.out, a.future, a.iou, a.workers)
     for name, r in rep.as_dict().items():
         status = "ok  " if not r["failed"] else "FAIL"
         print(f"{status} {name:<18} {r['checked']:>7} checked, {r['failed']} failed")
         for ex in r["examples"]:
             print(f"       {ex}")
+    if rep.notes:
+        print(f"info: {len(rep.notes)} images have isolated seam pixels the rules allow, e.g. {rep.notes[0]}")
     print("validate: " + ("dataset is valid" if rep.ok else "dataset is INVALID"))
     return 0 if rep.ok else 1
 
@@ -300,6 +318,7 @@ def cmd_stats(a) -> int:
     from .stats import compute, format_table
 
     Dataset(a.out).require()
+    _warn_if_being_written(a.out)
     s = compute(a.out)
     print(json.dumps(s, indent=1) if a.json else format_table(s))
     return 0
@@ -309,6 +328,7 @@ def cmd_export_3d(a) -> int:
     from .glb_export import export_3d
 
     Dataset(a.out).require()
+    _warn_if_being_written(a.out)
     if not a.all and a.image_id is None:
         raise ValueError("give an IMAGE_ID or --all")
     paths = export_3d(a.out, None if a.all else {a.image_id}, a.future)
@@ -322,6 +342,7 @@ def cmd_export(a) -> int:
     from .consumer_exports import export_cocoa, export_meshrcnn
 
     Dataset(a.out).require()
+    _warn_if_being_written(a.out)
     if a.format == "meshrcnn":
         future = Dataset(a.out).future_root(a.future)
         if future is None:

@@ -12,6 +12,20 @@ LIGHTING = ("camera", "natural", "mixed")
 CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 32
 # Settings that change how a run is executed but not one pixel or annotation of its output.
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
+# Settings a lighting mode never reads (the worker's Passes.beauty and jobspec's lamps): changing one
+# cannot change a pixel of that mode, so it must not force a re-render.
+UNUSED_BY_MODE = {
+    "camera": frozenset({"sun_strength", "sky_strength", "lamp_scale", "fill_energy"}),
+    "natural": frozenset({"light_energy", "light_radius", "ambient", "fill_energy"}),
+    "mixed": frozenset({"light_energy", "ambient"}),
+}
+
+
+def output_settings(config: dict) -> dict:
+    """What fingerprints cover and post compares across houses: every field that can change a byte of
+    this config's output."""
+    unused = NOT_IN_FINGERPRINT | UNUSED_BY_MODE.get(config.get("lighting", "camera"), frozenset())
+    return {k: v for k, v in config.items() if k not in unused}
 
 
 def setting(default, help: str, *, minimum=None, above=None, choices=None, option: str | None = None,
@@ -120,8 +134,7 @@ class RenderConfig:
         return dataclasses.asdict(self)
 
     def output_settings(self) -> dict:
-        """What the fingerprint covers: every field that can change the dataset's bytes."""
-        return {k: v for k, v in self.as_dict().items() if k not in NOT_IN_FINGERPRINT}
+        return output_settings(self.as_dict())
 
     @classmethod
     def from_dict(cls, d: dict) -> RenderConfig:

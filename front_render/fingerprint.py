@@ -3,7 +3,7 @@
 A rerun with other settings must not reuse houses rendered with the old ones (train at one size,
 test at another). Every setting that can change a byte of the output is hashed: the render config
 (minus execution-only fields), the stuff texture library, the camera sampler, the job format. A
-house's fingerprint adds its own input (the house JSON's bytes and its views).
+house's fingerprint adds its own inputs by content (house_inputs: the house JSON, its models, its views).
 """
 
 from __future__ import annotations
@@ -24,11 +24,12 @@ def digest(obj) -> str:
 
 
 def file_digest(path: Path) -> str:
-    h = hashlib.sha256()
+    """Content digest of a file (blake2b: about 1 GB/s, and it names content, not a place)."""
+    h = hashlib.blake2b(digest_size=16)
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
+        while block := f.read(1 << 20):
             h.update(block)
-    return h.hexdigest()[:20]
+    return h.hexdigest()
 
 
 def settings(cfg_settings: dict, texture_lib, sampler_cfg) -> dict:
@@ -47,10 +48,6 @@ def _plain(obj):
 def views_digest(views) -> str:
     """The cameras of one house as rendered (index, fov, clip range, pose rounded to 1e-9)."""
     return digest([[v.index, v.fov_y, v.near, v.far, np.round(v.world_to_camera, 9).tolist()] for v in views])
-
-
-def house_fingerprint(settings_fp: str, house_file: Path, views_key: str) -> str:
-    return digest({"settings": settings_fp, "house": file_digest(house_file), "views": views_key})
 
 
 def differences(old: dict, new: dict, prefix: str = "") -> list[str]:

@@ -33,10 +33,12 @@ def safe_id(value, file, field: str) -> str:
     return value
 
 
-def read_json(path: Path):
+def read_json(path: Path, data: bytes | None = None):
+    """The parsed file (or `data`, its bytes already read); InputError naming the file otherwise."""
     try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
+        if data is None:
+            data = Path(path).read_bytes()
+        return json.loads(data)
     except FileNotFoundError:
         raise InputError(path, "$", "file not found") from None
     except json.JSONDecodeError as e:

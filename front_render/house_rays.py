@@ -21,7 +21,8 @@ from .raycast import RayScene, depth_image, model_silhouette
 
 
 class HouseRays:
-    def __init__(self, job: Job):
+    def __init__(self, job: Job, future_root: str | Path):
+        self.future = Path(future_root)  # the models are read from here (the job's paths may be stale)
         c3 = FRONT_TO_BLENDER[:3, :3]
         tris = []
         for m in job.stuff:
@@ -29,6 +30,9 @@ class HouseRays:
                 v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
                 tris.append(v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)])
         self.layout = RayScene(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
+
+    def model_path(self, inst: InstanceSpec) -> Path:
+        return self.future / inst.model
 
     def layout_depth(self, view: ViewSpec, width: int, height: int) -> np.ndarray:
         return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
@@ -38,7 +42,7 @@ class HouseRays:
                    visible: np.ndarray | None = None) -> np.ndarray:
         """The thing's full silhouette in the view, nothing else in the way, united with its `visible`
         pixels (no ray is cast there: they are on it)."""
-        scene, v = model_bvh(inst.obj_path)
+        scene, v = model_bvh(str(self.model_path(inst)))
         o2c = np.array(view.world_to_camera) @ np.array(inst.object_to_world)  # model frame -> camera
         return model_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far, visible)
 

@@ -1,13 +1,17 @@
-"""One writer per OUT: an exclusive lock file held for a whole render / post / build.
+"""One writer per OUT: an exclusive lock held for a whole render / post / build.
 
 Two builds into one OUT would delete each other's house folders mid-render, so the second writer
-must fail at once, naming the first. The lock is a file created with O_EXCL (atomic on local and
-NFS v3+ filesystems) holding who owns it; a lock left by a dead process on this host is taken over
-with a warning. A lock from another host cannot be checked from here: it must be removed by hand.
+must fail at once, naming the first. The lock is an `flock` on OUT/.front-render.lock: the kernel
+(or the NFS server) grants it to one process at a time and drops it when that process dies, so
+taking over after a crash is atomic and needs no guess about whether a pid is alive. The file also
+says who holds it, for humans and for the error message. A writer unlinks the file while it still
+holds the lock; a contender that locked the unlinked inode notices and tries again.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import logging
 import os
@@ -16,81 +20,125 @@ import sys
 import time
 from pathlib import Path
 
+from .atomic import sweep_temporaries
+
 log = logging.getLogger(__name__)
 LOCK_NAME = ".front-render.lock"
+_HELD: dict[str, int] = {}  # lock file -> nesting depth in this process (build = render + post)
 
 
 class LockedError(RuntimeError):
     """OUT is being written by another process."""
 
 
-def _alive(pid: int) -> bool:
+def _describe(holder: dict | None) -> str:
+    if not holder:
+        return "holder unknown"
+    pid = holder.get("pid")
+    pid = pid if isinstance(pid, int) and 0 < pid < 2**31 else repr(pid)[:20]
+    return f"pid {pid} on {str(holder.get('host'))[:100]} since {str(holder.get('started'))[:40]}: " \
+           f"{str(holder.get('command', '?'))[:500]}"
+
+
+def _read(fd: int) -> dict | None:
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        d = json.loads(os.pread(fd, 1 << 16, 0).decode("utf-8", "replace") or "null")
+    except (OSError, ValueError):
+        return None
+    return d if isinstance(d, dict) else None
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except FileNotFoundError:
         return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _describe(holder: dict) -> str:
-    return (f"pid {holder.get('pid')} on {holder.get('host')} since {holder.get('started')}: "
-            f"{holder.get('command', '?')}")
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
 
 
 class OutLock:
-    """`with OutLock(out): ...` — raises LockedError when another live writer holds OUT."""
+    """`with OutLock(out): ...` — raises LockedError when another live writer holds OUT. Leaving the
+    block by an exception (Ctrl-C included) first removes the temporary files writers left in OUT."""
 
     def __init__(self, out: Path):
-        self.path = Path(out) / LOCK_NAME
-        self.held = False
+        self.root = Path(out)
+        self.path = self.root / LOCK_NAME
+        self.fd: int | None = None
+        self.key = ""
 
     def acquire(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-              "command": " ".join(sys.argv)[:500]}
-        for _ in range(3):
-            try:
-                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-            except FileExistsError:
-                holder = self._read()
-                if holder is None:  # being written this instant, or garbage: look again
-                    time.sleep(0.05)
-                    holder = self._read()
-                if holder is not None and holder.get("host") == me["host"] and holder["pid"] == me["pid"]:
-                    return  # this process holds it already (build = render + post): nested, not owned
-                if holder is not None and (holder.get("host") != me["host"] or _alive(holder["pid"])):
-                    raise LockedError(f"{self.path.parent}: another front-render is writing this OUT "
-                                      f"({_describe(holder)}); wait for it or use another --out. If that process "
-                                      f"is gone, delete {self.path}") from None
-                log.warning("%s: taking over a stale lock (%s)", self.path,
-                            _describe(holder) if holder else "unreadable")
-                self.path.unlink(missing_ok=True)
-                continue
-            with os.fdopen(fd, "w") as f:
-                json.dump(me, f)
-            self.held = True
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.key = str(self.path.resolve())
+        if self.key in _HELD:
+            _HELD[self.key] += 1
             return
-        raise LockedError(f"{self.path}: could not take the lock (another writer keeps recreating it)")
+        for _ in range(20):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read(fd)
+                os.close(fd)
+                raise LockedError(f"{self.root}: another front-render is writing this OUT ({_describe(holder)}); "
+                                  "wait for it or use another --out") from None
+            except OSError as e:
+                os.close(fd)
+                if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                    raise
+                log.warning("%s: this filesystem does not support locks (%s); nothing stops a second writer "
+                            "into this OUT", self.path, e.strerror)
+                _HELD[self.key] = 1
+                return
+            if not _same_file(fd, self.path):  # locked a file its last holder had just unlinked
+                os.close(fd)
+                continue
+            if old := _read(fd):
+                log.warning("%s: taking over a stale lock (%s): that writer stopped without releasing it",
+                            self.path, _describe(old))
+            me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                  "command": " ".join(sys.argv)[:500]}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(me).encode(), 0)
+            self.fd = fd
+            _HELD[self.key] = 1
+            return
+        raise LockedError(f"{self.path}: could not take the lock (other writers keep taking it)")
 
-    def _read(self) -> dict | None:
-        try:
-            d = json.loads(self.path.read_text())
-            return d if isinstance(d, dict) and isinstance(d.get("pid"), int) else None
-        except (OSError, ValueError):
-            return None
-
-    def release(self) -> None:
-        if self.held:
-            holder = self._read()
-            if holder is None or holder.get("pid") == os.getpid():
+    def release(self, interrupted: bool = False) -> None:
+        depth = _HELD.get(self.key, 0)
+        if depth > 1:
+            _HELD[self.key] = depth - 1
+            return
+        _HELD.pop(self.key, None)
+        if interrupted:
+            sweep_temporaries(self.root)
+        if self.fd is not None:
+            if _same_file(self.fd, self.path):
                 self.path.unlink(missing_ok=True)
-            self.held = False
+            os.close(self.fd)
+            self.fd = None
 
     def __enter__(self) -> OutLock:
         self.acquire()
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.release()
+    def __exit__(self, exc_type, *exc) -> None:
+        self.release(interrupted=exc_type is not None)
+
+
+def active_writer(out: Path) -> str | None:
+    """Who is writing OUT right now (for readers: what they read may change under them), or None."""
+    path = Path(out) / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return _describe(_read(fd))
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    return None

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from .raw_contract import DONE_FORMAT, ContractError, Meta
+from .raw_contract import DONE_FORMAT, ContractError, Meta, file_record
 
 SPLITS = ("train", "test")
 
@@ -62,17 +63,21 @@ class RawHouse:
         return d if isinstance(d, dict) else None
 
     def verify(self) -> str | None:
-        """None when DONE proves a complete render, else why not. (Whether it was made with the current
-        settings is the caller's question: DONE carries the fingerprints.)"""
+        """None when DONE proves a complete, intact render, else why not: every file it lists is there
+        with its size and its checksum (same-size damage, a bad copy, bit rot). Whether it was made with
+        the current settings is the caller's question: DONE carries the fingerprints."""
         if not self.done.exists():
             return "not rendered"
         d = self.read_done()
         if d is None or d.get("format") != DONE_FORMAT or not isinstance(d.get("files"), dict):
             return "DONE does not list the house's files (written by an older or foreign run)"
-        for name, size in d["files"].items():
+        for name, rec in d["files"].items():
             p = self.root / name
-            if not p.is_file() or p.stat().st_size != size:
+            if not isinstance(rec, dict) or not p.is_file() or p.stat().st_size != rec.get("size"):
                 return f"{name} is missing or has another size than DONE records"
+        for name, rec in d["files"].items():  # sizes first: a missing file is found without reading any
+            if file_record(self.root / name) != rec:
+                return f"{name} is damaged (its content differs from the checksum DONE records)"
         try:
             meta = Meta.load(self.meta)
         except ContractError as e:
@@ -180,6 +185,28 @@ class Dataset:
 
     def path(self, kind: str, split: str, s: str) -> Path:
         return self.root / self.rel(kind, split, s)
+
+    def remove_house_outputs(self, house: str) -> None:
+        """Every per-view file of the house in every split, and its shard (not its raw renders)."""
+        pattern = re.compile(rf"{re.escape(house)}_\d+")  # not house_b's files for house "house"
+        for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
+            for split in SPLITS:
+                folder = self.root / kind / split
+                for p in folder.glob(f"{house}_*") if folder.is_dir() else ():
+                    if pattern.fullmatch(p.stem):
+                        p.unlink(missing_ok=True)
+        self.shard(house).unlink(missing_ok=True)
+
+    def remove_house(self, house: str) -> None:
+        """The house is gone from OUT: its raw folder and its outputs."""
+        raw = self.reset_raw(house)
+        raw.root.rmdir()
+        self.remove_house_outputs(house)
+
+    @property
+    def input_digests(self) -> Path:
+        """The content-digest cache of input files (house_inputs.InputDigests)."""
+        return self.root / ".input_digests.json"
 
     def remove_view_files(self, split: str, s: str) -> None:
         for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import multiprocessing
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +18,7 @@ from tqdm import tqdm
 
 from . import __version__, categories, failures, masks
 from .atomic import write_json
-from .config import NOT_IN_FINGERPRINT
+from .config import output_settings
 from .conventions import CONVENTIONS, FRONT_TO_BLENDER, camera_to_world
 from .errors import InputError, SettingsChangedError
 from .exrio import read_passes, write_vectors
@@ -40,10 +38,11 @@ from .instance3d import instance_3d
 from .lock import OutLock
 from .objio import read_vertices
 from .paths import SPLITS, Dataset, NotADatasetError, stem
+from .pools import spawn_pool
 from .raw_contract import InstanceSpec, Job, Meta, ViewSpec
 
 log = logging.getLogger(__name__)
-SHARD_VERSION = 2
+SHARD_VERSION = 3
 
 
 @dataclass
@@ -110,9 +109,10 @@ def _depth(z: np.ndarray, far: float) -> np.ndarray:
     return z.astype(np.float32)
 
 
-def _thing(inst: InstanceSpec, modal: np.ndarray, full: np.ndarray, view: ViewSpec, W: int, H: int) -> dict:
+def _thing(inst: InstanceSpec, obj: Path, modal: np.ndarray, full: np.ndarray, view: ViewSpec, W: int,
+           H: int) -> dict:
     """One thing's shard entry: its masks (modal, amodal, invisible) and its 3D annotation."""
-    verts = read_vertices(Path(inst.obj_path))
+    verts = read_vertices(obj)
     o2w = np.array(inst.object_to_world)
     geo = instance_3d(o2w, np.array(view.world_to_camera), np.array(view.K), verts, W, H, view.near)
     occl = full & ~modal
@@ -154,7 +154,7 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
         # modal pixels are Cycles' rays, at most 0.005 px off the centres the silhouette's rays go through:
         # a pixel on the very edge can differ, so the union keeps modal inside amodal exactly
         full = rays.silhouette(inst, view, W, H, visible=modal)
-        instances.append(_thing(inst, modal, full, view, W, H))
+        instances.append(_thing(inst, rays.model_path(inst), modal, full, view, W, H))
         pan[modal] = inst.pass_index
         sem[modal] = 0
     stuff = []
@@ -199,6 +199,8 @@ def _scale(o2w: np.ndarray) -> list[float]:
 
 
 def _shard_ok(ds: Dataset, house: str, split: str, done: dict) -> bool:
+    """The shard was made from this DONE for this split, and every file it wrote is still there, whole
+    (the sizes it recorded: a truncated copy or a half-deleted folder is made again from raw)."""
     p = ds.shard(house)
     if not p.exists() or p.stat().st_mtime < ds.raw(house).done.stat().st_mtime:
         return False
@@ -209,31 +211,33 @@ def _shard_ok(ds: Dataset, house: str, split: str, done: dict) -> bool:
     if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
             or shard.get("fingerprint") != done.get("fingerprint")):
         return False
-    return all(ds.path(kind, split, im["stem"]).exists() for im in shard["images"]
-               for kind in ds.VIEW_KINDS + tuple(im.get("optional", [])))
+    return all(_size(ds.path(kind, split, im["stem"])) == size for im in shard["images"]
+               for kind, size in im["sizes"].items())
 
 
-def process_house(ds: Dataset, house: str, split: str) -> dict:
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except OSError:
+        return -1
+
+
+def process_house(ds: Dataset, house: str, split: str, future_root: str) -> dict:
     done = ds.raw(house).read_done() or {}
     if _shard_ok(ds, house, split, done):
         return json.loads(ds.shard(house).read_text())
-    for other in SPLITS:  # the house moved split: remove its files from the old one
-        if other != split:
-            _remove_view_files(ds, other, house)
+    ds.remove_house_outputs(house)  # in every split: nothing of an earlier build (other settings) survives
     meta = Meta.load(ds.raw(house).meta)
-    rays = HouseRays(Job.load(ds.raw(house).job))
+    rays = HouseRays(Job.load(ds.raw(house).job), future_root)
+    images = []
+    for v in meta.views:
+        im = process_view(ds, meta, v, split, rays)
+        im["sizes"] = {kind: _size(ds.path(kind, split, im["stem"])) for kind in ds.VIEW_KINDS + tuple(im["optional"])}
+        images.append(im)
     shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
-             "images": [process_view(ds, meta, v, split, rays) for v in meta.views]}
+             "images": images}
     write_json(ds.shard(house), shard)
     return shard
-
-
-def _remove_view_files(ds: Dataset, split: str, house: str) -> None:
-    folder = ds.root / "images" / split
-    if folder.is_dir():
-        for p in folder.glob(f"{house}_*.jpg"):
-            if re.fullmatch(rf"{re.escape(house)}_\d+", p.stem):  # not house_b's files for house "house"
-                ds.remove_view_files(split, p.stem)
 
 
 def _categories(things_only: bool, classes: str) -> list[dict]:
@@ -341,29 +345,32 @@ def _class_notes(classes: str) -> dict:
                                         "openings in the layout"}}
 
 
-def _resolved_config(metas: dict[str, Meta]) -> dict:
+def _resolved_config(metas: dict[str, Meta], future_root: str | None) -> dict:
     """The one render config of every house, plus the absolute 3D-FUTURE root the `model` paths are
-    relative to. Houses that differ in anything but how they were run are an error."""
-    configs = {}
+    relative to: the last render's (settings.json), since house fingerprints cover the models' bytes and a
+    moved root holds the same models; else the one the houses recorded. Houses that differ in anything
+    their output depends on are an error."""
+    configs: dict[str, list[str]] = {}
     for h, m in metas.items():
-        out_settings = {k: v for k, v in m.config.items() if k not in NOT_IN_FINGERPRINT}
-        configs.setdefault(json.dumps([out_settings, m.future_root], sort_keys=True), []).append(h)
+        key = [output_settings(m.config), future_root or m.future_root]
+        configs.setdefault(json.dumps(key, sort_keys=True), []).append(h)
     if len(configs) > 1:
         a, b = (hs[0] for hs in list(configs.values())[:2])
         raise SettingsChangedError(f"raw/{a}/meta.json", "config", f"differs from raw/{b}/meta.json (other settings "
                                    "or 3D-FUTURE root); render them again with the same settings")
     first = next(iter(metas.values()), None)
-    return dict(first.config, future_root=first.future_root) if first else {}
+    return dict(first.config, future_root=future_root or first.future_root) if first else {}
 
 
-def _universe(ds: Dataset) -> tuple[list[str], str | None]:
-    """Every house OUT was asked to hold (recorded by the render stage) and the settings fingerprint."""
+def _universe(ds: Dataset) -> tuple[list[str], str | None, str | None]:
+    """Every house OUT was asked to hold (recorded by the render stage), the settings fingerprint and
+    the 3D-FUTURE root of the last render."""
     if ds.settings.exists():
         s = read_json(ds.settings)
         if isinstance(s, dict) and isinstance(s.get("houses"), list):
-            return sorted(s["houses"]), s.get("fingerprint")
+            return sorted(s["houses"]), s.get("fingerprint"), s.get("future_root")
         raise InputError(ds.settings, "$.houses", "expected a list of house uids")
-    return sorted(p.name for p in ds.raw_root.iterdir() if p.is_dir()), None
+    return sorted(p.name for p in ds.raw_root.iterdir() if p.is_dir()), None, None
 
 
 def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
@@ -375,11 +382,11 @@ def run_post(out: Path, opt: SplitOptions, progress: bool = True) -> dict:
         return _post_locked(ds, opt, progress)
 
 
-def _shard_job(job: tuple[str, str, str]) -> tuple[str, dict | str]:
+def _shard_job(job: tuple[str, str, str, str]) -> tuple[str, dict | str]:
     """One house in a post worker: its shard, or what went wrong (an unforeseen error included)."""
-    root, house, split = job
+    root, house, split, future_root = job
     try:
-        return house, process_house(Dataset(Path(root)), house, split)
+        return house, process_house(Dataset(Path(root)), house, split, future_root)
     except Exception as e:
         return house, f"{type(e).__name__}: {e}"
 
@@ -390,17 +397,17 @@ def _shards(jobs: list, workers: int):
     if workers <= 1 or len(jobs) <= 1:
         yield from map(_shard_job, jobs)
         return
-    with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+    with spawn_pool(min(workers, len(jobs))) as pool:
         yield from pool.imap_unordered(_shard_job, jobs)
 
 
 def _post_locked(ds: Dataset, opt: SplitOptions, progress: bool) -> dict:
-    houses, settings_fp = _universe(ds)
+    houses, settings_fp, future_root = _universe(ds)
     splits = assign_splits(houses, opt)
-    for h in sorted(set(houses) - set(splits)):  # left out on purpose (--splits-subset): no stale files
-        for sp in SPLITS:
-            _remove_view_files(ds, sp, h)
-        ds.shard(h).unlink(missing_ok=True)
+    shards_dir = ds.shard("x").parent
+    sharded = {p.stem for p in shards_dir.glob("*.json")} if shards_dir.is_dir() else set()
+    for h in sorted((set(houses) | sharded) - set(splits)):  # left out (--splits-subset) or forgotten
+        ds.remove_house_outputs(h)
     earlier = {f["house"]: f for f in failures.read(ds.failures)}
     missing, ready = [], []
     for h in sorted(splits):
@@ -416,9 +423,9 @@ def _post_locked(ds: Dataset, opt: SplitOptions, progress: bool) -> dict:
         raise SettingsChangedError(ds.root, "raw/", f"{len(mixed)} houses (e.g. {mixed[0]}) were rendered with "
                                    "other settings than the rest; render them again with --rerender-changed, or "
                                    "leave them out with --splits")
-    config = _resolved_config({h: Meta.load(ds.raw(h).meta) for h in ready})
+    config = _resolved_config({h: Meta.load(ds.raw(h).meta) for h in ready}, future_root)
     shards, failed = [], list(missing)
-    jobs = [(str(ds.root), h, splits[h]) for h in ready]
+    jobs = [(str(ds.root), h, splits[h], config["future_root"]) for h in ready]
     for house, shard in tqdm(_shards(jobs, opt.workers), total=len(jobs), desc="post", unit="house",
                              disable=not progress):
         if isinstance(shard, dict):

@@ -8,13 +8,14 @@ misreading. Every raw file name the worker writes is carried in the job (see doc
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-FORMAT = 4  # bump when a field changes meaning; part of every settings fingerprint
-DONE_FORMAT = 1
+FORMAT = 5  # bump when a field changes meaning; part of every settings fingerprint
+DONE_FORMAT = 2  # 2: a size and a content checksum per file, and the house's inputs
 PROGRESS_MARKER = "front-render: view done"  # one line per finished view in the worker's log
 
 
@@ -88,6 +89,7 @@ class Job:
     fingerprint: str = ""
     future_root: str = ""
     loader_warnings: dict = field(default_factory=dict)
+    inputs: dict = field(default_factory=dict)  # house_inputs by content (house, models, views), for DONE
     bare: bool = False  # benchmark baseline: the beauty render alone, no passes, no files
     format: int = FORMAT
 
@@ -138,11 +140,24 @@ class Meta:
         return dataclasses.asdict(self)
 
 
-def done_record(job: Job, sizes: dict[str, int]) -> dict:
-    """DONE's content: every file of the house with its size and the job's fingerprints, so resume and
-    post can prove the house complete and made with the current settings."""
-    return {"format": DONE_FORMAT, "fingerprint": job.fingerprint,
-            "settings_fingerprint": job.settings_fingerprint, "files": sizes}
+def file_record(path: Path) -> dict:
+    """Size and content checksum of one raw file, as DONE lists it. blake2b reads ~1 GB/s: a view's
+    3 MB cost 3 ms against seconds of rendering."""
+    h = hashlib.blake2b(digest_size=16)
+    size = 0
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+            size += len(block)
+    return {"size": size, "blake2b": h.hexdigest()}
+
+
+def done_record(job: Job, files: dict[str, dict]) -> dict:
+    """DONE's content: every file of the house with its size and checksum (file_record), the job's
+    fingerprints and inputs, so resume and post can prove the house complete, intact and made with the
+    current settings, and name what changed when it was not."""
+    return {"format": DONE_FORMAT, "fingerprint": job.fingerprint, "settings_fingerprint": job.settings_fingerprint,
+            "inputs": job.inputs, "files": files}
 
 
 def _read(path: Path) -> dict:

@@ -27,11 +27,12 @@ from .camera_sampler import SamplerConfig, sample_views
 from .cameras import CameraFile, View
 from .config import RenderConfig
 from .errors import InputError, SettingsChangedError
-from .front3d import load_house, load_model_info, safe_id
+from .front3d import load_house, load_model_info, read_json, safe_id
+from .house_inputs import InputDigests, NotAHouse, changed_inputs
 from .jobspec import INPUTS, build_job
 from .lock import OutLock
 from .paths import Dataset
-from .workers import SERVE_HOUSES, HouseResult, OneHouse, ServedHouse, Server
+from .workers import SERVE_HOUSES, HouseResult, NotStarted, OneHouse, ServedHouse, Server, ServerGone
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,7 @@ def missing_models_error(scene, future: Path) -> InputError | None:
 def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: list[View] | None,
                 cfg: RenderConfig, ds: Dataset, texture_lib=None, job_extra: dict | None = None,
                 sampler: Sampling | None = None, sampled: dict | None = None,
-                fingerprints: tuple[str, str] = ("", "")) -> Path:
+                fingerprints: tuple[str, str] = ("", ""), inputs: dict | None = None) -> Path:
     """Load and validate the house, write raw/<house>/job.json. Raises InputError on bad input."""
     scene = load_house(Path(front) / f"{house}.json", future, model_info, expect_uid=house)
     if not cfg.allow_missing_models and (err := missing_models_error(scene, Path(future))):
@@ -94,6 +95,7 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
     materials = texture_lib.assign(scene, cfg.seed) if texture_lib is not None else None
     job = build_job(scene, views, cfg, raw.root, materials)
     job.settings_fingerprint, job.fingerprint = fingerprints
+    job.inputs = inputs or {}
     job.future_root = str(Path(future).resolve())
     job.loader_warnings = scene.warnings.as_dict()
     for k, v in (job_extra or {}).items():
@@ -118,6 +120,15 @@ def default_workers() -> int:
     return max(1, (os.cpu_count() or 1) // 4)
 
 
+@dataclass(frozen=True)
+class Resume:
+    """What a rerun may do to what OUT already holds (each off by default: refuse and say which option)."""
+
+    retry_failed: bool = False  # render the houses failures.jsonl lists again
+    rerender_changed: bool = False  # render again the houses made with other settings or inputs
+    forget_missing: bool = False  # drop the houses whose files left --front
+
+
 @dataclass
 class Plan:
     """What a run will do with each selected house, decided before anything is touched."""
@@ -126,6 +137,7 @@ class Plan:
     done: list[HouseResult] = field(default_factory=list)  # complete, same fingerprint: skipped
     failed: list[HouseResult] = field(default_factory=list)  # bad file names, failures not retried
     changed: list[str] = field(default_factory=list)  # complete but made with other settings or inputs
+    not_houses: dict[str, str] = field(default_factory=dict)  # JSON files of --front that are no house: skipped
 
 
 def _plan(ds: Dataset, uids: list[str], bad_names: dict[str, str], expected: dict[str, str | None],
@@ -167,20 +179,23 @@ def _stale_houses(ds: Dataset, settings_fp: str) -> list[str]:
     return out
 
 
-def _settings_changed(ds: Dataset, settings: dict, houses: list[str]) -> SettingsChangedError:
+def _settings_changed(ds: Dataset, settings: dict, houses: list[str], inputs: dict[str, dict]) -> SettingsChangedError:
     old = json.loads(ds.settings.read_text()).get("settings", {}) if ds.settings.exists() else {}
     diff = fingerprint.differences(old, settings) if old else []
-    what = "; ".join(diff[:4]) if diff else "the house files or their cameras changed"
+    for h in houses if not diff else []:
+        done = ds.raw(h).read_done() or {}
+        diff += [f"house {h}: {x}" for x in changed_inputs(done.get("inputs") or {}, inputs.get(h, {}))]
+    what = "; ".join(diff[:4]) if diff else "the house files, their models or their cameras changed"
     return SettingsChangedError(ds.root, "--out", f"{len(houses)} houses here (e.g. {houses[0]}) were rendered with "
                                 f"other settings or inputs ({what}); --rerender-changed renders them again with the "
                                 "new ones, or use another --out")
 
 
 def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, houses: list[str] | None = None,
-                  cameras: Path | None = None, workers: int = 1, retry_failed: bool = False, texture_lib=None,
+                  cameras: Path | None = None, workers: int = 1, texture_lib=None,
                   progress: bool = True, job_extra: dict | None = None, sampler: Sampling | None = None,
                   executor: str = "local", ray_address: str | None = None,
-                  rerender_changed: bool = False) -> list[HouseResult]:
+                  resume: Resume | None = None) -> list[HouseResult]:
     """Render every selected house that is not complete with these settings. One result per house."""
     if workers < 1:
         raise ValueError(f"--workers: must be >= 1, got {workers}")
@@ -190,7 +205,7 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, ho
     with OutLock(ds.root):
         run = _Run(ds, Path(front), Path(future), cfg, CameraFile(cameras) if cameras else None, texture_lib,
                    sampler, job_extra or {})
-        plan = run.plan(houses, retry_failed, rerender_changed)
+        plan = run.plan(houses, resume or Resume())
         run.start(plan, workers, progress)
         try:
             if executor == "ray":
@@ -226,6 +241,9 @@ class _Run:
         self.settings = settings | {"sampler_force": self.sampled_always}
         self.settings_fp = fingerprint.digest(self.settings)
         self.expected: dict[str, str | None] = {}
+        self.inputs: dict[str, dict] = {}  # house -> its inputs by content (recorded in its DONE)
+        mi_path = self.future / "model_info.json"
+        self.model_info = load_model_info(mi_path if mi_path.exists() else None)
 
     @property
     def sampled_always(self) -> bool:
@@ -234,39 +252,87 @@ class _Run:
     def views_of(self, h: str) -> list[View]:
         return self.cams.views(h) if self.cams is not None else []
 
-    def house_fingerprint(self, h: str) -> str | None:
-        try:
-            key = "sampled" if self.sampled_always else fingerprint.views_digest(self.views_of(h))
-            return fingerprint.house_fingerprint(self.settings_fp, self.front / f"{h}.json", key)
-        except (InputError, OSError):
-            return None  # the house fails when it is loaded, with the full reason
+    def _scan(self, uids: list[str], bad: dict[str, str], digests: InputDigests) -> tuple[list[str], dict[str, str]]:
+        """(the houses, {file: why it is not a house}); unreadable files and wrong uids join `bad`."""
+        good, not_houses = [], {}
+        for h in uids:
+            try:
+                hf = digests.house(self.front / f"{h}.json")
+            except NotAHouse as e:
+                log.warning("%s", e)
+                not_houses[f"{h}.json"] = str(e)
+                continue
+            except InputError as e:
+                if e.field == "$.uid":  # a copy of another house, or a misnamed one: never a house of its own
+                    bad[h] = str(e)
+                else:  # unreadable: a damaged house, which fails when it is loaded and keeps its split slot
+                    good.append(h)
+                    self.expected[h] = None
+                continue
+            good.append(h)
+            inputs = {"house": hf.digest, "models": digests.models(self.future, hf.jids, self.model_info)}
+            try:
+                inputs["views"] = "sampled" if self.sampled_always else fingerprint.views_digest(self.views_of(h))
+                self.expected[h] = fingerprint.digest({"settings": self.settings_fp, **inputs})
+            except InputError:
+                self.expected[h] = None  # a bad camera entry: the house fails when it is loaded, with the reason
+            self.inputs[h] = inputs
+        return good, not_houses
 
-    def plan(self, houses, retry_failed: bool, rerender_changed: bool) -> Plan:
+    def _gone(self, uids: list[str], digests: InputDigests, forget_missing: bool) -> dict[str, str]:
+        """{house OUT holds from an earlier run that is no longer a house of --front: why}."""
+        known = read_json(self.ds.settings).get("houses", []) if self.ds.settings.exists() else []
+        gone = {}
+        for h in sorted(set(known) - set(uids)):
+            path = self.front / f"{h}.json"
+            try:
+                digests.house(path)
+            except NotAHouse as e:
+                gone[h] = str(e)
+            except InputError as e:
+                if e.field == "$.uid" or not path.exists():
+                    gone[h] = str(e)
+        if gone and not forget_missing:
+            h = next(iter(gone))
+            raise InputError(self.front, "--front", f"{len(gone)} houses this OUT holds are no longer houses of "
+                             f"this folder (e.g. {h}: {gone[h]}); restore them, or pass --forget-missing to remove "
+                             "them from OUT")
+        return gone
+
+    def plan(self, houses, resume: Resume) -> Plan:
         """Decide every house before touching any; refuse a run that would mix settings in one OUT."""
         ds = self.ds
-        uids, bad_names = list_houses(self.front, houses)
-        self.expected = {h: self.house_fingerprint(h) for h in uids}
-        plan = _plan(ds, uids, bad_names, self.expected, retry_failed)
+        digests = InputDigests(ds.input_digests)
+        listed, bad_names = list_houses(self.front, houses)
+        uids, not_houses = self._scan(listed, bad_names, digests)
+        gone = self._gone(uids, digests, resume.forget_missing)
+        plan = _plan(ds, uids, bad_names, self.expected, resume.retry_failed)
+        plan.not_houses = not_houses
         stale = sorted(set(_stale_houses(ds, self.settings_fp)) | set(plan.changed))
-        if stale and not rerender_changed:
-            raise _settings_changed(ds, self.settings, stale)
+        if stale and not resume.rerender_changed:
+            raise _settings_changed(ds, self.settings, stale, self.inputs)
         for h in sorted(set(stale) - set(plan.changed)):
             log.warning("house %s keeps its older settings (it is not selected); post will refuse it until it is "
                         "rendered again", h)
         plan.todo = sorted(plan.todo + plan.changed)
-        known = json.loads(ds.settings.read_text()).get("houses", []) if ds.settings.exists() else []
+        for h, why in gone.items():  # decided, nothing refused: now OUT may change
+            log.warning("forgetting house %s (%s): its raw renders and dataset files are removed", h, why)
+            ds.remove_house(h)
+        failures.forget(ds.failures, set(gone))
+        known = read_json(ds.settings).get("houses", []) if ds.settings.exists() else []
         ds.raw_root.mkdir(parents=True, exist_ok=True)
         write_json(ds.settings, {"fingerprint": self.settings_fp, "settings": self.settings,
-                                 "houses": sorted(set(known) | set(uids))}, indent=1)
+                                 "houses": sorted((set(known) - set(gone)) | set(uids)),
+                                 "future_root": str(self.future.resolve())}, indent=1)
+        digests.save()
         for r in plan.failed:
             if r.stage == "load":  # bad file names: reported every run, recorded once
                 failures.record_once(ds.failures, r.house, r.stage, r.reason)
         return plan
 
     def start(self, plan: Plan, workers: int, progress: bool) -> None:
-        mi_path = self.future / "model_info.json"
-        self.model_info = load_model_info(mi_path if mi_path.exists() else None)
-        self.results = plan.done + plan.failed
+        self.results = plan.done + plan.failed + [HouseResult(name, "not_a_house", reason=why, stage="load")
+                                                  for name, why in plan.not_houses.items()]
         self.queue = list(plan.todo)
         self.threads = self.cfg.threads or max(1, (os.cpu_count() or 1) // workers)
         self.cfg_w = RenderConfig.from_dict(self.cfg.as_dict() | {"threads": self.threads})
@@ -296,7 +362,7 @@ class _Run:
             views = self.views_of(h)
             job = prepare_job(h, self.front, self.future, self.model_info, views, self.cfg_w, self.ds,
                               self.texture_lib, self.job_extra, self.sampler, self.sampled,
-                              (self.settings_fp, self.expected.get(h) or ""))
+                              (self.settings_fp, self.expected.get(h) or ""), self.inputs.get(h))
         except (InputError, ValueError, OSError) as e:
             return HouseResult(h, "failed", reason=str(e), stage="load")
         except Exception as e:  # a bug or an input we did not foresee must still cost one house only
@@ -323,8 +389,9 @@ def _run_local(run: _Run, workers: int) -> None:
     progress, timeouts and exits. The next house's job is prepared while the workers render, so a
     finished house is followed at once."""
     servers: list[Server | None] = [None] * workers
-    running: dict[int, OneHouse | ServedHouse] = {}
+    running: dict[int, OneHouse | ServedHouse | NotStarted] = {}
     ahead = None  # (house, job) prepared for the next free slot
+    restarts: dict[str, int] = {}  # houses handed again after their process died before beginning them
     try:
         while run.queue or running or ahead:
             for slot in range(workers):
@@ -338,8 +405,17 @@ def _run_local(run: _Run, workers: int) -> None:
                 if n := h.new_views():
                     run.bar.update(n)
                 res = h.poll()
-                if res is not None:
-                    del running[slot]
+                if res is None:
+                    continue
+                del running[slot]
+                if (res.status == "failed" and isinstance(h, ServedHouse) and h.never_started()
+                        and restarts.setdefault(h.house, 0) < 2):
+                    restarts[h.house] += 1
+                    log.warning("house %s: its Blender process died before it began the house (%s); giving it "
+                                "to a fresh one", h.house, res.reason)
+                    run.ds.reset_raw(h.house, keep=("job.json", INPUTS))
+                    running[slot] = _start(run, servers, slot, h.house, h.job, fresh_only=True)
+                else:
                     run.finished(res)
     finally:
         for h in running.values():  # interrupted: leave no orphan Blender behind
@@ -349,19 +425,29 @@ def _run_local(run: _Run, workers: int) -> None:
                 s.close()
 
 
-def _start(run: _Run, servers: list, slot: int, house: str, job: Path) -> OneHouse | ServedHouse:
-    """The house on the slot's server: a new one when there is none, it died, or it served its share."""
+def _start(run: _Run, servers: list, slot: int, house: str, job: Path,
+           fresh_only: bool = False) -> OneHouse | ServedHouse | NotStarted:
+    """The house on the slot's server: a new one when there is none, it died, or it served its share.
+    A server found dead (between houses, or at its start-up) costs no house: the next one gets it; a
+    house that two fresh processes in a row could not take fails alone."""
     ds = run.ds
     if not Server.can_serve(job, ds.raw(house).log):  # a tab or newline in OUT's path: its own process
         return OneHouse(house, job, ds, run.threads, run.cfg.timeout_s)
-    s = servers[slot]
-    if s is not None and (not s.alive or s.served >= SERVE_HOUSES):
-        if s.alive:
-            s.close()
-        s = None
-    if s is None:
-        s = servers[slot] = Server(run.threads)
-    return ServedHouse(house, job, ds, s, run.cfg.timeout_s)
+    why = ""
+    for _ in range(3):  # the slot's process, then up to two fresh ones
+        s = servers[slot]
+        if s is not None and (fresh_only or not s.running() or s.served >= SERVE_HOUSES):
+            s.close() if s.running() else s.kill()
+            s = None
+        if s is None:
+            s = servers[slot] = Server(run.threads)
+        try:
+            return ServedHouse(house, job, ds, s, run.cfg.timeout_s)
+        except ServerGone as e:
+            why = str(e)
+            log.warning("a Blender worker process had died (%s) before house %s; starting a fresh one", why, house)
+            servers[slot] = None
+    return NotStarted(house, f"no Blender process could take the house ({why})")
 
 
 def ray_render_house(house: str, job: str, root: str, threads: int, timeout: float) -> dict:

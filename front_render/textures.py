@@ -17,6 +17,7 @@ import numpy as np
 from PIL import Image
 
 from . import categories
+from .fingerprint import file_digest
 from .scene import Scene, StuffMesh
 
 log = logging.getLogger(__name__)
@@ -80,8 +81,9 @@ class TextureLibrary:
                 log.warning("no usable %s textures in %s; plain colours used", cls, self.root)
 
     def fingerprint(self) -> list:
-        """What identifies the library's effect on pixels: per class, each texture's name, size and tile."""
-        return [[c, t.path.name, t.path.stat().st_size, t.tile_m] for c, ts in self.by_class.items() for t in ts]
+        """What identifies the library's effect on pixels: per class, each texture's name, content and tile
+        (not its folder: the same library elsewhere is the same library)."""
+        return [[c, t.path.name, file_digest(t.path), t.tile_m] for c, ts in self.by_class.items() for t in ts]
 
     def choose(self, seed: int, house: str, room: str | None, category_id: int) -> Texture | None:
         options = self.by_class.get(CLASS_NAMES.get(category_id, ""), [])

@@ -7,7 +7,6 @@ a user asks validate exactly when something looks wrong.
 from __future__ import annotations
 
 import json
-import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ from .config import LIGHTING
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import SPLITS, Dataset
+from .pools import spawn_pool
 
 IMAGE_KEYS = {"id": int, "file_name": str, "width": int, "height": int, "house_uid": str, "view_index": int,
               "K": list, "world_to_camera": list, "camera_to_world": list, "near": (int, float), "far": (int, float),
@@ -57,6 +57,7 @@ class Report:
     checks: dict[str, Check] = field(default_factory=lambda: {c: Check() for c in CHECKS})
     classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
     lighting: str = "camera"
+    notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
 
     @property
     def ok(self) -> bool:
@@ -98,6 +99,35 @@ def _structure(doc, name: str, c: Check) -> bool:
     return ok
 
 
+# Real layout meshes are layered and not watertight (a CustomizedCeiling under the Ceiling, tiles with
+# cracks and T-junctions): where a pixel centre's ray grazes a crack, Cycles' id ray (0.005 px off the
+# centre) and post's exact ray can hit different layers. Measured on tests/scenes.seam_house (0.02-2 mm
+# cracks, 600 views at 320x240, bench/seams.py): at most 1 such pixel per view, 0.02 per view on average,
+# never two adjacent. Allowed: isolated pixels (no 8-neighbour also disagrees), at most SEAM_FRACTION of
+# the pixels (8 at 320x240, about 8x the worst seen); any cluster, or more, is a failure.
+SEAM_FRACTION = 1e-4
+SEAM_MIN = 2
+
+
+def seams_only(bad: np.ndarray, pixels: int) -> bool:
+    """The disagreeing pixels `bad` are what seams of real meshes may cause: few and isolated."""
+    n = int(bad.sum())
+    if n == 0:
+        return True
+    if n > max(SEAM_MIN, SEAM_FRACTION * pixels):
+        return False
+    p = np.pad(bad, 1)
+    neighbours = sum(np.roll(np.roll(p, dy, 0), dx, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                     if dy or dx)[1:-1, 1:-1]
+    return not (bad & (neighbours > 0)).any()
+
+
+def _worst(diff: np.ndarray, bad: np.ndarray, n: int = 3) -> str:
+    vs, us = np.nonzero(bad)
+    order = np.argsort(diff[vs, us])[:n]
+    return "worst: " + ", ".join(f"v={vs[i]} u={us[i]} {diff[vs[i], us[i]]:+.3f} m" for i in order)
+
+
 # The amodal masks are the same rays against the same triangles; only Cycles' id rays at the very edge
 # (0.005 px off the centres) can add a pixel. Sample build at 320x240: min IoU 0.99986 over 123.
 IOU_MIN = 0.98
@@ -127,6 +157,10 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
             _split(ds, split, files, rep, img_ids, ann_ids, Path(future) if future else None, pose_jobs)
         except Exception as e:  # the last safety net: a finding, never a traceback
             c["structure"](False, f"{split}: validation stopped early: {type(e).__name__}: {e}")
+    pan_cats = _load(ds.panoptic_categories, c["files"])
+    for split, files in per_split.items():
+        c["categories"](pan_cats == files["panoptic"]["categories"], lambda split=split: "annotations/"
+                        f"panoptic_categories.json differs from the categories of panoptic_{split}.json")
     _check_splits(splits_doc, per_split, c["splits"])
     _check_orphans(ds, per_split, c["orphans"])
     _pose_checks(pose_jobs, iou_min, workers, c["pose_reprojection"])
@@ -182,7 +216,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
         if _annotation(a, split, images, amodal_by_id, ann_ids, c):
             inst_by_id[a["id"]] = a
     for im in images.values():
-        _image_files(ds, split, im, c, rep.classes)
+        _image_files(ds, split, im, rep)
     for a in inst_by_id.values():
         _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, pose_jobs, c)
     for pa in pan["annotations"]:
@@ -227,34 +261,51 @@ def _masks_and_pose(a, am, im, split, future, pose_jobs, c) -> None:
         c["json_fields"](False, lambda: f"annotation {a['id']}: object_to_camera or K is not a matrix")
         return
     pose_jobs.append((a["id"], str(Path(future) / a["model"]), o2c, K, im["width"], im["height"],
-                      float(im.get("near", 0.1)), am["segmentation"]))
+                      float(im.get("near", 0.1)), am["segmentation"], a["bbox3d"]))
 
 
-def _pose_iou(job) -> tuple[int, float | str]:
+def _pose_iou(job) -> tuple[int, float | str, str]:
     """IoU of the model placed by the annotation's pose, ray cast through the pixel centres, with its
-    amodal mask; or why the model cannot be read."""
-    ann_id, model, o2c, K, w, h, near, rle = job
+    amodal mask (or why the model cannot be read); and what is wrong with its bbox3d ("" when it is the
+    model's box placed by the pose)."""
+    ann_id, model, o2c, K, w, h, near, rle, bbox3d = job
     try:
         v, t = objio.read_mesh(Path(model))
     except (OSError, ValueError) as e:
-        return ann_id, f"model unreadable: {e}"
+        return ann_id, f"model unreadable: {e}", ""
     sil = raycast.silhouette(v, t, o2c, K, w, h, near)
     full = masks.decode(rle)
-    return ann_id, float((sil & full).sum() / max((sil | full).sum(), 1))
+    return ann_id, float((sil & full).sum() / max((sil | full).sum(), 1)), _bbox3d_problem(bbox3d, o2c, v)
+
+
+def _bbox3d_problem(bbox3d, o2c: np.ndarray, v: np.ndarray) -> str:
+    try:
+        corners = np.array(bbox3d, dtype=float)
+    except (TypeError, ValueError):
+        return "bbox3d is not a list of points"
+    if corners.shape != (8, 3) or not np.isfinite(corners).all():
+        return f"bbox3d has shape {corners.shape}, not 8 finite corners"
+    back = np.c_[corners, np.ones(8)] @ np.linalg.inv(o2c).T  # camera -> model frame
+    lo, hi = v.min(0), v.max(0)
+    tol = 1e-4 * max(1.0, float(np.abs(v).max()))
+    on_box = np.all((np.abs(back[:, :3] - lo) < tol) | (np.abs(back[:, :3] - hi) < tol))
+    spans = np.allclose(back[:, :3].min(0), lo, atol=tol) and np.allclose(back[:, :3].max(0), hi, atol=tol)
+    return "" if on_box and spans else "bbox3d is not the corners of the model's box placed by object_to_camera"
 
 
 def _pose_checks(jobs: list, iou_min: float, workers: int, c: Check) -> None:
     if workers > 1 and len(jobs) > 1:
-        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        with spawn_pool(workers) as pool:
             results = pool.map(_pose_iou, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
     else:
         results = map(_pose_iou, jobs)
-    for ann_id, iou in results:
+    for ann_id, iou, box in results:
         if isinstance(iou, str):
             c(False, f"annotation {ann_id}: {iou}")
-        else:
-            c(iou >= iou_min, lambda ann_id=ann_id, iou=iou: f"annotation {ann_id}: pose re-projects onto its "
-              f"amodal mask with IoU {iou:.3f} < {iou_min}")
+            continue
+        c(iou >= iou_min, lambda ann_id=ann_id, iou=iou: f"annotation {ann_id}: pose re-projects onto its "
+          f"amodal mask with IoU {iou:.3f} < {iou_min}")
+        c(not box, lambda ann_id=ann_id, box=box: f"annotation {ann_id}: {box}")
 
 
 def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
@@ -276,6 +327,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
     for s in pa["segments_info"]:
         if _types(s, SEGMENT_KEYS, f"panoptic_{split} image {im['id']} segment {s.get('id')}", c["json_fields"]):
             segs[s["id"]] = s
+    _stuff_matches_panoptic(ds, split, p, ids, pa["segments_info"], c["panoptic"], classes)
     present = set(np.unique(ids).tolist()) - {0}
     c["panoptic"](present == set(segs), lambda: f"panoptic image {im['id']}: PNG ids {sorted(present - set(segs))} "
                   f"not in segments_info, segments {sorted(set(segs) - present)} not in PNG")
@@ -298,6 +350,26 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
                                 lambda a=a: f"annotation {a['id']}: panoptic segment != instance mask")
 
 
+def _stuff_matches_panoptic(ds, split, pan_png: Path, ids: np.ndarray, segments, c: Check, classes: str) -> None:
+    """panoptic_stuff holds what the panoptic PNG says: each stuff segment's index, 0 on things, 255 on void."""
+    p = ds.root / "panoptic_stuff" / split / pan_png.name
+    try:
+        st = np.asarray(Image.open(p))
+    except (OSError, ValueError):
+        return  # a missing or unreadable file is the files check's finding
+    if st.shape != ids.shape:
+        return
+    want = np.full(ids.shape, 255, np.int64)
+    for seg in segments:
+        if not isinstance(seg, dict) or seg.get("category_id") not in categories.BY_ID:
+            continue
+        thing = "instance_id" in seg
+        if thing or seg["category_id"] in categories.stuff_ids(classes):
+            want[ids == seg.get("id")] = 0 if thing else categories.stuff_index(seg["category_id"])
+    off = int((st != want).sum())
+    c(off == 0, lambda: f"{p}: {off} pixels disagree with {pan_png.name} (stuff index, 0 on things, 255 on void)")
+
+
 def _open_image(p: Path, c: Check):
     try:
         with Image.open(p) as f:
@@ -309,48 +381,65 @@ def _open_image(p: Path, c: Check):
         return None
 
 
-def _image_files(ds, split, im, c, classes: str) -> None:
+def _image_files(ds, split, im, rep: Report) -> None:
     """Every per-view file opens, has the image's size and sane content."""
+    c = rep.checks
     stem = Path(im["file_name"]).stem
     W, H = im["width"], im["height"]
-    size_ok = c["image_sizes"]
     rgb = _open_image(ds.path("images", split, stem), c["files"])
-    if rgb is not None and size_ok(rgb.size == (W, H), lambda: f"{im['file_name']}: {rgb.size} != {(W, H)}"):
+    if rgb is not None and c["image_sizes"](rgb.size == (W, H), lambda: f"{im['file_name']}: {rgb.size} != {(W, H)}"):
         arr = np.asarray(rgb.convert("RGB"))
         c["files"](int(arr.max()) > 8 and float(arr.std()) > 1.0,
                    lambda: f"images/{split}/{im['file_name']}: image is black or uniform")
-    for kind, values in (("depth_mm", None), ("panoptic_stuff", _stuff_png_values(classes))):
-        png = _open_image(ds.path(kind, split, stem), c["files"])
-        if png is not None and size_ok(png.size == (W, H), lambda kind=kind, png=png: f"{kind}/{split}/{stem}.png: "
-                                       f"{png.size} != {(W, H)}") and values is not None:
-            bad = set(np.unique(np.asarray(png)).tolist()) - values
-            c["panoptic"](not bad, lambda bad=bad: f"panoptic_stuff/{split}/{stem}.png: values {sorted(bad)[:5]} "
-                          "are not 0, a stuff index or 255")
-    _optional_files(ds, im, W, H, c)
-    depths = []
-    for kind in ("depth", "layout_depth"):
-        p = ds.path(kind, split, stem)
-        try:
-            d = read_depth(p)
-        except Exception as e:  # OpenEXR raises several types for missing / foreign files
-            c["files"](False, f"{p}: {type(e).__name__}: {e}")
-            continue
-        c["files"](True, str)
-        if size_ok(d.shape == (H, W), lambda p=p, d=d: f"{p}: {d.shape[1]}x{d.shape[0]} != {W}x{H}"):
-            ok = bool(np.all(np.isfinite(d)) and np.all(d >= 0))
-            c["depth"](ok, lambda p=p: f"{p}: depth not finite or negative")
-            c["depth"](bool((d > 0).any()), lambda p=p: f"{p}: depth is 0 everywhere (no surface at all)")
-            depths.append(d if ok else None)
-    if len(depths) == 2 and depths[0] is not None and depths[1] is not None:
-        d, lay = depths
+    depth = {kind: _depth_file(ds.path(kind, split, stem), W, H, c) for kind in ("depth", "layout_depth")}
+    mm = _png(ds.path("depth_mm", split, stem), W, H, c)
+    if mm is not None and depth["depth"] is not None:
+        want = np.clip(np.round(depth["depth"] * 1000.0), 0, 65535)
+        off = int((np.abs(mm.astype(np.int64) - want) > 1).sum())
+        c["depth"](off == 0, lambda: f"depth_mm/{split}/{stem}.png: {off} pixels differ from the depth EXR by more "
+                   "than 1 mm")
+    st = _png(ds.path("panoptic_stuff", split, stem), W, H, c)
+    if st is not None:
+        bad = set(np.unique(st).tolist()) - _stuff_png_values(rep.classes)
+        c["panoptic"](not bad, lambda: f"panoptic_stuff/{split}/{stem}.png: values {sorted(bad)[:5]} are not 0, a "
+                      "stuff index or 255")
+    d, lay = depth["depth"], depth["layout_depth"]
+    if d is not None and lay is not None:
         both = (d > 0) & (lay > 0)
-        bad = int((lay[both] < d[both] - 0.01).sum())
-        c["layout_vs_depth"](bad == 0, lambda: f"{im['layout_depth_file']}: {bad} pixels where layout depth is in "
-                             "front of the modal depth by more than 1 cm")
+        bad = both & (lay < d - 0.01)
+        c["layout_vs_depth"](seams_only(bad, int(both.sum())), lambda: f"{im['layout_depth_file']}: "
+                             f"{int(bad.sum())} pixels where layout depth is in front of the modal depth by more "
+                             f"than 1 cm, not isolated seam pixels ({_worst(lay - d, bad)})")
+        if bad.any():
+            rep.notes.append(f"{im['layout_depth_file']}: {int(bad.sum())} seam pixels allowed ({_worst(lay - d, bad)})")
+    _optional_files(ds, im, W, H, c, d)
 
 
-def _optional_files(ds, im, W, H, c) -> None:
-    """Normals: unit length where there is a surface, facing the camera; albedo: an image of the size."""
+def _depth_file(p: Path, W: int, H: int, c) -> np.ndarray | None:
+    """The depth EXR when it opens, has the size and holds finite, non-negative values."""
+    try:
+        d = read_depth(p)
+    except Exception as e:  # OpenEXR raises several types for missing / foreign files
+        c["files"](False, f"{p}: {type(e).__name__}: {e}")
+        return None
+    c["files"](True, str)
+    if not c["image_sizes"](d.shape == (H, W), lambda: f"{p}: {d.shape[1]}x{d.shape[0]} != {W}x{H}"):
+        return None
+    ok = c["depth"](bool(np.all(np.isfinite(d)) and np.all(d >= 0)), lambda: f"{p}: depth not finite or negative")
+    c["depth"](bool((d > 0).any()), lambda: f"{p}: depth is 0 everywhere (no surface at all)")
+    return d if ok else None
+
+
+def _png(p: Path, W: int, H: int, c) -> np.ndarray | None:
+    img = _open_image(p, c["files"])
+    if img is None or not c["image_sizes"](img.size == (W, H), lambda: f"{p}: {img.size} != {(W, H)}"):
+        return None
+    return np.asarray(img)
+
+
+def _optional_files(ds, im, W, H, c, depth: np.ndarray | None) -> None:
+    """Normals: finite, unit length on every surface (0 only where there is none), facing the camera;
+    albedo: an image of the size that is not black."""
     if isinstance(im.get("normal_file"), str):
         p = ds.root / Path(im["normal_file"])
         try:
@@ -360,18 +449,25 @@ def _optional_files(ds, im, W, H, c) -> None:
             return
         if not c["image_sizes"](n.shape == (H, W, 3), f"{p}: shape {n.shape} != {(H, W, 3)}"):
             return
+        if not c["normals"](bool(np.isfinite(n).all()), f"{p}: {int((~np.isfinite(n)).any(-1).sum())} normals are NaN "
+                            "or infinite"):
+            return
         length = np.linalg.norm(n, axis=-1)
         surf = length > 0
         c["normals"](bool(np.all(np.abs(length[surf] - 1) < 1e-3)), f"{p}: normals not of unit length")
+        if depth is not None:
+            missing = int(((depth > 0) & ~surf).sum())
+            c["normals"](missing <= max(SEAM_MIN, SEAM_FRACTION * depth.size), f"{p}: {missing} pixels with a "
+                         "surface (depth > 0) have no normal")
         K = np.array(im["K"], dtype=float)
         vs, us = np.nonzero(surf)
         rays = np.column_stack([us, vs, np.ones(len(us))]) @ np.linalg.inv(K).T
         facing = float(np.mean(np.einsum("ij,ij->i", n[surf], rays) < 0)) if len(us) else 1.0
         c["normals"](facing >= 0.99, f"{p}: only {facing:.1%} of the normals face the camera")
     if isinstance(im.get("albedo_file"), str):
-        a = _open_image(ds.root / Path(im["albedo_file"]), c["files"])
+        a = _png(ds.root / Path(im["albedo_file"]), W, H, c)
         if a is not None:
-            c["image_sizes"](a.size == (W, H), f"{im['albedo_file']}: {a.size} != {(W, H)}")
+            c["files"](int(a.max()) > 8, f"{im['albedo_file']}: albedo is black")
 
 
 def _rle(rle, ann, im, chk, where):

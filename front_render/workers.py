@@ -27,7 +27,7 @@ SERVE_HOUSES = 25  # a served process is replaced after this many houses (memory
 @dataclass
 class HouseResult:
     house: str
-    status: str  # ok | failed | skipped (complete from an earlier run)
+    status: str  # ok | failed | skipped (complete from an earlier run) | not_a_house (a JSON of --front, ignored)
     views: int = 0
     seconds: float = 0.0
     peak_rss_mb: float = 0.0  # of the worker process: a served one reports its peak over its houses so far
@@ -126,6 +126,10 @@ class OneHouse(_House):
         return res
 
 
+class ServerGone(RuntimeError):
+    """A served Blender process died while it held no house."""
+
+
 class Server:
     """A Blender process serving houses one at a time (`render_house.py --serve FD`): a "JOB<TAB>LOG"
     line on its stdin per house, an "ok|failed <max rss kB>" line back on the pipe FD."""
@@ -143,10 +147,23 @@ class Server:
     def can_serve(*paths: Path) -> bool:
         return not any(c in str(p) for p in paths for c in "\t\n")
 
+    def running(self) -> bool:
+        return self.alive and self.proc.poll() is None
+
     def submit(self, job: Path, log: Path) -> None:
-        self.proc.stdin.write(f"{job}\t{log}\n".encode())
-        self.proc.stdin.flush()
+        """Raises ServerGone when the process has died (between houses, or while it started up)."""
+        if not self.running():
+            raise ServerGone(self._gone())
+        try:
+            self.proc.stdin.write(f"{job}\t{log}\n".encode())
+            self.proc.stdin.flush()
+        except OSError:  # BrokenPipeError: it died this instant
+            raise ServerGone(self._gone()) from None
         self.served += 1
+
+    def _gone(self) -> str:
+        self.alive = False
+        return _exit_reason(self.proc.wait())
 
     def status(self) -> tuple[str, float] | None:
         """(ok | failed | died, max RSS in MB or the exit code) of the house it renders; None meanwhile."""
@@ -191,12 +208,19 @@ class ServedHouse(_House):
 
     def __init__(self, house: str, job: Path, ds: Dataset, server: Server, timeout: float):
         super().__init__(house, ds, timeout)
-        self.server = server
+        self.server, self.job = server, job
         self.raw.log.write_bytes(b"")  # the server truncates and writes it; progress reads it from now on
         server.submit(job, self.raw.log)
 
+    def never_started(self) -> bool:
+        """The process died before it wrote a line of this house's log: the house is not to blame."""
+        try:
+            return self.raw.log.stat().st_size == 0
+        except OSError:
+            return True
+
     def poll(self) -> HouseResult | None:
-        st = self.server.status()
+        st = self.server.status() if self.server.alive else ("died", self.server.proc.wait())
         if st is None:
             if not self.timed_out():
                 return None
@@ -209,3 +233,19 @@ class ServedHouse(_House):
 
     def kill(self) -> None:
         self.server.kill()
+
+
+class NotStarted:
+    """A house no process could take: it fails by itself, on the next poll."""
+
+    def __init__(self, house: str, reason: str):
+        self.house, self.reason = house, reason
+
+    def new_views(self) -> int:
+        return 0
+
+    def poll(self) -> HouseResult:
+        return HouseResult(self.house, "failed", reason=self.reason)
+
+    def kill(self) -> None:
+        pass

@@ -88,3 +88,39 @@ def window_pixels(K):
     u0, u1 = cx + f * x0 / z, cx + f * x1 / z
     v0, v1 = cy - f * (y1 - CAM_POS[1]) / z, cy - f * (y0 - CAM_POS[1]) / z
     return [(u, v) for u in range(math.ceil(u0) + 1, math.floor(u1)) for v in range(math.ceil(v0) + 1, math.floor(v1))]
+
+
+def seam_house(root: Path, n_views: int = 1, seed: int = 0, gap: float = 2e-4) -> tuple[Path, Path, Path]:
+    """The box house with the real data's layered, non-watertight layout: a CustomizedCeiling 14 cm under
+    the ceiling, and a CustomizedFeatureWall 2 cm in front of the left wall, both made of tiles that
+    leave `gap`-wide cracks (0.2 mm) and T-junctions between them (real ceilings are built like that). Cameras look
+    up into the seams from random places; view 0 is the box house's."""
+    front, future, cams = box_house(root)
+    path = front / "box-house.json"
+    house = json.loads(path.read_text())
+    tile = 1.5
+    ceiling, wall = [], []
+    for row in range(4):  # rows offset by half a tile: each tile corner sits on its neighbour's edge
+        z0, z1 = -3 + row * tile + gap, -3 + (row + 1) * tile - gap
+        xs = [-3.0] + [-3 + tile * (k + 0.5 * (row % 2)) for k in range(1, 4)] + [3.0]
+        for x0, x1 in zip(xs, xs[1:], strict=False):
+            ceiling.append([(x0 + gap, 2.66, z0), (x0 + gap, 2.66, z1), (x1 - gap, 2.66, z1), (x1 - gap, 2.66, z0)])
+    for row in range(2):
+        y0, y1 = row * 1.4 + gap, (row + 1) * 1.4 - gap
+        for k in range(4):
+            z0, z1 = -3 + k * tile + gap, -3 + (k + 1) * tile - gap
+            wall.append([(-2.98, y0, z0), (-2.98, y1, z0), (-2.98, y1, z1), (-2.98, y0, z1)])
+    extra = [_mesh("c/0", "CustomizedCeiling", ceiling), _mesh("f/0", "CustomizedFeatureWall", wall)]
+    house["mesh"] += extra
+    house["scene"]["room"][0]["children"] += [{"ref": m["uid"], "instanceid": f"mesh/x{i}", "pos": [0, 0, 0],
+                                               "rot": [0, 0, 0, 1], "scale": [1, 1, 1]} for i, m in enumerate(extra)]
+    path.write_text(json.dumps(house))
+    entries = json.loads(cams.read_text())
+    rng = random.Random(seed)
+    for k in range(1, n_views):
+        pos = [rng.uniform(-2.0, 2.0), rng.uniform(1.0, 1.8), rng.uniform(-1.0, 2.5)]
+        target = [rng.uniform(-3.0, 3.0), rng.uniform(2.2, 2.8), rng.uniform(-3.0, 3.0)]
+        entries[f"box-house_{k}.jpg"] = {"camera": {"pos": pos, "target": target, "up": [0, 1, 0], "fov": 60.0,
+                                                    "near": 0.1, "far": 100, "aspect": 4 / 3}}
+    cams.write_text(json.dumps(entries))
+    return front, future, cams

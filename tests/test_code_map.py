@@ -8,9 +8,9 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "config", "fingerprint", "errors", "atomic",
-             "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "shapes",
+             "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "shapes", "pools",
              "__init__"},
-    "load": {"front3d", "cameras", "textures", "sample_houses"},
+    "load": {"front3d", "cameras", "textures", "sample_houses", "house_inputs"},
     "render": {"jobspec", "lighting", "camera_sampler", "render", "workers", "report"},
     "post": {"post", "instance3d", "house_rays"},
     "consume": {"dataset", "validate", "stats", "preview", "consumer_exports", "glb_export", "integrations"},

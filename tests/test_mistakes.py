@@ -216,7 +216,7 @@ def test_a_missing_house_does_not_reshuffle_the_splits(tmp_path):
     ds = Dataset(tmp_path)
     ds.raw_root.mkdir(parents=True)
     ds.settings.write_text(json.dumps({"fingerprint": "x", "houses": ["a", "b", "c", "d"]}))
-    houses, _ = _universe(ds)
+    houses, _, _ = _universe(ds)
     assert assign_splits(houses, SplitOptions(test_houses=1)) == {"a": "train", "b": "train", "c": "train", "d": "test"}
 
 

@@ -139,7 +139,7 @@ def test_broken_houses_fail_alone_with_clear_lines(sample_data, tmp_path):
     assert "$.mesh[0].faces" in fails["zz-bad-face"]["reason"]
     assert "malformed JSON" in fails["zz-truncated"]["reason"]
     report = json.loads((out / "run_report.json").read_text())
-    assert report["houses"] == {"ok": 3, "failed": 5, "skipped": 0}
+    assert report["houses"] == {"ok": 3, "failed": 5, "skipped": 0, "not_a_house": 0}
     meta = json.loads((out / "raw" / first / "meta.json").read_text())
     assert any("unreadable" in w for w in meta["warnings"]) and any("texture" in w for w in meta["warnings"])
     assert main(["validate", str(out)]) == 0

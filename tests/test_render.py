@@ -65,7 +65,7 @@ def test_box_lands_where_K_and_pose_say(box):
 
 def _amodal(raw, meta, view=0):
     """pass index -> ray-cast silhouette, as post computes it."""
-    rays = HouseRays(Job.load(raw.job))
+    rays = HouseRays(Job.load(raw.job), meta["future_root"])
     v = ViewSpec(**meta["views"][view])
     return {i["pass_index"]: rays.silhouette(InstanceSpec(**i), v, W, H) for i in meta["instances"]}
 
@@ -109,7 +109,7 @@ def test_modal_subset_of_amodal_and_occlusion(box):
 def test_layout_depth_and_stuff_ids(box):
     raw, meta, _ = box
     b = read_passes(raw.ids(0))
-    lay = HouseRays(Job.load(raw.job)).layout_depth(ViewSpec(**meta["views"][0]), W, H)
+    lay = HouseRays(Job.load(raw.job), meta["future_root"]).layout_depth(ViewSpec(**meta["views"][0]), W, H)
     stuff = b["IndexOB"] >= 30000
     assert stuff.sum() > 0.3 * W * H
     # the same surface through (almost) the same ray: equal to float precision and the 0.005 px jitter

@@ -1,0 +1,143 @@
+"""What a house is made of, by content: its file, and the 3D-FUTURE models and labels it uses.
+
+A house's fingerprint must change when any byte that shapes its output changes (an edited model, a
+replaced texture, a relabelled model_info entry) and must not change when the same files are moved to
+another place. So every input is named by a content digest, never by its path. Hashing a real house
+(tens of models, a few hundred MB) costs about a second, so digests are cached by path, size and
+modification time in OUT: a rerun over thousands of houses hashes only what changed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from .atomic import write_json
+from .errors import InputError
+from .fingerprint import file_digest
+from .front3d import SAFE_ID, read_json, safe_id
+
+log = logging.getLogger(__name__)
+CACHE_VERSION = 1
+MODEL_FILES = ("raw_model.obj", "texture.png")  # what the loader and the worker read of a model
+HOUSE_KEYS = ("uid", "mesh", "furniture", "scene")  # a JSON object with all of them is a house (maybe a bad one)
+
+
+class NotAHouse(Exception):
+    """A JSON file in --front that is not a 3D-FRONT house (notes, a config): skipped, never a house."""
+
+
+@dataclass(frozen=True)
+class HouseFile:
+    uid: str
+    digest: str
+    jids: tuple[str, ...]  # every furniture model it names (valid ones with a safe jid)
+
+
+def blake(data: bytes) -> str:
+    return hashlib.blake2b(data, digest_size=16).hexdigest()  # == fingerprint.file_digest of those bytes
+
+
+class InputDigests:
+    """Content digests of input files, cached in one JSON file (OUT/.input_digests.json)."""
+
+    def __init__(self, cache: Path | None = None):
+        self.cache_path = cache
+        self.entries: dict[str, dict] = {}
+        self.hashed_bytes = 0  # what this run had to read (the rest came from the cache)
+        if cache is not None and cache.is_file():
+            try:
+                d = json.loads(cache.read_text())
+                if d.get("version") == CACHE_VERSION and isinstance(d.get("files"), dict):
+                    self.entries = d["files"]
+            except (OSError, ValueError, AttributeError):
+                log.warning("%s: unreadable digest cache; every input is hashed again", cache)
+
+    def _entry(self, path: Path) -> tuple[dict | None, os.stat_result | None]:
+        try:
+            st = os.stat(path)
+        except OSError:
+            return None, None
+        e = self.entries.get(str(path))
+        if e is not None and e.get("size") == st.st_size and e.get("mtime_ns") == st.st_mtime_ns:
+            return e, st
+        return None, st
+
+    def file(self, path: Path) -> str:
+        """The file's digest; "absent" when it is not a regular file."""
+        path = Path(path)
+        e, st = self._entry(path)
+        if e is not None:
+            return e["digest"]
+        if st is None or not path.is_file():
+            return "absent"
+        d = file_digest(path)
+        self.hashed_bytes += st.st_size
+        self.entries[str(path)] = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "digest": d}
+        return d
+
+    def house(self, path: Path) -> HouseFile:
+        """The house file's digest and models. InputError: unreadable, or its $.uid is not its name;
+        NotAHouse: valid JSON that is no house."""
+        path = Path(path)
+        e, st = self._entry(path)
+        if e is None or "house" not in e:
+            if st is None:
+                raise InputError(path, "$", "file not found")
+            raw = path.read_bytes()
+            self.hashed_bytes += len(raw)
+            e = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "digest": blake(raw),
+                 "house": _house_summary(read_json(path, raw))}
+            self.entries[str(path)] = e
+        summary = e["house"]
+        if "not_a_house" in summary:
+            raise NotAHouse(f"{path}: not a 3D-FRONT house ({summary['not_a_house']}); skipped")
+        uid = safe_id(summary["uid"], path, "$.uid")
+        if uid != path.stem:
+            raise InputError(path, "$.uid", f"uid {uid!r} differs from the file name {path.stem!r}.json; rename "
+                             "the file or fix the uid (a house id must be unique and stable)")
+        return HouseFile(uid, e["digest"], tuple(summary["jids"]))
+
+    def models(self, future: Path, jids, model_info: dict) -> dict[str, list]:
+        """jid -> [digest of each of MODEL_FILES, model_info label]: all that shapes a model's pixels."""
+        return {j: [self.file(Path(future) / j / name) for name in MODEL_FILES] + [model_info.get(j)]
+                for j in sorted(set(jids))}
+
+    def save(self) -> None:
+        if self.cache_path is not None:
+            write_json(self.cache_path, {"version": CACHE_VERSION, "files": self.entries})
+
+
+def _house_summary(data) -> dict:
+    if not isinstance(data, dict):
+        return {"not_a_house": f"top level is {type(data).__name__}, not an object"}
+    if missing := [k for k in HOUSE_KEYS if k not in data]:
+        return {"not_a_house": f"no {', '.join('$.' + k for k in missing)}"}
+    furniture = data["furniture"] if isinstance(data["furniture"], list) else []  # the loader names what is wrong
+    jids = [f.get("jid") for f in furniture if isinstance(f, dict) and f.get("valid") is not False]
+    return {"uid": data["uid"], "jids": sorted({j for j in jids if isinstance(j, str) and SAFE_ID.match(j)
+                                                and ".." not in j})}
+
+
+def changed_inputs(old: dict, new: dict) -> list[str]:
+    """What differs between two houses' input records (DONE's `inputs`), naming files and models."""
+    out = []
+    if old.get("house") != new.get("house"):
+        out.append("the house file changed")
+    om, nm = old.get("models", {}), new.get("models", {})
+    for j in sorted(set(om) | set(nm)):
+        a, b = om.get(j), nm.get(j)
+        if a == b:
+            continue
+        if a is None or b is None:
+            out.append(f"model {j} {'added' if a is None else 'no longer used'}")
+            continue
+        what = [name for name, x, y in zip((*MODEL_FILES, "model_info label"), a, b, strict=False) if x != y]
+        out.append(f"model {j}: {', '.join(what)} changed")
+    if old.get("views") != new.get("views"):
+        out.append("its cameras changed")
+    return out
