@@ -35,7 +35,7 @@ render: setup $(DATA)/.done
 test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
-test-pure: setup  # the tier without Blender renders: seconds
+test-pure: setup  # the tier that starts no Blender (conftest enforces it): about 20 s
 	$(BIN)/python -m pytest -q -m "not render" $(PYTEST_ARGS)
 
 BENCH_DATA ?= data/bench

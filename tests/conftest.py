@@ -1,20 +1,56 @@
+"""Fixtures shared by the tests, and the rule that keeps `make test-pure` (`-m "not render"`) honest:
+a test that uses a fixture marked @renders (one that runs Blender) is a render test whether or not it
+says so, and in the pure tier any attempt to start Blender fails the test that made it."""
+
 import json
 from pathlib import Path
 
 import pytest
 
+from front_render import workers
 from front_render.sample_houses import generate
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 
 
 def fixture_path(name: str) -> Path:
-    """The shared fixtures live beside the checkout; a copy is kept in tests/fixtures for clean clones."""
-    for base in (FIXTURES, SHARED / "fixtures"):
-        if (base / name).exists():
-            return base / name
-    raise FileNotFoundError(name)
+    """The project's copies of the shared test vectors (tests/fixtures)."""
+    return FIXTURES / name
+
+
+def renders(fn):
+    """Marks a fixture that runs Blender: every test using it (directly or through other fixtures) is a
+    render test."""
+    fn.front_render_renders = True
+    return fn
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        defs = [d for name in getattr(item, "fixturenames", ()) for d in (info.name2fixturedefs.get(name, ())
+                                                                          if info else ())]
+        if any(getattr(d.func, "front_render_renders", False) for d in defs):
+            item.add_marker(pytest.mark.render)
+
+
+class BlenderStarted(AssertionError):
+    """A test outside the render tier tried to start Blender."""
+
+
+@pytest.fixture(autouse=True)
+def _no_blender_outside_the_render_tier(request, monkeypatch):
+    if request.node.get_closest_marker("render") is not None:
+        return
+    real = workers.subprocess.Popen
+
+    def popen(args, *a, **kw):
+        if any(str(x) == str(workers.WORKER) for x in (args if isinstance(args, (list, tuple)) else [args])):
+            raise BlenderStarted(f"{request.node.nodeid} starts Blender but is not a render test: mark it "
+                                 "@pytest.mark.render, or its fixture @renders")
+        return real(args, *a, **kw)
+
+    monkeypatch.setattr(workers.subprocess, "Popen", popen)
 
 
 @pytest.fixture(scope="session")
@@ -30,6 +66,7 @@ def sample_data(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+@renders
 def built_dataset(sample_data, tmp_path_factory):
     """The sample houses built end to end at tiny resolution: the dataset build CI relies on."""
     from front_render.cli import main

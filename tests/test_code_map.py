@@ -2,7 +2,11 @@
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
@@ -58,3 +62,24 @@ def test_no_function_is_too_long_to_read():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 n = node.end_lineno - node.lineno + 1
                 assert n <= 60, f"{p.name}:{node.lineno} {node.name} has {n} lines"
+
+
+def test_the_pure_tier_cannot_start_blender():
+    """Outside the render tier, starting a Blender worker fails the test that tries (conftest's guard), so
+    a green `make test-pure` proves that no Blender ran."""
+    from front_render import workers
+
+    from .conftest import BlenderStarted
+
+    with pytest.raises(BlenderStarted):
+        workers.Server(1)
+
+
+def test_tests_using_a_rendering_fixture_are_left_out_of_the_pure_tier():
+    path = REPO / "tests" / "test_lighting_classes.py"
+    uses = {n.name for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.FunctionDef)
+            and n.name.startswith("test_") and "natural_extended" in {a.arg for a in n.args.args}}
+    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "-m",
+                        "not render", str(path)], capture_output=True, text=True, cwd=REPO)
+    pure = {line.split("::")[1].split("[")[0] for line in r.stdout.splitlines() if "::" in line}
+    assert uses and pure and not uses & pure, (uses, pure)

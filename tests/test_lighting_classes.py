@@ -19,6 +19,8 @@ from front_render.paths import Dataset
 from front_render.validate import validate
 from tests import raster
 
+from .conftest import renders
+
 
 def test_daylight_is_per_view_deterministic_and_physical():
     a, b = daylight(1234), daylight(1235)
@@ -81,6 +83,7 @@ def test_exposure_puts_the_log_average_at_middle_grey_and_clips_little():
 
 
 @pytest.fixture(scope="module")
+@renders
 def natural_extended(sample_data, tmp_path_factory):
     """The sample houses under natural lighting with doors and windows as classes: one real Cycles build."""
     out = tmp_path_factory.mktemp("natural")

@@ -13,9 +13,11 @@ from front_render.dataset import FrontPanoptic3D
 from front_render.validate import validate
 
 from . import scenes
+from .conftest import renders
 
 
 @pytest.fixture(scope="module")
+@renders
 def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("normals")
     front, future, cams = scenes.box_house(root / "in")

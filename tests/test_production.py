@@ -18,7 +18,7 @@ from front_render.cli import main
 from front_render.errors import InputError
 from front_render.front3d import load_house
 
-from .conftest import fixture_path
+from .conftest import fixture_path, renders
 
 CLI = [sys.executable, "-m", "front_render.cli"]
 
@@ -41,6 +41,7 @@ def _dataset_files(out):
 
 
 @pytest.fixture(scope="module")
+@renders
 def reference_run(sample_data, tmp_path_factory):
     out = tmp_path_factory.mktemp("ref")
     assert main(_args(sample_data, out, "--views-per-house", "3")) == 0

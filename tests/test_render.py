@@ -14,6 +14,7 @@ from front_render.raw_contract import InstanceSpec, Job, ViewSpec
 from front_render.render import render_houses
 
 from . import raster, scenes
+from .conftest import renders
 
 W, H = 128, 96
 
@@ -29,6 +30,7 @@ def _render(root, out, **kw):
 
 
 @pytest.fixture(scope="module")
+@renders
 def box(tmp_path_factory):
     root = tmp_path_factory.mktemp("box")
     return _render(root / "in", root / "out")

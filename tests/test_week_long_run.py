@@ -30,6 +30,7 @@ from front_render.render import render_houses
 from front_render.validate import SEAM_FRACTION, seams_only, validate
 
 from . import scenes
+from .conftest import renders
 
 CLI = [sys.executable, "-m", "front_render.cli"]
 SMALL = ["--resolution", "32x24", "--samples", "1"]
@@ -319,6 +320,7 @@ def test_rerender_without_normals_leaves_no_stale_normals_and_a_truncated_jpg_is
 # 8. validate catches what it missed
 
 @pytest.fixture(scope="module")
+@renders
 def with_normals(tmp_path_factory):
     root = tmp_path_factory.mktemp("wn")
     front, future, cams = scenes.box_house(root / "in")
