@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
 
 class InputError(ValueError):
-    def __init__(self, file: str, field: str, problem: str):
+    def __init__(self, file: str | os.PathLike, field: str, problem: str):
         self.file, self.field, self.problem = str(file), field, problem
         super().__init__(f"{file}: {field}: {problem}")
 

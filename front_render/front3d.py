@@ -79,8 +79,15 @@ class _Reader:
             raise InputError(self.file, f"{path}.{key}", f"expected {name}, got {type(val).__name__}")
         return val
 
-    def numbers(self, obj: dict, key: str, path: str, n: int | None = None, allow_null=False) -> np.ndarray | None:
+    def numbers(self, obj: dict, key: str, path: str, n: int | None = None) -> np.ndarray:
         """A flat list of numbers (strings like "-0.70770" accepted, as real Cabinet meshes use)."""
+        out = self.numbers_or_none(obj, key, path, n, allow_null=False)
+        assert out is not None
+        return out
+
+    def numbers_or_none(self, obj: dict, key: str, path: str, n: int | None = None,
+                        allow_null: bool = True) -> np.ndarray | None:
+        """numbers(), or None when the list holds a null (real uv lists do)."""
         raw = self.get(obj, key, path, list)
         if n is not None and len(raw) != n:
             raise InputError(self.file, f"{path}.{key}", f"expected {n} numbers, got {len(raw)}")
@@ -260,7 +267,7 @@ def _stuff_mesh(r: _Reader, m, muid, room, materials, warnings) -> StuffMesh | N
         raise InputError(r.file, f"{p}.faces", f"face index outside 0..{n - 1} or not an integer")
     uvs = None
     if "uv" in m and m["uv"] is not None:
-        uv = r.numbers(m, "uv", p, allow_null=True)
+        uv = r.numbers_or_none(m, "uv", p)
         if uv is None:
             warnings.add("null_uv", f"{p}: uv contains null; planar mapping used")
         elif len(uv) == 2 * n and np.all(np.isfinite(uv)):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import signal
+import threading
 
 
 def _ignore_sigint() -> None:
@@ -12,4 +13,12 @@ def _ignore_sigint() -> None:
 
 
 def spawn_pool(processes: int):
-    return multiprocessing.get_context("spawn").Pool(processes, initializer=_ignore_sigint)
+    """The children start with SIGINT ignored (an ignored signal stays ignored across exec), so a
+    Ctrl-C while they import cannot reach them either."""
+    if threading.current_thread() is not threading.main_thread():
+        return multiprocessing.get_context("spawn").Pool(processes, initializer=_ignore_sigint)
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return multiprocessing.get_context("spawn").Pool(processes, initializer=_ignore_sigint)
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -37,7 +37,7 @@ def _imports(path: Path) -> set[str]:
 
 def test_every_module_has_a_layer_and_imports_only_what_its_layer_may():
     layer_of = {m: layer for layer, ms in LAYERS.items() for m in ms}
-    modules = {p.stem for p in PKG.glob("*.py")} - {"cli"}
+    modules = {p.stem for p in PKG.glob("*.py")} - {"cli", "entry"}  # the commands: on top of everything
     assert modules == set(layer_of), f"modules without a layer: {sorted(modules - set(layer_of))}"
     for m in sorted(modules):
         deps = _imports(PKG / f"{m}.py")

@@ -450,17 +450,32 @@ def test_a_held_lock_with_an_absurd_pid_is_a_clear_error_and_readers_are_warned(
     assert not (out / LOCK_NAME).exists()
 
 
-@pytest.mark.render
-def test_ctrl_c_during_post_exits_130_in_one_line_and_leaves_no_temporary_file(sample_data, tmp_path):
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+@renders
+def rendered(sample_data, tmp_path_factory):
+    """The sample houses' raw renders at 320x240: post takes long enough to be interrupted."""
+    out = tmp_path_factory.mktemp("rendered") / "out"
     assert main(["render", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
                  "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "320x240",
                  "--samples", "1", "--no-denoise"]) == 0
-    p = subprocess.Popen(CLI + ["post", str(out), "--post-workers", "2"], stdout=subprocess.PIPE,
+    return out
+
+
+@pytest.mark.parametrize("when", ["while Python imports", "while pool workers start", "at the first image"])
+def test_ctrl_c_during_post_exits_130_in_one_line_and_leaves_no_temporary_file(rendered, tmp_path, when):
+    out = tmp_path / "out"
+    shutil.copytree(rendered, out)
+    command = str(Path(sys.executable).parent / "front-render")  # the installed command, as a user runs it
+    p = subprocess.Popen([command, "post", str(out), "--post-workers", "2"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.time() + 60
-    while not list((out / "images").rglob("*.jpg")) and time.time() < deadline and p.poll() is None:
-        time.sleep(0.005)
+    if when == "while Python imports":
+        time.sleep(0.05)
+    elif when == "while pool workers start":
+        while not (out / LOCK_NAME).exists() and p.poll() is None:
+            time.sleep(0.002)
+    else:
+        while not list((out / "images").rglob("*.jpg")) and p.poll() is None:
+            time.sleep(0.005)
     os.killpg(p.pid, signal.SIGINT)  # what a Ctrl-C in the terminal does: the whole process group
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
