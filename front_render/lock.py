@@ -75,34 +75,55 @@ class OutLock:
         for _ in range(20):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = _read(fd)
+                taken = self._take(fd)
+            except LockedError:
                 os.close(fd)
-                raise LockedError(f"{self.root}: another front-render is writing this OUT ({_describe(holder)}); "
-                                  "wait for it or use another --out") from None
-            except OSError as e:
-                os.close(fd)
-                if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
-                    raise
-                log.warning("%s: this filesystem does not support locks (%s); nothing stops a second writer "
-                            "into this OUT", self.path, e.strerror)
-                _HELD[self.key] = 1
+                raise
+            except BaseException:  # Ctrl-C or an error half-way: leave no lock file that nobody holds
+                self._drop(fd)
+                raise
+            if taken:
                 return
-            if not _same_file(fd, self.path):  # locked a file its last holder had just unlinked
-                os.close(fd)
-                continue
-            if old := _read(fd):
-                log.warning("%s: taking over a stale lock (%s): that writer stopped without releasing it",
-                            self.path, _describe(old))
-            me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                  "command": " ".join(sys.argv)[:500]}
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, json.dumps(me).encode(), 0)
-            self.fd = fd
-            _HELD[self.key] = 1
-            return
+            os.close(fd)
         raise LockedError(f"{self.path}: could not take the lock (other writers keep taking it)")
+
+    def _take(self, fd: int) -> bool:
+        """Lock `fd` and write who holds it; False when its file had just been unlinked (try again)."""
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise LockedError(f"{self.root}: another front-render is writing this OUT ({_describe(_read(fd))}); "
+                              "wait for it or use another --out") from None
+        except OSError as e:
+            if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                raise
+            log.warning("%s: this filesystem does not support locks (%s); nothing stops a second writer "
+                        "into this OUT", self.path, e.strerror)
+            self.fd, _HELD[self.key] = fd, 1
+            return True
+        if not _same_file(fd, self.path):  # locked a file its last holder had just unlinked
+            return False
+        if old := _read(fd):
+            log.warning("%s: taking over a stale lock (%s): that writer stopped without releasing it",
+                        self.path, _describe(old))
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+              "command": " ".join(sys.argv)[:500]}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(me).encode(), 0)
+        self.fd = fd
+        _HELD[self.key] = 1
+        return True
+
+    def _drop(self, fd: int) -> None:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # nobody else holds it: ours to remove
+            if _same_file(fd, self.path):
+                self.path.unlink(missing_ok=True)
+        except OSError:
+            pass
+        os.close(fd)
+        self.fd = None
+        _HELD.pop(self.key, None)
 
     def release(self, interrupted: bool = False) -> None:
         depth = _HELD.get(self.key, 0)
