@@ -1,5 +1,5 @@
 """Speed of every stage as ratios against a bare Cycles beauty render of the same views, in the same run
-(docs/architecture.md; target: render stage + post <= 1.05 x the bare beauty render), plus validate's
+(bench/results/render.json; the goal: render stage + post within 1.05 x the bare beauty render), plus validate's
 annotations per second and the camera sampler's seconds per room.
 
     make bench                       # dense real-sized sample houses (generated once), all their views
@@ -13,29 +13,33 @@ thousand, which hides every per-triangle cost. `make bench` therefore renders ho
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 from front_render.camera_sampler import SamplerConfig, sample_views
+from front_render.cameras import CameraFile
 from front_render.config import RenderConfig, parse_resolution
 from front_render.front3d import load_house, load_model_info
+from front_render.paths import Dataset
 from front_render.post import SplitOptions, run_post
-from front_render.render import render_houses
+from front_render.render import prepare_job, render_houses
 from front_render.report import stage_seconds
 from front_render.textures import TextureLibrary
 from front_render.validate import validate
 
 
-def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
+def run(data: Path, out: Path, cfg: RenderConfig) -> dict:
     t = time.perf_counter()
     res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, cameras=data / "camera_data.json",
-                        progress=False, job_extra={"bare": True} if bare else None,
-                        texture_lib=TextureLibrary())
+                        progress=False, texture_lib=TextureLibrary())
     wall = time.perf_counter() - t
     assert all(r.status == "ok" for r in res), res
     views = sum(r.views for r in res)
@@ -43,12 +47,30 @@ def run(data: Path, out: Path, cfg: RenderConfig, bare: bool):
             "peak_rss_mb": max(r.peak_rss_mb for r in res)}
 
 
+def bare_run(data: Path, out: Path, cfg: RenderConfig) -> dict:
+    """The same houses' jobs, each executed by bench/bare_beauty.py: their beauty renders and nothing else."""
+    front, future = data / "3D-FRONT", data / "3D-FUTURE-model"
+    cams, mi = CameraFile(data / "camera_data.json"), load_model_info(future / "model_info.json")
+    threads = cfg.threads or os.cpu_count() or 1
+    cfg_w = dataclasses.replace(cfg, threads=threads)
+    total = {"beauty": 0.0, "views": 0}
+    for house in sorted(p.stem for p in front.glob("*.json")):
+        job = prepare_job(house, front, future, mi, cams.views(house), cfg_w, Dataset(out), TextureLibrary())
+        r = subprocess.run([sys.executable, str(Path(__file__).with_name("bare_beauty.py")), str(job)],
+                           capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS=str(threads)))
+        assert r.returncode == 0, r.stderr[-2000:]
+        got = json.loads(r.stdout.strip().splitlines()[-1])
+        total["beauty"] += got["beauty"]
+        total["views"] += got["views"]
+    return total
+
+
 def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple[dict, Path]:
     """Bare and full runs alternate, so drift of the machine hits both modes alike; the fastest is kept."""
     bares, fulls, posts = [], [], []
     for i in range(repeat):
-        bares.append(run(data, tmp / f"bare{i}", cfg, bare=True))
-        fulls.append(run(data, tmp / f"full{i}", cfg, bare=False))
+        bares.append(bare_run(data, tmp / f"bare{i}", cfg))
+        fulls.append(run(data, tmp / f"full{i}", cfg))
         t = time.perf_counter()
         run_post(tmp / f"full{i}", SplitOptions(workers=os.cpu_count() or 1), progress=False)
         posts.append(time.perf_counter() - t)

@@ -19,7 +19,7 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix, Vector
 
-from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, done_record, file_record
+from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, Timing, done_record, file_record
 
 
 def say(msg):
@@ -33,7 +33,7 @@ def setup_scene(cfg, warnings):
     sc.render.engine = "CYCLES"
     cy = sc.cycles
     cy.device = "CPU"
-    if cfg["device"] == "gpu":
+    if cfg.device == "gpu":
         prefs = bpy.context.preferences.addons["cycles"].preferences
         for backend in ("OPTIX", "CUDA", "HIP"):
             try:
@@ -51,24 +51,24 @@ def setup_scene(cfg, warnings):
         else:
             warnings.append("gpu requested but no OptiX/CUDA/HIP device found; rendering on the CPU")
     cy.sampling_pattern = "TABULATED_SOBOL"  # filter width, samples and passes: set per pass (Passes)
-    cy.max_bounces = cfg["max_bounces"]
-    cy.diffuse_bounces = cfg["diffuse_bounces"]
-    cy.glossy_bounces = cfg["glossy_bounces"]
-    cy.transmission_bounces = cfg["transmission_bounces"]
+    cy.max_bounces = cfg.max_bounces
+    cy.diffuse_bounces = cfg.diffuse_bounces
+    cy.glossy_bounces = cfg.glossy_bounces
+    cy.transmission_bounces = cfg.transmission_bounces
     cy.transparent_max_bounces = 4
     cy.volume_bounces = 0
     cy.caustics_reflective = cy.caustics_refractive = False
-    cy.denoiser = cfg["denoiser"]
-    cy.denoising_prefilter = cfg["denoise_prefilter"]
-    cy.denoising_quality = cfg["denoise_quality"]
-    cy.use_light_tree = cfg["light_tree"]
-    cy.use_guiding = cfg["path_guiding"]
+    cy.denoiser = cfg.denoiser
+    cy.denoising_prefilter = cfg.denoise_prefilter
+    cy.denoising_quality = cfg.denoise_quality
+    cy.use_light_tree = cfg.light_tree
+    cy.use_guiding = cfg.path_guiding
     sc.render.use_persistent_data = True
-    sc.render.resolution_x, sc.render.resolution_y = cfg["width"], cfg["height"]
+    sc.render.resolution_x, sc.render.resolution_y = cfg.width, cfg.height
     sc.render.resolution_percentage = 100
-    if cfg["threads"]:
+    if cfg.threads:
         sc.render.threads_mode = "FIXED"
-        sc.render.threads = cfg["threads"]
+        sc.render.threads = cfg.threads
     sc.view_settings.view_transform = "Standard"
     sc.view_settings.look = "None"
     st = sc.render.image_settings
@@ -201,8 +201,8 @@ def add_camera_and_light(sc, cfg):
     sc.collection.objects.link(cam)
     sc.camera = cam
     light_data = bpy.data.lights.new("camera_light", "POINT")
-    light_data.energy = cfg["light_energy"]
-    light_data.shadow_soft_size = cfg["light_radius"]
+    light_data.energy = cfg.light_energy
+    light_data.shadow_soft_size = cfg.light_radius
     light = bpy.data.objects.new("camera_light", light_data)
     light.parent = cam
     sc.collection.objects.link(light)
@@ -222,15 +222,15 @@ class Daylight:
         nt.links.new(self.sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
         sun_data = bpy.data.lights.new("sun", "SUN")
         sun_data.angle = math.radians(0.53)
-        sun_data.energy = cfg["sun_strength"]
+        sun_data.energy = cfg.sun_strength
         self.sun = bpy.data.objects.new("sun", sun_data)
         self.sun.rotation_mode = "QUATERNION"
         sc.collection.objects.link(self.sun)
 
     def set(self, lighting):
-        d = Vector(lighting["sun_direction_blender"])
+        d = Vector(lighting.sun_direction_blender)
         self.sky.sun_direction = d
-        self.sky.turbidity = lighting["turbidity"]
+        self.sky.turbidity = lighting.turbidity
         self.sun.rotation_quaternion = d.to_track_quat("Z", "Y")  # a sun shines along its local -Z
 
 
@@ -258,34 +258,34 @@ class Passes:
         self.layer = sc.view_layers[0]
         self.exr = sc.render.image_settings
 
-    def beauty(self, bare):
+    def beauty(self):
         cfg, cy = self.cfg, self.sc.cycles
         self.layer.material_override = None
         self.layer.use_pass_z = self.layer.use_pass_object_index = self.layer.use_pass_normal = False
         self.layer.use_pass_diffuse_color = False  # albedo comes from the id pass (see ids)
         # noisy radiance does not compress (ZIP: 2.4 of 2.5 MB at 640x480) but costs ~35 ms to try
         self.exr.exr_codec = "NONE"
-        natural = cfg["lighting"] != "camera"
-        self.light.data.energy = cfg["fill_energy"] if cfg["lighting"] == "mixed" else cfg["light_energy"]
-        self.light.hide_render = cfg["lighting"] == "natural"
-        self.background.default_value = cfg["sky_strength"] if natural else cfg["ambient"]
+        natural = cfg.lighting != "camera"
+        self.light.data.energy = cfg.fill_energy if cfg.lighting == "mixed" else cfg.light_energy
+        self.light.hide_render = cfg.lighting == "natural"
+        self.background.default_value = cfg.sky_strength if natural else cfg.ambient
         if self.daylight:
             self.daylight.sun.hide_render = False
-        cy.filter_width = cfg["filter_width"]
-        cy.samples = cfg["samples"]
-        cy.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
-        cy.adaptive_threshold = max(cfg["adaptive_threshold"], 0.0)
-        cy.use_denoising = cfg["denoise"]
-        cy.max_bounces, cy.diffuse_bounces = cfg["max_bounces"], cfg["diffuse_bounces"]
+        cy.filter_width = cfg.filter_width
+        cy.samples = cfg.samples
+        cy.use_adaptive_sampling = cfg.adaptive_threshold > 0
+        cy.adaptive_threshold = max(cfg.adaptive_threshold, 0.0)
+        cy.use_denoising = cfg.denoise
+        cy.max_bounces, cy.diffuse_bounces = cfg.max_bounces, cfg.diffuse_bounces
 
     def ids(self):
         """With --albedo the materials stay (their diffuse colour at the pixel centres, 0 bounces): a
         Diffuse Color pass in the beauty render would switch Cycles to its light-pass kernels there
         (+7.5 % beauty time on real-sized rooms); here it costs one sample."""
-        cy, albedo = self.sc.cycles, self.cfg["albedo"]
+        cy, albedo = self.sc.cycles, self.cfg.albedo
         self.layer.material_override = None if albedo else self.flat
         self.layer.use_pass_z = self.layer.use_pass_object_index = True
-        self.layer.use_pass_normal = self.cfg["normals"]
+        self.layer.use_pass_normal = self.cfg.normals
         self.layer.use_pass_diffuse_color = albedo
         cy.max_bounces = cy.diffuse_bounces = 0
         self.exr.exr_codec = "ZIP"  # flat ids and depth: 0.75 MB instead of 4.9
@@ -309,23 +309,17 @@ def set_view(sc, cam, v, daylight=None):
 
 
 def render_views(sc, job, cam, passes, out, timing):
-    passes.beauty(job.bare)
+    """Every beauty render, then every id pass: one scene re-sync per house."""
+    passes.beauty()
     for v in job.views:
         set_view(sc, cam, v, passes.daylight)
-        t = time.perf_counter()
-        if job.bare:  # benchmark baseline: the beauty render alone, nothing written
-            bpy.ops.render.render(write_still=False)
-        else:
-            render_to(sc, out / v.files[0])
-        timing["beauty"] += time.perf_counter() - t
+        timing.beauty += render_to(sc, out / v.files[0])
         sys.stdout.write(f"{PROGRESS_MARKER} {v.index}\n")
         sys.stdout.flush()
-    if job.bare:
-        return
     passes.ids()
     for v in job.views:
         set_view(sc, cam, v)
-        timing["ids"] += render_to(sc, out / v.files[1])
+        timing.ids += render_to(sc, out / v.files[1])
 
 
 def write_atomic(path, text):
@@ -334,26 +328,34 @@ def write_atomic(path, text):
     os.replace(tmp, path)
 
 
-def main(job_path):
-    job = Job.load(Path(job_path))
-    cfg, out = job.config, Path(job.out_dir)
-    warnings = list(job.warnings)
+def build_scene(job, warnings):
+    """The house in Blender, lit and ready for its views: (scene, camera, passes, instances, seconds)."""
     t0 = time.perf_counter()
+    cfg = job.config
     sc = setup_scene(cfg, warnings)
     stuff = add_stuff(sc, job, warnings)
     things = add_instances(sc, job, warnings)
     cam, light = add_camera_and_light(sc, cfg)
-    daylight = Daylight(sc, cfg) if cfg["lighting"] != "camera" else None
+    daylight = Daylight(sc, cfg) if cfg.lighting != "camera" else None
     passes = Passes(sc, cfg, light, job.gt_filter_width, daylight)
-    timing = {"build": time.perf_counter() - t0, "beauty": 0.0, "ids": 0.0}
-    say(f"scene built in {timing['build']:.2f}s by process {os.getpid()}: {len(stuff)} stuff, {len(things)} instances")
+    seconds = time.perf_counter() - t0
+    say(f"scene built in {seconds:.2f}s by process {os.getpid()}: {len(stuff)} stuff, {len(things)} instances")
+    return sc, cam, passes, [i for _, i in things], seconds
+
+
+def main(job_path):
+    job = Job.load(Path(job_path))
+    out = Path(job.out_dir)
+    warnings = list(job.warnings)
+    sc, cam, passes, instances, build_s = build_scene(job, warnings)
+    timing = Timing(build=build_s)
     render_views(sc, job, cam, passes, out, timing)
-    meta = Meta(job.house, cfg, bpy.app.version_string, job.future_root, job.views, [i for _, i in things],
-                timing, warnings, job.loader_warnings)
-    write_atomic(out / job.meta_file, json.dumps(meta.to_dict()))
-    names = [job.meta_file, job.job_file] + ([] if job.bare else [n for v in job.views for n in v.files])
+    meta = Meta(job.house, job.config, bpy.app.version_string, job.future_root, job.views, instances, timing,
+                warnings, job.loader_warnings)
+    write_atomic(out / job.files.meta, json.dumps(meta.to_dict()))
+    names = [job.files.meta, job.files.job] + [n for v in job.views for n in v.files]
     done = done_record(job, {n: file_record(out / n) for n in names})
-    write_atomic(out / job.done_file, json.dumps(done))  # last
+    write_atomic(out / job.files.done, json.dumps(done))  # last
     say("house done")
 
 

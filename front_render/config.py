@@ -136,11 +136,6 @@ class RenderConfig:
     def output_settings(self) -> dict:
         return output_settings(self.as_dict())
 
-    @classmethod
-    def from_dict(cls, d: dict) -> RenderConfig:
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
-
 
 def parse_resolution(text: str) -> tuple[int, int]:
     try:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, masks
+from . import categories, masks, records
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import Dataset
@@ -99,26 +99,27 @@ class FrontPanoptic3D(Sequence):
         ds = Dataset(self.root)
         ds.require()
         inst = ds.load("instances", split)
-        amodal = {a["id"]: a for a in ds.load("amodal", split)["annotations"]}
-        pan = {a["image_id"]: a for a in ds.load("panoptic", split)["annotations"]}
+        amodal = {a["id"]: records.from_json(records.AmodalAnnotation, a) for a in ds.load("amodal", split)["annotations"]}
+        pan = {p.image_id: p for p in (records.from_json(records.PanopticEntry, a)
+                                       for a in ds.load("panoptic", split)["annotations"])}
         future_root = ds.future_root(future)
         by_image: dict[int, list[InstanceRecord]] = {}
-        for a in inst["annotations"]:
-            am = amodal[a["id"]]
-            by_image.setdefault(a["image_id"], []).append(InstanceRecord(
-                a["id"], a["category_id"], a["bbox"], am["bbox"], a["jid"],
-                Path(future_root) / a["model"] if future_root else None, np.array(a["object_to_camera"]),
-                a["boundary"], a["valid_3d"], am["occlude_rate"], a["z_center"], a["segmentation"], am["segmentation"]))
+        for a in (records.from_json(records.ThingAnnotation, x) for x in inst["annotations"]):
+            am = amodal[a.id]
+            by_image.setdefault(a.image_id, []).append(InstanceRecord(
+                a.id, a.category_id, a.bbox, am.bbox, a.jid, Path(future_root) / a.model if future_root else None,
+                np.array(a.object_to_camera), a.boundary, a.valid_3d, am.occlude_rate, a.z_center, a.segmentation,
+                am.segmentation))
         self.records = []
-        for im in inst["images"]:
-            stem = Path(im["file_name"]).stem
+        for im in (records.from_json(records.ImageEntry, x) for x in inst["images"]):
+            stem = Path(im.file_name).stem
             self.records.append(ImageRecord(
-                im["id"], im["house_uid"], im["view_index"], im["width"], im["height"],
-                ds.path("images", split, stem), self.root / im["depth_file"], self.root / im["layout_depth_file"],
-                ds.path("panoptic", split, stem), np.array(im["K"]), np.array(im["world_to_camera"]),
-                np.array(im["camera_to_world"]), by_image.get(im["id"], []), pan[im["id"]]["segments_info"],
-                self.root / im["normal_file"] if "normal_file" in im else None,
-                self.root / im["albedo_file"] if "albedo_file" in im else None, im.get("lighting")))
+                im.id, im.house_uid, im.view_index, im.width, im.height, ds.path("images", split, stem),
+                self.root / im.depth_file, self.root / im.layout_depth_file, ds.path("panoptic", split, stem),
+                np.array(im.K), np.array(im.world_to_camera), np.array(im.camera_to_world), by_image.get(im.id, []),
+                [records.to_json(sg) for sg in pan[im.id].segments_info],
+                self.root / im.normal_file if im.normal_file else None,
+                self.root / im.albedo_file if im.albedo_file else None, im.lighting))
 
     def __len__(self) -> int:
         return len(self.records)

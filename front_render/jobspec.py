@@ -127,6 +127,5 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
     warnings: list[str] = []
     models, instances = _instance_specs(scene, cfg, Path(out_dir), warnings)
     raw = RawHouse(Path(out_dir))
-    return Job(scene.uid, str(out_dir), cfg.as_dict(), _stuff_specs(scene, stuff_materials or {}, cfg.classes), models,
-               instances, [_view_spec(v, cfg, scene.uid, raw) for v in views], warnings,
-               meta_file=raw.meta.name, done_file=raw.done.name, job_file=raw.job.name)
+    return Job(scene.uid, str(out_dir), cfg, _stuff_specs(scene, stuff_materials or {}, cfg.classes), models,
+               instances, [_view_spec(v, cfg, scene.uid, raw) for v in views], raw.files(), warnings)

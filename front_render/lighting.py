@@ -14,6 +14,7 @@ import numpy as np
 from .categories import LAMP_POWER
 from .config import RenderConfig
 from .conventions import FRONT_TO_BLENDER
+from .raw_contract import ViewLighting
 
 # Warm white (about 3000 K) for every lamp: the model's texture stays its base colour.
 LAMP_COLOR = (1.0, 0.82, 0.64)
@@ -34,12 +35,12 @@ def daylight(view_seed: int) -> dict:
             "sun_direction_blender": (FRONT_TO_BLENDER[:3, :3] @ d).round(6).tolist()}
 
 
-def view_lighting(cfg: RenderConfig, view_seed: int) -> dict:
-    """What the worker sets for one view and what the image entry records; {} with the camera light."""
+def view_lighting(cfg: RenderConfig, view_seed: int) -> ViewLighting | None:
+    """What the worker sets for one view and what the image entry records; None with the camera light."""
     if cfg.lighting == "camera":
-        return {}
-    return {"mode": cfg.lighting, **daylight(view_seed), "sun_strength": cfg.sun_strength,
-            "sky_strength": cfg.sky_strength, "fill_energy": cfg.fill_energy if cfg.lighting == "mixed" else 0.0}
+        return None
+    return ViewLighting(mode=cfg.lighting, **daylight(view_seed), sun_strength=cfg.sun_strength,
+                        sky_strength=cfg.sky_strength, fill_energy=cfg.fill_energy if cfg.lighting == "mixed" else 0.0)
 
 
 def surface_area(vertices: np.ndarray, triangles: np.ndarray) -> float:

@@ -9,7 +9,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from .raw_contract import DONE_FORMAT, ContractError, Meta, file_record
+from .raw_contract import DONE_FORMAT, ContractError, Meta, RawFiles, file_record
 
 SPLITS = ("train", "test")
 
@@ -49,6 +49,10 @@ class RawHouse:
 
     def ids(self, view: int) -> Path:
         return self.root / f"ids_{view}.exr"
+
+    def files(self) -> RawFiles:
+        """The house-level names, for the job (the worker writes exactly these)."""
+        return RawFiles(meta=self.meta.name, done=self.done.name, job=self.job.name)
 
     def view_files(self, k: int) -> list[str]:
         """Names of the raw files one view produces: the beauty render (RGB) and the id pass (depth and

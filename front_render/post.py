@@ -8,6 +8,7 @@ annotation files once.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import __version__, categories, failures, masks
+from . import __version__, categories, failures, masks, records
 from .atomic import write_json
 from .config import output_settings
 from .conventions import CONVENTIONS, FRONT_TO_BLENDER, camera_to_world
@@ -129,12 +130,12 @@ def _thing(inst: InstanceSpec, obj: Path, modal: np.ndarray, full: np.ndarray, v
 
 def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: HouseRays) -> dict:
     raw = ds.raw(meta.house)
-    W, H = meta.config["width"], meta.config["height"]
+    W, H = meta.config.width, meta.config.height
     s = stem(meta.house, view.index)
     beauty = read_passes(raw.root / view.files[0])
     ids = read_passes(raw.root / view.files[1])
     index = ids["IndexOB"]
-    lighting = dict(view.lighting)
+    lighting = dataclasses.asdict(view.lighting) if view.lighting else {}
     if lighting:  # natural or mixed: exposed per view, and the exposure is part of the record
         rgb, exposure = exposed_to_srgb(beauty["Combined"])
         lighting.update(exposure)
@@ -158,7 +159,7 @@ def process_view(ds: Dataset, meta: Meta, view: ViewSpec, split: str, rays: Hous
         pan[modal] = inst.pass_index
         sem[modal] = 0
     stuff = []
-    for cid in categories.stuff_ids(meta.config.get("classes", "seed")):
+    for cid in categories.stuff_ids(meta.config.classes):
         m = index == categories.STUFF_PASS_BASE + cid
         if m.any():
             pan[m] = categories.STUFF_PASS_BASE + cid
@@ -180,7 +181,7 @@ def _optional_files(ds: Dataset, meta: Meta, view: ViewSpec, split: str, s: str,
     """normals (turned into the OpenCV camera frame) and albedo (the diffuse colour), both from the id
     pass's rays through the pixel centres, when the config asks for them."""
     kinds = []
-    if meta.config.get("normals"):
+    if meta.config.normals:
         n = ids["Normal"].reshape(-1, 3) @ FRONT_TO_BLENDER[:3, :3]  # Blender world -> 3D-FRONT world
         n = n @ np.array(view.world_to_camera)[:3, :3].T  # -> OpenCV camera
         length = np.linalg.norm(n, axis=1, keepdims=True)
@@ -188,7 +189,7 @@ def _optional_files(ds: Dataset, meta: Meta, view: ViewSpec, split: str, s: str,
         n[~((ids["Depth"] > 0) & (ids["Depth"] < view.far))] = 0.0  # no surface: 0
         write_vectors(ds.path("normals", split, s), n.astype(np.float32))
         kinds.append("normals")
-    if meta.config.get("albedo"):
+    if meta.config.albedo:
         save_png_rgb(linear_to_srgb(ids["Diffuse Color"][..., :3]), ds.path("albedo", split, s))
         kinds.append("albedo")
     return kinds
@@ -248,36 +249,33 @@ def _categories(things_only: bool, classes: str) -> list[dict]:
     return cats
 
 
-GEO_KEYS = ("jid", "model", "object_to_camera", "scale", "bbox3d", "z_center", "depth_extent", "boundary", "valid_3d")
-
-
 def _image_entries(ds: Dataset, sp: str, im: dict, img_id: int, first_ann_id: int) -> dict[str, list | dict]:
-    """One kept image in all three files; annotation ids count up from `first_ann_id`, one id per
-    instance shared by instances, amodal and the panoptic segment's instance_id."""
-    image = {"id": img_id, "file_name": f"{im['stem']}.jpg", "width": im["width"], "height": im["height"],
-             "house_uid": im["house_uid"], "view_index": im["view_index"], "K": im["K"],
-             "world_to_camera": im["world_to_camera"], "camera_to_world": im["camera_to_world"],
-             "near": im["near"], "far": im["far"],
-             "depth_file": ds.rel("depth", sp, im["stem"]), "layout_depth_file": ds.rel("layout_depth", sp, im["stem"])}
-    for kind, key in (("normals", "normal_file"), ("albedo", "albedo_file")):
-        if kind in im.get("optional", []):
-            image[key] = ds.rel(kind, sp, im["stem"])
-    if "lighting" in im:
-        image["lighting"] = im["lighting"]
+    """One kept image in all three files (records.py); annotation ids count up from `first_ann_id`, one
+    id per instance shared by instances, amodal and the panoptic segment's instance_id."""
+    opt = im.get("optional", [])
+    image = records.ImageEntry(
+        id=img_id, file_name=f"{im['stem']}.jpg", width=im["width"], height=im["height"], house_uid=im["house_uid"],
+        view_index=im["view_index"], K=im["K"], world_to_camera=im["world_to_camera"],
+        camera_to_world=im["camera_to_world"], near=im["near"], far=im["far"],
+        depth_file=ds.rel("depth", sp, im["stem"]), layout_depth_file=ds.rel("layout_depth", sp, im["stem"]),
+        normal_file=ds.rel("normals", sp, im["stem"]) if "normals" in opt else None,
+        albedo_file=ds.rel("albedo", sp, im["stem"]) if "albedo" in opt else None, lighting=im.get("lighting"))
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
-        geo = {k: inst[k] for k in GEO_KEYS}
+        geo = {f.name: inst[f.name] for f in dataclasses.fields(records.Geometry3D)}
         base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": 0}
-        instances.append(base | {"segmentation": inst["segmentation"], "area": inst["area"], "bbox": inst["bbox"]}
-                         | geo)
-        amodal.append(base | {"segmentation": inst["amodal_segmentation"], "area": inst["amodal_area"],
-                              "bbox": inst["amodal_bbox"], "visible_mask": inst["segmentation"],
-                              "invisible_mask": inst["invisible_mask"], "occlude_rate": inst["occlude_rate"]} | geo)
-        segments.append({"id": inst["pass_index"], "category_id": inst["category_id"], "area": inst["area"],
-                         "bbox": inst["bbox"], "iscrowd": 0, "instance_id": ann_id})
-    segments += [dict(s, iscrowd=0) for s in im["stuff"]]
-    return {"images": image, "instances": instances, "amodal": amodal,
-            "panoptic": {"image_id": img_id, "file_name": f"{im['stem']}.png", "segments_info": segments}}
+        instances.append(records.ThingAnnotation(**base, segmentation=inst["segmentation"], area=inst["area"],
+                                                 bbox=inst["bbox"], **geo))
+        amodal.append(records.AmodalAnnotation(**base, segmentation=inst["amodal_segmentation"],
+                                               area=inst["amodal_area"], bbox=inst["amodal_bbox"],
+                                               visible_mask=inst["segmentation"], invisible_mask=inst["invisible_mask"],
+                                               occlude_rate=inst["occlude_rate"], **geo))
+        segments.append(records.Segment(id=inst["pass_index"], category_id=inst["category_id"], area=inst["area"],
+                                        bbox=inst["bbox"], iscrowd=0, instance_id=ann_id))
+    segments += [records.Segment(**s, iscrowd=0) for s in im["stuff"]]
+    pan = records.PanopticEntry(image_id=img_id, file_name=f"{im['stem']}.png", segments_info=segments)
+    return {"images": records.to_json(image), "instances": [records.to_json(a) for a in instances],
+            "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}
 
 
 def merge(ds: Dataset, shards: list[dict], opt: SplitOptions, config: dict | None = None,
@@ -352,14 +350,14 @@ def _resolved_config(metas: dict[str, Meta], future_root: str | None) -> dict:
     their output depends on are an error."""
     configs: dict[str, list[str]] = {}
     for h, m in metas.items():
-        key = [output_settings(m.config), future_root or m.future_root]
+        key = [output_settings(m.config.as_dict()), future_root or m.future_root]
         configs.setdefault(json.dumps(key, sort_keys=True), []).append(h)
     if len(configs) > 1:
         a, b = (hs[0] for hs in list(configs.values())[:2])
         raise SettingsChangedError(f"raw/{a}/meta.json", "config", f"differs from raw/{b}/meta.json (other settings "
                                    "or 3D-FUTURE root); render them again with the same settings")
     first = next(iter(metas.values()), None)
-    return dict(first.config, future_root=future_root or first.future_root) if first else {}
+    return dict(first.config.as_dict(), future_root=future_root or first.future_root) if first else {}
 
 
 def _universe(ds: Dataset) -> tuple[list[str], str | None, str | None]:

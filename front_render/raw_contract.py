@@ -1,8 +1,11 @@
 """The contract across the bpy boundary: the job a Blender worker executes and the meta it writes back.
 
-Both are versioned dataclasses with a JSON round trip; the worker refuses a job of another version and
-post refuses a meta of another version, so a half-upgraded install fails loudly instead of
-misreading. Every raw file name the worker writes is carried in the job (see docs/raw_contract.md).
+Both are versioned, typed dataclasses (the render config included, as the RenderConfig itself, so a
+renamed setting breaks a type check, not a render inside Blender) with a JSON round trip that checks
+every field's type and presence and names the one that is wrong. The worker refuses a job of another
+version and post a meta of another version, so a half-upgraded install fails loudly instead of
+misreading. Every raw file name the worker writes is carried in the job (docs/raw_contract.md), taken
+from paths.RawHouse: one place names them.
 """
 
 from __future__ import annotations
@@ -10,11 +13,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from contextlib import contextmanager
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-FORMAT = 5  # bump when a field changes meaning; part of every settings fingerprint
+from .config import RenderConfig
+
+FORMAT = 6  # bump when a field changes meaning; part of every settings fingerprint
 DONE_FORMAT = 2  # 2: a size and a content checksum per file, and the house's inputs
 PROGRESS_MARKER = "front-render: view done"  # one line per finished view in the worker's log
 
@@ -67,40 +74,57 @@ class ViewSpec:
     world_to_camera: list[list[float]]
     camera_matrix_world: list[list[float]]
     seed: int
-    files: list[str]  # beauty (RGB), ids (depth + object index at the pixel centres): names in the folder
-    lighting: dict = field(default_factory=dict)  # lighting.view_lighting: sun, sky, fill; {} = camera light
+    files: list[str]  # beauty (RGB), id pass (depth + object index at the pixel centres): names in the folder
+    lighting: ViewLighting | None = None  # natural and mixed lighting; None: the camera light
+
+
+@dataclass
+class ViewLighting:
+    """One view's daylight (lighting.view_lighting): what the worker sets and the image entry records."""
+
+    mode: str  # natural | mixed
+    sun_elevation_deg: float
+    sun_azimuth_deg: float
+    turbidity: float
+    sun_direction_world: list[float]  # towards the sun, 3D-FRONT world frame
+    sun_direction_blender: list[float]
+    sun_strength: float
+    sky_strength: float
+    fill_energy: float  # the camera fill of `mixed`; 0 in `natural`
+
+
+@dataclass
+class RawFiles:
+    """The house-level file names the worker writes (from paths.RawHouse)."""
+
+    meta: str
+    done: str
+    job: str  # post reads the stuff triangles from it: the ones Blender rendered
 
 
 @dataclass
 class Job:
     house: str
     out_dir: str
-    config: dict
+    config: RenderConfig
     stuff: list[StuffSpec]
     models: dict[str, ModelSpec]
     instances: list[InstanceSpec]
     views: list[ViewSpec]
+    files: RawFiles
     warnings: list[str] = field(default_factory=list)
-    meta_file: str = "meta.json"
-    done_file: str = "DONE"
-    job_file: str = "job.json"  # post reads the stuff triangles from it: the ones Blender rendered
-    gt_filter_width: float = 0.01  # px: the ids pass puts its rays through the pixel centres
+    gt_filter_width: float = 0.01  # px: the id pass puts its rays through the pixel centres
     settings_fingerprint: str = ""
     fingerprint: str = ""
     future_root: str = ""
-    loader_warnings: dict = field(default_factory=dict)
-    inputs: dict = field(default_factory=dict)  # house_inputs by content (house, models, views), for DONE
-    bare: bool = False  # benchmark baseline: the beauty render alone, no passes, no files
+    loader_warnings: dict[str, Any] = field(default_factory=dict)
+    inputs: dict[str, Any] = field(default_factory=dict)  # house_inputs by content (house, models, views)
     format: int = FORMAT
 
     @classmethod
     def from_dict(cls, d: dict) -> Job:
         _check_format(d, "job")
-        with _fields_checked("job"):
-            return cls(**d | {"stuff": [StuffSpec(**s) for s in d["stuff"]],
-                              "models": {k: ModelSpec(**m) for k, m in d["models"].items()},
-                              "instances": [InstanceSpec(**i) for i in d["instances"]],
-                              "views": [ViewSpec(**v) for v in d["views"]]})
+        return from_json(cls, d, "job")
 
     @classmethod
     def load(cls, path: Path) -> Job:
@@ -111,26 +135,33 @@ class Job:
 
 
 @dataclass
+class Timing:
+    """Worker seconds of one house, by stage (report.STAGES)."""
+
+    build: float = 0.0
+    beauty: float = 0.0
+    ids: float = 0.0  # the id pass
+
+
+@dataclass
 class Meta:
     """What the worker rendered: written last but one (before DONE)."""
 
     house: str
-    config: dict
+    config: RenderConfig
     blender: str
     future_root: str
     views: list[ViewSpec]
     instances: list[InstanceSpec]  # those Blender could import; post annotates these
-    timing_s: dict
+    timing_s: Timing
     warnings: list[str]
-    loader_warnings: dict = field(default_factory=dict)  # the loader's counted warnings, for the run report
+    loader_warnings: dict[str, Any] = field(default_factory=dict)  # the loader's counted ones, for the report
     format: int = FORMAT
 
     @classmethod
     def from_dict(cls, d: dict) -> Meta:
         _check_format(d, "meta")
-        with _fields_checked("meta"):
-            return cls(**d | {"views": [ViewSpec(**v) for v in d["views"]],
-                              "instances": [InstanceSpec(**i) for i in d["instances"]]})
+        return from_json(cls, d, "meta")
 
     @classmethod
     def load(cls, path: Path) -> Meta:
@@ -170,12 +201,58 @@ def _read(path: Path) -> dict:
     return d
 
 
-@contextmanager
-def _fields_checked(what: str):
+def from_json(cls, d, where: str):
+    """`cls` built from parsed JSON, every field present and checked against its type hint (nested
+    dataclasses, lists, dicts, unions); ContractError names the first field that is missing, unknown or
+    mistyped.
+    Values are kept as they are (an int stays an int in a float field), so a round trip is byte-exact."""
+    if not isinstance(d, dict):
+        raise ContractError(f"{where}: expected an object, got {type(d).__name__}")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}
+    if unknown := sorted(set(d) - known):
+        raise ContractError(f"{where}.{unknown[0]}: unknown field (format {FORMAT})")
+    kw = {}
+    for f in dataclasses.fields(cls):  # all of them: the writer (dataclasses.asdict) writes every field
+        if f.name not in d:
+            raise ContractError(f"{where}.{f.name}: missing (format {FORMAT})")
+        kw[f.name] = _value(hints[f.name], d[f.name], f"{where}.{f.name}")
     try:
-        yield
-    except (TypeError, KeyError, AttributeError) as e:
-        raise ContractError(f"{what}: fields do not match format {FORMAT}: {e}") from None
+        return cls(**kw)
+    except ValueError as e:  # RenderConfig's own bounds
+        raise ContractError(f"{where}: {e}") from None
+
+
+def _value(tp, v, where: str):
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if v is None and type(None) in args:
+            return None
+        options = [a for a in args if a is not type(None)]
+        for a in options[:-1]:
+            try:
+                return _value(a, v, where)
+            except ContractError:
+                continue
+        return _value(options[-1], v, where)
+    if dataclasses.is_dataclass(tp):
+        return from_json(tp, v, where)
+    if origin is list:
+        if not isinstance(v, list):
+            raise ContractError(f"{where}: expected a list, got {type(v).__name__}")
+        return [_value(args[0], x, f"{where}[{i}]") for i, x in enumerate(v)]
+    if origin is dict:
+        if not isinstance(v, dict):
+            raise ContractError(f"{where}: expected an object, got {type(v).__name__}")
+        return {k: _value(args[1], x, f"{where}.{k}") for k, x in v.items()}
+    if tp is Any:
+        return v
+    ok = {float: (int, float), int: (int,), str: (str,), bool: (bool,)}.get(tp)
+    if ok is None:
+        raise TypeError(f"{where}: no JSON rule for {tp}")
+    if not isinstance(v, ok) or (tp is not bool and isinstance(v, bool)):
+        raise ContractError(f"{where}: expected {tp.__name__}, got {type(v).__name__} {json.dumps(v)[:40]}")
+    return v
 
 
 def _check_format(d: dict, what: str) -> None:

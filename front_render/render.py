@@ -74,7 +74,7 @@ def missing_models_error(scene, future: Path) -> InputError | None:
 
 
 def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: list[View] | None,
-                cfg: RenderConfig, ds: Dataset, texture_lib=None, job_extra: dict | None = None,
+                cfg: RenderConfig, ds: Dataset, texture_lib=None,
                 sampler: Sampling | None = None, sampled: dict | None = None,
                 fingerprints: tuple[str, str] = ("", ""), inputs: dict | None = None) -> Path:
     """Load and validate the house, write raw/<house>/job.json. Raises InputError on bad input."""
@@ -98,8 +98,6 @@ def prepare_job(house: str, front: Path, future: Path, model_info: dict, views: 
     job.inputs = inputs or {}
     job.future_root = str(Path(future).resolve())
     job.loader_warnings = scene.warnings.as_dict()
-    for k, v in (job_extra or {}).items():
-        setattr(job, k, v)
     write_json(raw.job, job.to_dict())
     return raw.job
 
@@ -193,7 +191,7 @@ def _settings_changed(ds: Dataset, settings: dict, houses: list[str], inputs: di
 
 def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, houses: list[str] | None = None,
                   cameras: Path | None = None, workers: int = 1, texture_lib=None,
-                  progress: bool = True, job_extra: dict | None = None, sampler: Sampling | None = None,
+                  progress: bool = True, sampler: Sampling | None = None,
                   executor: str = "local", ray_address: str | None = None,
                   resume: Resume | None = None) -> list[HouseResult]:
     """Render every selected house that is not complete with these settings. One result per house."""
@@ -204,7 +202,7 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, ho
     ds = Dataset(Path(out))
     with OutLock(ds.root):
         run = _Run(ds, Path(front), Path(future), cfg, CameraFile(cameras) if cameras else None, texture_lib,
-                   sampler, job_extra or {})
+                   sampler)
         plan = run.plan(houses, resume or Resume())
         run.start(plan, workers, progress)
         try:
@@ -230,7 +228,6 @@ class _Run:
     cams: CameraFile | None
     texture_lib: object
     sampler: Sampling | None
-    job_extra: dict
     results: list[HouseResult] = field(default_factory=list)
     sampled: dict[str, list[View]] = field(default_factory=dict)
     queue: list[str] = field(default_factory=list)
@@ -335,7 +332,7 @@ class _Run:
                                                   for name, why in plan.not_houses.items()]
         self.queue = list(plan.todo)
         self.threads = self.cfg.threads or max(1, (os.cpu_count() or 1) // workers)
-        self.cfg_w = RenderConfig.from_dict(self.cfg.as_dict() | {"threads": self.threads})
+        self.cfg_w = dataclasses.replace(self.cfg, threads=self.threads)
         total = 0 if self.sampled_always else sum(self._n_views(h) for h in plan.todo)
         self.bar = tqdm(total=total, unit="view", desc="render", disable=not progress or not plan.todo,
                         mininterval=1.0)
@@ -361,7 +358,7 @@ class _Run:
         try:
             views = self.views_of(h)
             job = prepare_job(h, self.front, self.future, self.model_info, views, self.cfg_w, self.ds,
-                              self.texture_lib, self.job_extra, self.sampler, self.sampled,
+                              self.texture_lib, self.sampler, self.sampled,
                               (self.settings_fp, self.expected.get(h) or ""), self.inputs.get(h))
         except (InputError, ValueError, OSError) as e:
             return HouseResult(h, "failed", reason=str(e), stage="load")

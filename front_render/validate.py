@@ -14,22 +14,13 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, masks, objio, raycast
+from . import categories, masks, objio, raycast, records
 from .config import LIGHTING
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import SPLITS, Dataset
 from .pools import spawn_pool
 
-IMAGE_KEYS = {"id": int, "file_name": str, "width": int, "height": int, "house_uid": str, "view_index": int,
-              "K": list, "world_to_camera": list, "camera_to_world": list, "near": (int, float), "far": (int, float),
-              "depth_file": str, "layout_depth_file": str}
-ANN_KEYS = {"id": int, "image_id": int, "category_id": int, "segmentation": dict, "area": (int, float), "bbox": list,
-            "iscrowd": int, "jid": str, "model": str, "object_to_camera": list, "scale": list, "bbox3d": list,
-            "z_center": (int, float), "depth_extent": (int, float), "boundary": bool, "valid_3d": bool}
-AMODAL_KEYS = ANN_KEYS | {"visible_mask": dict, "invisible_mask": dict, "occlude_rate": (int, float)}
-SEGMENT_KEYS = {"id": int, "category_id": int, "area": int, "bbox": list, "iscrowd": int}
-PANOPTIC_KEYS = {"image_id": int, "file_name": str, "segments_info": list}
 CHECKS = ("files", "structure", "json_fields", "categories", "ids", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
           "pose_reprojection")
@@ -68,14 +59,10 @@ class Report:
                 for k, c in self.checks.items()}
 
 
-def _types(obj, spec: dict, where: str, chk: Check) -> bool:
-    if not chk(isinstance(obj, dict), lambda: f"{where}: expected an object, got {type(obj).__name__}"):
-        return False
-    ok = True
-    for k, t in spec.items():
-        ok &= chk(k in obj and isinstance(obj[k], t) and not (t is int and isinstance(obj[k], bool)),
-                  lambda k=k, t=t: f"{where}: field {k!r} missing or not {t}")
-    return ok
+def _types(obj, cls, where: str, chk: Check) -> bool:
+    """`obj` is a `cls` record (records.py): every field there, each of its JSON type."""
+    found = records.problems(cls, obj)
+    return chk(not found, lambda: f"{where}: {'; '.join(found[:3])}")
 
 
 def _load(path: Path, c: Check):
@@ -198,7 +185,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
     _check_categories(split, inst, amod, pan, c["categories"], rep.classes)
     images = {}
     for im in inst["images"]:
-        if not _types(im, IMAGE_KEYS, f"instances_{split} image {im.get('id')}", c["json_fields"]):
+        if not _types(im, records.ImageEntry, f"instances_{split} image {im.get('id')}", c["json_fields"]):
             continue
         if rep.lighting != "camera":
             c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting,
@@ -209,7 +196,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
         images[im["id"]] = im
     amodal_by_id = {}
     for a in amod["annotations"]:
-        if _types(a, AMODAL_KEYS, f"amodal_{split} annotation {a.get('id')}", c["json_fields"]):
+        if _types(a, records.AmodalAnnotation, f"amodal_{split} annotation {a.get('id')}", c["json_fields"]):
             amodal_by_id[a["id"]] = a
     inst_by_id = {}
     for a in inst["annotations"]:
@@ -224,7 +211,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
 
 
 def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
-    if not _types(a, ANN_KEYS, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
+    if not _types(a, records.ThingAnnotation, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
         return False
     c["ids"](a["id"] >= 1 and a["id"] not in ann_ids, lambda: f"annotation id {a['id']} < 1 or duplicated")
     ann_ids.add(a["id"])
@@ -309,7 +296,7 @@ def _pose_checks(jobs: list, iou_min: float, workers: int, c: Check) -> None:
 
 
 def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
-    if not _types(pa, PANOPTIC_KEYS, f"panoptic_{split} entry {pa.get('image_id')}", c["json_fields"]):
+    if not _types(pa, records.PanopticEntry, f"panoptic_{split} entry {pa.get('image_id')}", c["json_fields"]):
         return
     im = images.get(pa["image_id"])
     if not c["ids"](im is not None, lambda: f"panoptic_{split}: unknown image_id {pa['image_id']}"):
@@ -325,7 +312,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
         return
     segs = {}
     for s in pa["segments_info"]:
-        if _types(s, SEGMENT_KEYS, f"panoptic_{split} image {im['id']} segment {s.get('id')}", c["json_fields"]):
+        if _types(s, records.Segment, f"panoptic_{split} image {im['id']} segment {s.get('id')}", c["json_fields"]):
             segs[s["id"]] = s
     _stuff_matches_panoptic(ds, split, p, ids, pa["segments_info"], c["panoptic"], classes)
     present = set(np.unique(ids).tolist()) - {0}

@@ -8,6 +8,7 @@ rendered, and the next house gets a fresh process.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -85,7 +86,7 @@ class _House:
             return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss_mb, reason=reason)
         meta = Meta.load(self.raw.meta)
         return HouseResult(self.house, "ok", views=len(meta.views), seconds=elapsed, peak_rss_mb=rss_mb,
-                           timing=meta.timing_s, warnings=meta.warnings, loader_warnings=meta.loader_warnings)
+                           timing=dataclasses.asdict(meta.timing_s), warnings=meta.warnings, loader_warnings=meta.loader_warnings)
 
     def timed_out(self) -> bool:
         return time.monotonic() - self.t0 > self.timeout

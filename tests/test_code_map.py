@@ -13,6 +13,7 @@ PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "config", "fingerprint", "errors", "atomic",
              "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "shapes", "pools",
+             "records",
              "__init__"},
     "load": {"front3d", "cameras", "textures", "sample_houses", "house_inputs"},
     "render": {"jobspec", "lighting", "camera_sampler", "render", "workers", "report"},
@@ -83,3 +84,12 @@ def test_tests_using_a_rendering_fixture_are_left_out_of_the_pure_tier():
                         "not render", str(path)], capture_output=True, text=True, cwd=REPO)
     pure = {line.split("::")[1].split("[")[0] for line in r.stdout.splitlines() if "::" in line}
     assert uses and pure and not uses & pure, (uses, pure)
+
+
+def test_the_output_contract_doc_holds_the_records_schema():
+    from front_render.records import markdown
+
+    text = (REPO / "docs" / "output_contract.md").read_text()
+    table = text.split("<!-- records:begin -->\n", 1)[1].split("<!-- records:end -->", 1)[0]
+    assert table == markdown(), ("docs/output_contract.md is out of date; paste the output of "
+                                 "python -c 'from front_render.records import markdown; print(markdown(), end=\"\")'")

@@ -42,9 +42,9 @@ def test_job_for_a_sample_house(sample_data):
     lamps = {i.jid for i in scene.instances if i.lamp}  # pendant and ceiling lamps (things), floor lamps (void)
     assert {i.category_id for i in job.instances if i.jid in lamps} <= {0, 33, 34}
     assert lamps and all((job.models[j].emission > 0) == (j in lamps) for j in job.models)
-    assert all(v.lighting["mode"] == "natural" for v in job.views)
+    assert all(v.lighting is not None and v.lighting.mode == "natural" for v in job.views)
     seed_job = build_job(scene, views, RenderConfig(), sample_data)  # the camera light: nothing glows
-    assert not any(m.emission for m in seed_job.models.values()) and all(v.lighting == {} for v in seed_job.views)
+    assert not any(m.emission for m in seed_job.models.values()) and all(v.lighting is None for v in seed_job.views)
     assert len({v.seed for v in job.views}) == len(views)
     assert job.views[0].seed == view_seed(0, scene.uid, views[0].index)
     # the raw file names travel in the job: the beauty render and the id pass
@@ -66,5 +66,20 @@ def test_job_and_meta_round_trip_and_refuse_another_format(sample_data):
     assert Job.from_dict(d) == job
     with pytest.raises(ContractError, match="job format 1"):
         Job.from_dict(d | {"format": 1})
-    with pytest.raises(ContractError, match="fields do not match"):
+    with pytest.raises(ContractError, match=r"job\.surprise: unknown field"):
         Job.from_dict(d | {"surprise": 1})
+    # every field is typed across the boundary: the message names the one that is wrong
+    bad_view = dict(d["views"][0], fov_y="sixty")
+    with pytest.raises(ContractError, match=r"job\.views\[0\]\.fov_y: expected float, got str"):
+        Job.from_dict(d | {"views": [bad_view]})
+    with pytest.raises(ContractError, match=r"job\.config\.samples: expected int, got str"):
+        Job.from_dict(d | {"config": dict(d["config"], samples="lots")})
+    no_bounces = {k: v for k, v in d["config"].items() if k != "max_bounces"}
+    with pytest.raises(ContractError, match=r"job\.config\.max_bounces: missing"):
+        Job.from_dict(d | {"config": no_bounces})
+    with pytest.raises(ContractError, match=r"job\.files: missing"):
+        Job.from_dict({k: v for k, v in d.items() if k != "files"})
+    with pytest.raises(ContractError, match=r"job\.config: --max-bounces: must be >= 0"):
+        Job.from_dict(d | {"config": dict(d["config"], max_bounces=-1)})
+    with pytest.raises(ContractError, match=r"job\.stuff\[0\]\.faces\[0\]: expected int, got bool"):
+        Job.from_dict(d | {"stuff": [dict(d["stuff"][0], faces=[True, 1, 2])] + d["stuff"][1:]})

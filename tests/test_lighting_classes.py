@@ -34,10 +34,11 @@ def test_daylight_is_per_view_deterministic_and_physical():
 
 
 def test_lighting_modes_and_their_defaults():
-    assert view_lighting(RenderConfig(), 7) == {}  # the seed's camera light: nothing per view
+    assert view_lighting(RenderConfig(), 7) is None  # the seed's camera light: nothing per view
     nat, mix = view_lighting(RenderConfig(lighting="natural"), 7), view_lighting(RenderConfig(lighting="mixed"), 7)
-    assert nat["mode"] == "natural" and nat["fill_energy"] == 0 and mix["fill_energy"] > 0
-    assert nat["sun_direction_world"] == mix["sun_direction_world"]  # same view, same sun
+    assert nat is not None and mix is not None
+    assert nat.mode == "natural" and nat.fill_energy == 0 and mix.fill_energy > 0
+    assert nat.sun_direction_world == mix.sun_direction_world  # same view, same sun
     assert RenderConfig().samples == CAMERA_SAMPLES and RenderConfig(lighting="natural").samples == NATURAL_SAMPLES
     assert RenderConfig(lighting="natural", samples=5).samples == 5
     assert RenderConfig().light_tree is True and RenderConfig(lighting="mixed").light_tree is False

@@ -5,12 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from front_render import masks, objio
+from front_render import jobspec, masks, objio
+from front_render import render as render_mod
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
 from front_render.house_rays import HouseRays
 from front_render.paths import Dataset
-from front_render.raw_contract import InstanceSpec, Job, ViewSpec
+from front_render.raw_contract import InstanceSpec, Job, ViewSpec, from_json
 from front_render.render import render_houses
 
 from . import raster, scenes
@@ -68,7 +69,7 @@ def test_box_lands_where_K_and_pose_say(box):
 def _amodal(raw, meta, view=0):
     """pass index -> ray-cast silhouette, as post computes it."""
     rays = HouseRays(Job.load(raw.job), meta["future_root"])
-    v = ViewSpec(**meta["views"][view])
+    v = from_json(ViewSpec, meta["views"][view], "view")
     return {i["pass_index"]: rays.silhouette(InstanceSpec(**i), v, W, H) for i in meta["instances"]}
 
 
@@ -111,7 +112,7 @@ def test_modal_subset_of_amodal_and_occlusion(box):
 def test_layout_depth_and_stuff_ids(box):
     raw, meta, _ = box
     b = read_passes(raw.ids(0))
-    lay = HouseRays(Job.load(raw.job), meta["future_root"]).layout_depth(ViewSpec(**meta["views"][0]), W, H)
+    lay = HouseRays(Job.load(raw.job), meta["future_root"]).layout_depth(from_json(ViewSpec, meta["views"][0], "view"), W, H)
     stuff = b["IndexOB"] >= 30000
     assert stuff.sum() > 0.3 * W * H
     # the same surface through (almost) the same ray: equal to float precision and the 0.005 px jitter
@@ -212,10 +213,18 @@ def test_one_served_process_renders_house_after_house_as_fresh_ones_would(sample
 
 
 @pytest.mark.render
-def test_a_house_the_served_process_cannot_run_fails_alone(sample_data, tmp_path):
+def test_a_house_the_served_process_cannot_run_fails_alone(sample_data, tmp_path, monkeypatch):
+    real = jobspec.build_job
+
+    def foreign(*a, **kw):  # a job written by another front-render version
+        job = real(*a, **kw)
+        job.format = 99
+        return job
+
+    monkeypatch.setattr(render_mod, "build_job", foreign)
     cfg = RenderConfig(width=32, height=24, samples=1)
     res = render_houses(sample_data / "3D-FRONT", sample_data / "3D-FUTURE-model", tmp_path / "out", cfg,
-                        cameras=sample_data / "camera_data.json", progress=False, job_extra={"format": 99})
+                        cameras=sample_data / "camera_data.json", progress=False)
     assert [r.status for r in res] == ["failed"] * 3  # every job refused, each one named, no hang
     assert all("see its log" in r.reason for r in res)
     assert all("ContractError" in Dataset(tmp_path / "out").raw(r.house).log.read_text() for r in res)

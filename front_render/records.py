@@ -1,0 +1,194 @@
+"""The output records — image entries, thing annotations, panoptic entries — as one schema.
+
+Post writes them (`to_json`), validate checks them (`problems`), the reader reads them (`from_json`)
+and docs/output_contract.md's field tables are generated from them (`markdown`; a test keeps the doc in
+sync). A field renamed here is renamed for all four, and a type checker finds every use.
+JSON keys follow the field order; an optional field that is None is left out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+
+def doc(text: str, default: Any = dataclasses.MISSING):
+    """A field with its documentation (the doc tables are made from it)."""
+    if default is dataclasses.MISSING:
+        return field(metadata={"doc": text})
+    return field(default=default, metadata={"doc": text})
+
+
+@dataclass
+class ImageEntry:
+    """One image, identical in the instances, amodal and panoptic files."""
+
+    id: int = doc("image id, from 1, unique over both splits")
+    file_name: str = doc("`<stem>.jpg` under `images/<split>/`; `<stem>` = `<house uid>_<view index>`")
+    width: int = doc("pixels")
+    height: int = doc("pixels")
+    house_uid: str = doc("the 3D-FRONT house")
+    view_index: int = doc("the view's index in the camera file")
+    K: list[list[float]] = doc("3×3 intrinsics, pixel centres at integer + 0.5 (docs/conventions.md)")
+    world_to_camera: list[list[float]] = doc("4×4: 3D-FRONT world → OpenCV camera (x right, y down, z forward)")
+    camera_to_world: list[list[float]] = doc("its inverse")
+    near: float = doc("clip range start, m; depth is 0 outside the clip range")
+    far: float = doc("clip range end, m")
+    depth_file: str = doc("`depth/<split>/<stem>.exr`, relative to OUT")
+    layout_depth_file: str = doc("`layout_depth/<split>/<stem>.exr`")
+    normal_file: str | None = doc("with `--normals`: `normals/<split>/<stem>.exr`", None)
+    albedo_file: str | None = doc("with `--albedo`: `albedo/<split>/<stem>.png`", None)
+    lighting: dict[str, Any] | None = doc("with `--lighting natural|mixed`: the view's sun, sky and fill, "
+                                          "and the exposure post applied (see below)", None)
+
+
+@dataclass
+class AnnotationBase:
+    id: int = doc("annotation id, from 1; the same thing has the same id in instances, amodal and panoptic")
+    image_id: int = doc("its image")
+    category_id: int = doc("1–34, a thing class (`categories.py`)")
+    iscrowd: int = doc("always 0")
+    segmentation: dict[str, Any] = doc("compressed COCO RLE (str counts): the modal mask in instances, the "
+                                       "amodal mask in amodal")
+    area: int = doc("pixels of `segmentation`")
+    bbox: list[float] = doc("xywh of `segmentation`")
+
+
+@dataclass
+class AmodalExtras:
+    visible_mask: dict[str, Any] = doc("amodal only: RLE of the visible part (= the instances mask)")
+    invisible_mask: dict[str, Any] = doc("amodal only: RLE of amodal − visible")
+    occlude_rate: float = doc("amodal only: invisible / amodal area")
+
+
+@dataclass
+class Geometry3D:
+    jid: str = doc("the 3D-FUTURE model id")
+    model: str = doc("`<jid>/raw_model.obj`, relative to the 3D-FUTURE root (`dataset_info.json`'s "
+                     "`config.future_root`)")
+    object_to_camera: list[list[float]] = doc("4×4: raw-model coordinates → OpenCV camera")
+    scale: list[float] = doc("the instance's scale per model axis")
+    bbox3d: list[list[float]] = doc("8 corners of the model's box, camera frame")
+    z_center: float = doc("camera z of the box centre, m")
+    depth_extent: float = doc("the model's extent along camera z, m")
+    boundary: bool = doc("the model's projection is cut by the image border")
+    valid_3d: bool = doc("false for a train annotation whose model also appears in test")
+
+
+@dataclass
+class ThingAnnotation(Geometry3D, AnnotationBase):
+    """A thing in `instances_<split>.json`."""
+
+
+@dataclass
+class AmodalAnnotation(Geometry3D, AmodalExtras, AnnotationBase):
+    """The same thing in `amodal_<split>.json`."""
+
+
+@dataclass
+class Segment:
+    id: int = doc("the PNG id: a thing's pass index, or 30000 + class for stuff")
+    category_id: int = doc("its class")
+    area: int = doc("pixels")
+    bbox: list[float] = doc("xywh")
+    iscrowd: int = doc("always 0")
+    instance_id: int | None = doc("things only: the annotation id in instances and amodal", None)
+
+
+@dataclass
+class PanopticEntry:
+    image_id: int = doc("its image")
+    file_name: str = doc("`<stem>.png` under `panoptic/<split>/`")
+    segments_info: list[Segment] = doc("one per thing and stuff class in the PNG")
+
+
+RECORDS = {"image entries": ImageEntry, "thing annotations (instances)": ThingAnnotation,
+           "thing annotations (amodal)": AmodalAnnotation, "panoptic entries": PanopticEntry,
+           "panoptic segments": Segment}
+
+
+def to_json(record) -> dict:
+    """The record as written: keys in field order, optional Nones left out."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(record):
+        v = getattr(record, f.name)
+        if v is None and _optional(f):
+            continue
+        out[f.name] = [to_json(x) if dataclasses.is_dataclass(x) else x for x in v] if isinstance(v, list) else v
+    return out
+
+
+def from_json(cls, d: dict):
+    """The record of a written dict (unknown keys are ignored: readers accept newer files)."""
+    kw = {f.name: d.get(f.name) for f in dataclasses.fields(cls) if f.name in d or _optional(f)}
+    hints = typing.get_type_hints(cls)
+    for name, v in kw.items():
+        item = _list_item(hints[name])
+        if item is not None and dataclasses.is_dataclass(item) and isinstance(v, list):
+            kw[name] = [from_json(item, x) for x in v]
+    return cls(**kw)
+
+
+def problems(cls, d) -> list[str]:
+    """What makes `d` not a `cls` record: missing fields and fields of the wrong JSON type."""
+    if not isinstance(d, dict):
+        return [f"expected an object, got {type(d).__name__}"]
+    out = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.name not in d:
+            if not _optional(f):
+                out.append(f"field {f.name!r} missing")
+            continue
+        kinds = _json_kinds(hints[f.name])
+        v = d[f.name]
+        if not isinstance(v, kinds) or (bool not in kinds and isinstance(v, bool)):
+            out.append(f"field {f.name!r} is {type(v).__name__}, not {'/'.join(k.__name__ for k in kinds)}")
+    return out
+
+
+def _optional(f: dataclasses.Field) -> bool:
+    return f.default is None
+
+
+def _list_item(tp):
+    tp = _strip_none(tp)
+    return typing.get_args(tp)[0] if typing.get_origin(tp) is list else None
+
+
+def _strip_none(tp):
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return args[0] if len(args) == 1 else tp
+    return tp
+
+
+def _json_kinds(tp) -> tuple[type, ...]:
+    tp = _strip_none(tp)
+    origin = typing.get_origin(tp) or tp
+    return {float: (int, float), int: (int,), str: (str,), bool: (bool,), list: (list,), dict: (dict,)}[origin]
+
+
+def _type_name(tp) -> str:
+    tp = _strip_none(tp)
+    origin = typing.get_origin(tp) or tp
+    item = _list_item(tp)
+    if origin is list and item is not None and dataclasses.is_dataclass(item):
+        return f"list of {item.__name__}"
+    return {float: "number", int: "int", str: "str", bool: "bool", list: "list", dict: "object"}[origin]
+
+
+def markdown() -> str:
+    """The field tables of docs/output_contract.md."""
+    lines = []
+    for title, cls in RECORDS.items():
+        hints = typing.get_type_hints(cls)
+        lines += [f"**{title}** (`records.{cls.__name__}`)", "", "| field | type | meaning |", "|---|---|---|"]
+        for f in dataclasses.fields(cls):
+            opt = " (optional)" if _optional(f) else ""
+            lines.append(f"| `{f.name}` | {_type_name(hints[f.name])}{opt} | {f.metadata['doc']} |")
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
