@@ -28,10 +28,12 @@ from front_render.camera_sampler import SamplerConfig, sample_views
 from front_render.cameras import CameraFile
 from front_render.config import RenderConfig, parse_resolution
 from front_render.front3d import load_house, load_model_info
-from front_render.paths import Dataset
-from front_render.post import SplitOptions, run_post
-from front_render.render import prepare_job, render_houses
+from front_render.jobs import JobWriter
+from front_render.paths import Layout
+from front_render.post import run_post
+from front_render.render import Execution, render_houses
 from front_render.report import stage_seconds
+from front_render.splits import SplitOptions
 from front_render.textures import TextureLibrary
 from front_render.validate import validate
 
@@ -39,7 +41,7 @@ from front_render.validate import validate
 def run(data: Path, out: Path, cfg: RenderConfig) -> dict:
     t = time.perf_counter()
     res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, cameras=data / "camera_data.json",
-                        progress=False, texture_lib=TextureLibrary())
+                        execution=Execution(progress=False), texture_lib=TextureLibrary())
     wall = time.perf_counter() - t
     assert all(r.status == "ok" for r in res), res
     views = sum(r.views for r in res)
@@ -54,8 +56,9 @@ def bare_run(data: Path, out: Path, cfg: RenderConfig) -> dict:
     threads = cfg.threads or os.cpu_count() or 1
     cfg_w = dataclasses.replace(cfg, threads=threads)
     total = {"beauty": 0.0, "views": 0}
+    writer = JobWriter(front, future, mi, cfg_w, Layout(out), TextureLibrary())
     for house in sorted(p.stem for p in front.glob("*.json")):
-        job = prepare_job(house, front, future, mi, cams.views(house), cfg_w, Dataset(out), TextureLibrary())
+        job = writer.write(house, cams.views(house))
         r = subprocess.run([sys.executable, str(Path(__file__).with_name("bare_beauty.py")), str(job)],
                            capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS=str(threads)))
         assert r.returncode == 0, r.stderr[-2000:]
@@ -82,9 +85,9 @@ def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple
     stage = (full["wall"] + post_s) / n  # the whole render command, parent included
     extra = {  # each measured on its own in the fastest full run; the beauty delta is mostly machine noise
         "parent (plan, load houses, write jobs)": (full["wall"] - full["worker_wall"]) / n,
-        "scene build": full["build"] / n, "id pass": full["ids"] / n,
+        "scene build": full["build"] / n, "id pass": full["id_pass"] / n,
         "beauty EXR write": (full["beauty"] - bare["beauty"]) / n,
-        "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["ids"]) / n,
+        "Blender start, import, IO": (full["worker_wall"] - full["build"] - full["beauty"] - full["id_pass"]) / n,
         "post (incl. ray-cast layout depth and amodal masks)": post_s / n,
     }
     measured = sum(v for k, v in extra.items() if k != "beauty EXR write")

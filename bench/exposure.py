@@ -18,8 +18,8 @@ import numpy as np
 from front_render.config import RenderConfig, parse_resolution
 from front_render.exrio import read_passes
 from front_render.image_files import beauty_to_srgb
-from front_render.paths import Dataset
-from front_render.render import render_houses
+from front_render.paths import Layout
+from front_render.render import Execution, render_houses
 from front_render.textures import TextureLibrary
 
 
@@ -41,10 +41,10 @@ def main() -> None:
             cfg = RenderConfig(width=w, height=h, samples=a.samples, light_energy=e, ambient=a.ambient)
             out = tmp / f"e{e}"
             res = render_houses(a.data / "3D-FRONT", a.data / "3D-FUTURE-model", out, cfg,
-                                cameras=a.data / "camera_data.json", progress=False, texture_lib=TextureLibrary())
+                                cameras=a.data / "camera_data.json", execution=Execution(progress=False), texture_lib=TextureLibrary())
             per_image = []
             for r in res:
-                raw = Dataset(out).raw(r.house)
+                raw = Layout(out).raw(r.house)
                 for v in json.loads(raw.meta.read_text())["views"]:
                     rgb = beauty_to_srgb(read_passes(raw.beauty(v["index"]))["Combined"])
                     per_image.append({"image": f"{r.house}_{v['index']}", "mean": round(float(rgb.mean()), 1),

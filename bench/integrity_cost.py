@@ -20,7 +20,7 @@ sys.path.insert(0, str(REPO))
 
 from front_render.front3d import load_model_info  # noqa: E402
 from front_render.house_inputs import InputDigests  # noqa: E402
-from front_render.paths import Dataset  # noqa: E402
+from front_render.paths import Layout  # noqa: E402
 from front_render.raw_contract import file_record  # noqa: E402
 
 
@@ -30,7 +30,7 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def house_costs(data: Path, ds: Dataset, house: str, render_s: float, model_info: dict) -> dict:
+def house_costs(data: Path, ds: Layout, house: str, render_s: float, model_info: dict) -> dict:
     front, future = data / "3D-FRONT", data / "3D-FUTURE-model"
     warm = InputDigests()
 
@@ -58,7 +58,7 @@ def run() -> None:
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args()
-    ds = Dataset(a.out)
+    ds = Layout(a.out)
     report = json.loads(ds.run_report.read_text())
     model_info = load_model_info(a.data / "3D-FUTURE-model" / "model_info.json")
     rows = [house_costs(a.data, ds, r["house"], r["seconds"], model_info) for r in report["per_house"]

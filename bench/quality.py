@@ -22,8 +22,8 @@ from PIL import Image
 from front_render.config import LIGHTING, RenderConfig, parse_resolution
 from front_render.exrio import read_passes
 from front_render.image_files import beauty_to_srgb, exposed_to_srgb
-from front_render.paths import Dataset
-from front_render.render import render_houses
+from front_render.paths import Layout
+from front_render.render import Execution, render_houses
 from front_render.textures import TextureLibrary
 
 # label -> the settings that differ from RenderConfig's defaults
@@ -56,11 +56,11 @@ MIN_MEAN, MIN_WORST = 38.0, 35.0
 
 def render_set(data: Path, out: Path, houses: list[str], cfg: RenderConfig) -> tuple[dict, float]:
     res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, houses=houses,
-                        cameras=data / "camera_data.json", progress=False, texture_lib=TextureLibrary())
+                        cameras=data / "camera_data.json", execution=Execution(progress=False), texture_lib=TextureLibrary())
     imgs, secs, n = {}, 0.0, 0
     for r in res:
         assert r.status == "ok", r
-        raw = Dataset(out).raw(r.house)
+        raw = Layout(out).raw(r.house)
         meta = json.loads(raw.meta.read_text())
         secs += meta["timing_s"]["beauty"]
         for v in meta["views"]:

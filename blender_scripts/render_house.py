@@ -1,7 +1,7 @@
 """Runs under bpy: executes job specs written by front_render.jobspec.
 
 Thin on purpose: every decision (pass indices, matrices, seeds, lights) is in the job.
-Writes raw/<house>/{beauty,ids}_*.exr, meta.json, then DONE last.
+Writes raw/<house>/beauty_<k>.exr and ids_<k>.exr (the id pass), meta.json, then DONE last.
 Usage: python render_house.py JOB.json        one house
        python render_house.py --serve FD      house after house: "JOB<TAB>LOG" lines on stdin, one
                                               status line per house on file descriptor FD
@@ -19,7 +19,7 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix, Vector
 
-from front_render.raw_contract import PROGRESS_MARKER, Job, Meta, Timing, done_record, file_record
+from front_render.raw_contract import PROGRESS_MARKER, Job, RenderedHouse, Timing, done_record, file_record
 
 
 def say(msg):
@@ -262,7 +262,7 @@ class Passes:
         cfg, cy = self.cfg, self.sc.cycles
         self.layer.material_override = None
         self.layer.use_pass_z = self.layer.use_pass_object_index = self.layer.use_pass_normal = False
-        self.layer.use_pass_diffuse_color = False  # albedo comes from the id pass (see ids)
+        self.layer.use_pass_diffuse_color = False  # albedo comes from the id pass (see id_pass)
         # noisy radiance does not compress (ZIP: 2.4 of 2.5 MB at 640x480) but costs ~35 ms to try
         self.exr.exr_codec = "NONE"
         natural = cfg.lighting != "camera"
@@ -278,7 +278,7 @@ class Passes:
         cy.use_denoising = cfg.denoise
         cy.max_bounces, cy.diffuse_bounces = cfg.max_bounces, cfg.diffuse_bounces
 
-    def ids(self):
+    def id_pass(self):
         """With --albedo the materials stay (their diffuse colour at the pixel centres, 0 bounces): a
         Diffuse Color pass in the beauty render would switch Cycles to its light-pass kernels there
         (+7.5 % beauty time on real-sized rooms); here it costs one sample."""
@@ -316,10 +316,10 @@ def render_views(sc, job, cam, passes, out, timing):
         timing.beauty += render_to(sc, out / v.files[0])
         sys.stdout.write(f"{PROGRESS_MARKER} {v.index}\n")
         sys.stdout.flush()
-    passes.ids()
+    passes.id_pass()
     for v in job.views:
         set_view(sc, cam, v)
-        timing.ids += render_to(sc, out / v.files[1])
+        timing.id_pass += render_to(sc, out / v.files[1])
 
 
 def write_atomic(path, text):
@@ -350,7 +350,7 @@ def main(job_path):
     sc, cam, passes, instances, build_s = build_scene(job, warnings)
     timing = Timing(build=build_s)
     render_views(sc, job, cam, passes, out, timing)
-    meta = Meta(job.house, job.config, bpy.app.version_string, job.future_root, job.views, instances, timing,
+    meta = RenderedHouse(job.house, job.config, bpy.app.version_string, job.future_root, job.views, instances, timing,
                 warnings, job.loader_warnings)
     write_atomic(out / job.files.meta, json.dumps(meta.to_dict()))
     names = [job.files.meta, job.files.job] + [n for v in job.views for n in v.files]

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_json
 from .conventions import intrinsics, look_at
 from .errors import InputError
 from .front3d import read_json
@@ -115,9 +116,12 @@ class CameraFile:
         return sorted(out, key=lambda v: v.index)
 
 
-def load_camera_file(path: Path) -> dict[str, list[View]]:
-    """house uid -> views sorted by their index k in `<house>_<k>.jpg` (every entry must be good)."""
-    cams = CameraFile(path)
-    if cams.bad_keys:
-        raise InputError(path, f"$[{cams.bad_keys[0]!r}]", "key must look like '<house uid>_<k>.jpg'")
-    return {h: cams.views(h) for h in sorted(cams.houses)}
+def write_official(path: Path, views: dict[str, list[View]], aspect: float) -> None:
+    """Sampled views into a camera file of the official format (OUT/camera_data.json), replacing the
+    houses' earlier entries, so a run can be repeated with --cameras."""
+    data = read_json(path) if path.exists() else {}
+    for house, vs in views.items():
+        data = {k: v for k, v in data.items() if not re.fullmatch(rf"{re.escape(house)}_\d+\.jpg", k)}
+        for v in vs:
+            data[f"{house}_{v.index}.jpg"] = {"scene_file": f"{house}.json", "camera": v.as_official(aspect)}
+    write_json(path, dict(sorted(data.items())), indent=1)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .errors import UsageError
+
 VOID = 0
 WALL, FLOOR, CEILING = 35, 36, 37
 DOOR, WINDOW = 38, 39  # --classes extended only
@@ -82,18 +84,21 @@ EXTENDED: tuple[Category, ...] = (
 
 BY_ID: dict[int, Category] = {c.id: c for c in CATEGORIES + EXTENDED}
 THING_IDS: tuple[int, ...] = tuple(c.id for c in CATEGORIES if c.isthing)
-STUFF_IDS: tuple[int, ...] = (WALL, FLOOR, CEILING)  # the seed's stuff; layout depth shows these in every class set
+LAYOUT_IDS: tuple[int, ...] = (WALL, FLOOR, CEILING)  # what layout depth shows, in every class set (= the seed's stuff)
 
 
 def class_set(classes: str) -> tuple[Category, ...]:
     """Every category of a dataset built with `--classes`: the seed's 37, or those plus door and window."""
     if classes not in CLASS_SETS:
-        raise ValueError(f"--classes: must be one of {', '.join(CLASS_SETS)}, not {classes!r}")
+        raise UsageError(f"--classes: must be one of {', '.join(CLASS_SETS)}, not {classes!r}")
     return CATEGORIES + (EXTENDED if classes == "extended" else ())
 
 
 def stuff_ids(classes: str = "seed") -> tuple[int, ...]:
+    """The stuff classes of a class set (LAYOUT_IDS plus door and window in `extended`)."""
     return tuple(c.id for c in class_set(classes) if not c.isthing)
+
+
 # Object pass index (= panoptic segment id) of stuff: base + category id. Things are 1..N per house, so
 # the two can never collide, and a stuff segment id says its class.
 STUFF_PASS_BASE = 30000

@@ -14,9 +14,8 @@ from pathlib import Path
 
 from .camera_sampler import SamplerConfig
 from .config import MAX_SIDE, RenderConfig, option_name, parse_resolution
-from .errors import InputError
-from .lock import LockedError
-from .paths import Dataset
+from .errors import FrontRenderError, InputError, UsageError
+from .paths import Layout
 from .render import default_workers
 from .validate import IOU_MIN
 
@@ -177,15 +176,15 @@ def cmd_inspect(a) -> int:
 
 
 def _render(a):
-    from .render import Resume, Sampling, render_houses
+    from .render import CameraSampling, Execution, Resume, render_houses
     from .textures import BUNDLED, TextureLibrary
 
     if importlib.util.find_spec("bpy") is None:
-        raise ValueError('rendering needs Blender\'s Python module: pip install "front-render[render]" '
+        raise UsageError('rendering needs Blender\'s Python module: pip install "front-render[render]" '
                          "(reading, validating and exporting a dataset work without it)")
     houses = [h for h in a.houses.split(",") if h] if a.houses else None
     if a.houses is not None and not houses:
-        raise ValueError("--houses: no house uid given")
+        raise UsageError("--houses: no house uid given")
     if a.textures is not None and not a.textures.is_dir():
         raise InputError(a.textures, "--textures", "not a directory")
     cfg = _config(a)
@@ -193,12 +192,11 @@ def _render(a):
     sc = SamplerConfig(views_per_room=a.views_per_room or SamplerConfig.views_per_room, height=a.camera_height,
                        seed=a.seed)
     # without --cameras every house is sampled; with it, only when --views-per-room asks for it
-    sampling = Sampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
+    sampling = CameraSampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
     t = time.monotonic()
-    results = render_houses(a.front, a.future, a.out, cfg, houses=houses, cameras=a.cameras,
-                            workers=a.workers, texture_lib=lib, sampler=sampling, executor=a.executor,
-                            ray_address=a.ray_address, resume=Resume(a.retry_failed, a.rerender_changed,
-                                                                     a.forget_missing))
+    results = render_houses(a.front, a.future, a.out, cfg, houses=houses, cameras=a.cameras, texture_lib=lib,
+                            sampling=sampling, resume=Resume(a.retry_failed, a.rerender_changed, a.forget_missing),
+                            execution=Execution(a.workers, a.executor, a.ray_address))
     return results, time.monotonic() - t, (lib.warnings if lib else [])
 
 
@@ -222,10 +220,10 @@ def _print_render_summary(results, seconds, run_warnings=()) -> None:
 
 
 def _post_options(a):
-    from .post import SplitOptions
+    from .splits import SplitOptions
 
     if a.splits_subset and not a.splits:
-        raise ValueError("--splits-subset: only with --splits")
+        raise UsageError("--splits-subset: only with --splits")
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers)
 
 
@@ -283,7 +281,7 @@ def cmd_build(a) -> int:
 def cmd_preview(a) -> int:
     from .preview import write_preview
 
-    Dataset(a.out).require()
+    Layout(a.out).require()
     _warn_if_being_written(a.out)
     index = write_preview(a.out, a.max)
     print(f"preview: {index}")
@@ -317,7 +315,7 @@ def cmd_validate(a) -> int:
 def cmd_stats(a) -> int:
     from .stats import compute, format_table
 
-    Dataset(a.out).require()
+    Layout(a.out).require()
     _warn_if_being_written(a.out)
     s = compute(a.out)
     print(json.dumps(s, indent=1) if a.json else format_table(s))
@@ -327,13 +325,13 @@ def cmd_stats(a) -> int:
 def cmd_export_3d(a) -> int:
     from .glb_export import export_3d
 
-    Dataset(a.out).require()
+    Layout(a.out).require()
     _warn_if_being_written(a.out)
     if not a.all and a.image_id is None:
-        raise ValueError("give an IMAGE_ID or --all")
+        raise UsageError("give an IMAGE_ID or --all")
     paths = export_3d(a.out, None if a.all else {a.image_id}, a.future)
     if not paths:
-        raise ValueError(f"no image with id {a.image_id} in {a.out}")
+        raise UsageError(f"no image with id {a.image_id} in {a.out}")
     print(f"export-3d: wrote {len(paths)} GLB files under {a.out / 'export3d'}")
     return 0
 
@@ -341,12 +339,12 @@ def cmd_export_3d(a) -> int:
 def cmd_export(a) -> int:
     from .consumer_exports import export_cocoa, export_meshrcnn
 
-    Dataset(a.out).require()
+    Layout(a.out).require()
     _warn_if_being_written(a.out)
     if a.format == "meshrcnn":
-        future = Dataset(a.out).future_root(a.future)
+        future = Layout(a.out).future_root(a.future)
         if future is None:
-            raise ValueError(f"{a.out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
+            raise UsageError(f"{a.out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
         paths = export_meshrcnn(a.out, future)
     else:
         paths = export_cocoa(a.out)
@@ -417,15 +415,12 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         return a.fn(a)
-    except ValueError as e:  # InputError, NotADatasetError, bad values: a one-line reason
+    except FrontRenderError as e:  # what a user can fix: one line naming it (anything else is a bug: traceback)
         log.error("%s", e)
         return 2
-    except OSError as e:
+    except OSError as e:  # the machine's: disk full, permissions, a vanished mount
         log.error("%s: %s", type(e).__name__, e)
         return 3
-    except LockedError as e:
-        log.error("%s", e)
-        return 2
     except KeyboardInterrupt:
         log.error("interrupted")
         return 130

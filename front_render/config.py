@@ -6,6 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from .categories import CLASS_SETS
+from .errors import UsageError
 
 MIN_SIDE, MAX_SIDE = 8, 8192
 LIGHTING = ("camera", "natural", "mixed")
@@ -118,17 +119,17 @@ class RenderConfig:
         if self.light_tree is None:
             self.light_tree = camera
         if not (MIN_SIDE <= self.width <= MAX_SIDE and MIN_SIDE <= self.height <= MAX_SIDE):
-            raise ValueError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
+            raise UsageError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
         for f in dataclasses.fields(self):
             v, m = getattr(self, f.name), f.metadata
             if v is None or f.name in ("width", "height"):
                 continue
             if m.get("minimum") is not None and not v >= m["minimum"]:
-                raise ValueError(f"--{option_name(f)}: must be >= {m['minimum']}, got {v}")
+                raise UsageError(f"--{option_name(f)}: must be >= {m['minimum']}, got {v}")
             if m.get("above") is not None and not v > m["above"]:
-                raise ValueError(f"--{option_name(f)}: must be > {m['above']}, got {v}")
+                raise UsageError(f"--{option_name(f)}: must be > {m['above']}, got {v}")
             if m.get("choices") and v not in m["choices"]:
-                raise ValueError(f"--{option_name(f)}: must be one of {', '.join(m['choices'])}, not {v!r}")
+                raise UsageError(f"--{option_name(f)}: must be one of {', '.join(m['choices'])}, not {v!r}")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -141,5 +142,5 @@ def parse_resolution(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise ValueError(f"--resolution: must look like 640x480, not {text!r}") from None
+        raise UsageError(f"--resolution: must look like 640x480, not {text!r}") from None
     return w, h

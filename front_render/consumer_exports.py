@@ -12,7 +12,7 @@ from scipy import ndimage
 from . import categories, masks, objio
 from .atomic import atomic_path, write_json
 from .image_files import save_gray
-from .paths import SPLITS, Dataset, by_image
+from .paths import SPLITS, Layout, by_image
 
 # OpenCV camera (x right, y down, z forward) -> Mesh R-CNN / Pix3D camera (x left, y up, z forward)
 CV_TO_P3D = np.diag([-1.0, -1.0, 1.0])
@@ -61,7 +61,7 @@ def meshrcnn_pose(object_to_camera: np.ndarray, centre: np.ndarray, scale: float
     return A @ m[:3, :3], A @ m[:3, 3]
 
 
-def _meshrcnn_annotation(ds: Dataset, split: str, a: dict, im: dict, future: Path) -> dict:
+def _meshrcnn_annotation(ds: Layout, split: str, a: dict, im: dict, future: Path) -> dict:
     stem = Path(im["file_name"]).stem
     raw = Path(future) / a["model"]
     write_model(raw, ds.root / "models" / a["jid"])
@@ -85,7 +85,7 @@ def export_meshrcnn(out: Path, future: Path) -> list[Path]:
     """Per split: `meshrcnn_<split>.json` with only shape-usable things (centred and valid_3d: what the
     shape losses may see), `_all.json` with every thing (for 2D), and `_eval1.json` with one image entry
     per usable thing, since Mesh R-CNN's Pix3D evaluator asserts one annotation per image."""
-    ds = Dataset(Path(out))
+    ds = Layout(Path(out))
     cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
     written = []
     for split in SPLITS:
@@ -166,7 +166,7 @@ def occlusion_order(regs: list[dict]) -> list[tuple[int, int]]:
 
 
 def export_cocoa(out: Path) -> list[Path]:
-    ds = Dataset(Path(out))
+    ds = Layout(Path(out))
     written = []
     for split in SPLITS:
         src = ds.load("amodal", split)

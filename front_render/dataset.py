@@ -16,7 +16,7 @@ from PIL import Image
 from . import categories, masks, records
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
-from .paths import Dataset
+from .paths import Layout
 
 
 @dataclass
@@ -96,7 +96,7 @@ class FrontPanoptic3D(Sequence):
     def __init__(self, root: str | Path, split: str = "train", future: str | Path | None = None):
         """`future`: the 3D-FUTURE root for `InstanceRecord.model` (default: the one the build recorded)."""
         self.root, self.split = Path(root), split
-        ds = Dataset(self.root)
+        ds = Layout(self.root)
         ds.require()
         inst = ds.load("instances", split)
         amodal = {a["id"]: records.from_json(records.AmodalAnnotation, a) for a in ds.load("amodal", split)["annotations"]}

@@ -32,7 +32,7 @@ def file_digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def settings(cfg_settings: dict, texture_lib, sampler_cfg) -> dict:
+def settings_record(cfg_settings: dict, texture_lib, sampler_cfg) -> dict:
     """Everything global that shapes the output, as a readable dict (recorded in OUT/settings.json)."""
     return {"job_format": FORMAT, "render": cfg_settings,
             "textures": texture_lib.fingerprint() if texture_lib is not None else None,

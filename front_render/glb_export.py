@@ -12,8 +12,9 @@ from PIL import Image
 from . import categories, objio
 from .atomic import write_bytes
 from .conventions import transform_points
+from .errors import UsageError
 from .exrio import read_depth
-from .paths import SPLITS, Dataset, by_image
+from .paths import SPLITS, Layout, by_image
 
 
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -25,7 +26,7 @@ def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=-1)
 
 
-def image_scene(ds: Dataset, split: str, image: dict, anns: list[dict], future: Path) -> trimesh.Scene:
+def image_scene(ds: Layout, split: str, image: dict, anns: list[dict], future: Path) -> trimesh.Scene:
     K = np.array(image["K"])
     depth = read_depth(ds.root / image["depth_file"])
     stuff = np.array(Image.open(ds.path("panoptic_stuff", split, Path(image["file_name"]).stem)))
@@ -45,10 +46,10 @@ def image_scene(ds: Dataset, split: str, image: dict, anns: list[dict], future: 
 
 
 def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None = None) -> list[Path]:
-    ds = Dataset(Path(out))
+    ds = Layout(Path(out))
     future = ds.future_root(future)
     if future is None:
-        raise ValueError(f"{ds.dataset_info}: no 3D-FUTURE root recorded; pass --future")
+        raise UsageError(f"{ds.dataset_info}: no 3D-FUTURE root recorded; pass --future")
     written = []
     for split in SPLITS:
         d = ds.load("instances", split)

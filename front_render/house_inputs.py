@@ -141,3 +141,21 @@ def changed_inputs(old: dict, new: dict) -> list[str]:
     if old.get("views") != new.get("views"):
         out.append("its cameras changed")
     return out
+
+
+def list_houses(front: Path, houses: list[str] | None) -> tuple[list[str], dict[str, str]]:
+    """(house ids to render, {bad file name: why}). A file's stem is its house id, so it gets the check
+    a uid gets: a file named `..json` must never become the folder name `raw/..`."""
+    if houses:
+        return sorted(dict.fromkeys(safe_id(h, "--houses", "house uid") for h in houses)), {}
+    if not Path(front).is_dir():
+        raise InputError(front, "--front", "not a directory")
+    good, bad = [], {}
+    for p in sorted(Path(front).glob("*.json")):
+        try:
+            good.append(safe_id(p.stem, p, "file name"))
+        except InputError as e:
+            bad[p.name] = str(e)
+    if not good and not bad:
+        raise InputError(front, "--front", "no house files (*.json) in this folder")
+    return good, bad

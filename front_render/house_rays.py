@@ -17,7 +17,7 @@ from . import categories
 from .conventions import FRONT_TO_BLENDER
 from .objio import read_mesh
 from .raw_contract import InstanceSpec, Job, ViewSpec
-from .raycast import RayScene, depth_image, model_silhouette
+from .raycast import RayScene, bvh_silhouette, depth_image
 
 
 class HouseRays:
@@ -26,7 +26,7 @@ class HouseRays:
         c3 = FRONT_TO_BLENDER[:3, :3]
         tris = []
         for m in job.stuff:
-            if m.category_id in categories.STUFF_IDS:  # walls, floors, ceilings: what layout depth shows
+            if m.category_id in categories.LAYOUT_IDS:  # walls, floors, ceilings: what layout depth shows
                 v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
                 tris.append(v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)])
         self.layout = RayScene(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
@@ -38,13 +38,13 @@ class HouseRays:
         return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
                            view.near, view.far)
 
-    def silhouette(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int,
+    def amodal_mask(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int,
                    visible: np.ndarray | None = None) -> np.ndarray:
         """The thing's full silhouette in the view, nothing else in the way, united with its `visible`
         pixels (no ray is cast there: they are on it)."""
         scene, v = model_bvh(str(self.model_path(inst)))
         o2c = np.array(view.world_to_camera) @ np.array(inst.object_to_world)  # model frame -> camera
-        return model_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far, visible)
+        return bvh_silhouette(scene, v, o2c, np.array(view.K), width, height, view.near, view.far, visible)
 
 
 @lru_cache(maxsize=64)

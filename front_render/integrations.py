@@ -11,7 +11,7 @@ from pathlib import Path
 
 from . import categories
 from .consumer_exports import MESHRCNN_FILES
-from .paths import SPLITS, Dataset
+from .paths import SPLITS, Layout
 
 
 def thing_metadata() -> dict:
@@ -56,7 +56,7 @@ def register_panoptic_separated(root: str | Path, prefix: str = "front3d_panopti
     """`<prefix>_<split>_separated` for Panoptic FPN (set INPUT.MASK_FORMAT=bitmask: masks are RLE)."""
     from detectron2.data.datasets import register_coco_panoptic_separated
 
-    ds = Dataset(Path(root).resolve())
+    ds = Layout(Path(root).resolve())
     ds.require()
     names = []
     for split in SPLITS:

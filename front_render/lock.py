@@ -21,13 +21,14 @@ import time
 from pathlib import Path
 
 from .atomic import sweep_temporaries
+from .errors import FrontRenderError
 
 log = logging.getLogger(__name__)
 LOCK_NAME = ".front-render.lock"
 _HELD: dict[str, int] = {}  # lock file -> nesting depth in this process (build = render + post)
 
 
-class LockedError(RuntimeError):
+class LockedError(FrontRenderError, RuntimeError):
     """OUT is being written by another process."""
 
 

@@ -9,12 +9,13 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from .raw_contract import DONE_FORMAT, ContractError, Meta, RawFiles, file_record
+from .errors import FrontRenderError, InputError
+from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
 
 SPLITS = ("train", "test")
 
 
-class NotADatasetError(ValueError):
+class NotADatasetError(FrontRenderError, ValueError):
     """A reader command was pointed at a folder that holds no dataset."""
 
 
@@ -47,7 +48,7 @@ class RawHouse:
     def beauty(self, view: int) -> Path:
         return self.root / f"beauty_{view}.exr"
 
-    def ids(self, view: int) -> Path:
+    def id_pass(self, view: int) -> Path:
         return self.root / f"ids_{view}.exr"
 
     def files(self) -> RawFiles:
@@ -57,7 +58,7 @@ class RawHouse:
     def view_files(self, k: int) -> list[str]:
         """Names of the raw files one view produces: the beauty render (RGB) and the id pass (depth and
         object index). The job carries them to the Blender script, which writes exactly these."""
-        return [self.beauty(k).name, self.ids(k).name]
+        return [self.beauty(k).name, self.id_pass(k).name]
 
     def read_done(self) -> dict | None:
         try:
@@ -83,7 +84,7 @@ class RawHouse:
             if file_record(self.root / name) != rec:
                 return f"{name} is damaged (its content differs from the checksum DONE records)"
         try:
-            meta = Meta.load(self.meta)
+            meta = RenderedHouse.load(self.meta)
         except ContractError as e:
             return str(e)
         expected = {n for v in meta.views for n in v.files} | {self.meta.name, self.job.name}
@@ -93,7 +94,9 @@ class RawHouse:
 
 
 @dataclass(frozen=True)
-class Dataset:
+class Layout:
+    """Where every file of one OUT lives (raw renders, shards, the dataset); readers and writers alike."""
+
     root: Path
 
     def raw(self, house: str) -> RawHouse:
@@ -105,7 +108,7 @@ class Dataset:
         anything that is not a real directory strictly inside OUT/raw."""
         raw = self.raw(house)
         if raw.root.is_symlink() or (raw.root.exists() and raw.root.resolve().parent != self.raw_root.resolve()):
-            raise ValueError(f"{raw.root}: not a plain folder inside {self.raw_root}; refusing to delete it")
+            raise InputError(raw.root, "raw/", f"not a plain folder inside {self.raw_root}; refusing to delete it")
         if raw.root.is_dir():
             for p in raw.root.iterdir():
                 if p.name in keep:

@@ -16,7 +16,7 @@ from . import categories, masks
 from .atomic import write_bytes
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id, save_pil
-from .paths import SPLITS, Dataset, by_image
+from .paths import SPLITS, Layout, by_image
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
 _RAMP = np.array([[0.05, 0.03, 0.25], [0.15, 0.25, 0.55], [0.1, 0.5, 0.6], [0.3, 0.7, 0.45], [0.75, 0.85, 0.25],
@@ -41,7 +41,7 @@ def _outline(m: np.ndarray) -> np.ndarray:
     return m & ~inner
 
 
-def contact_sheet(ds: Dataset, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict]) -> Image.Image:
+def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict]) -> Image.Image:
     s = Path(image["file_name"]).stem
     rgb = np.array(Image.open(ds.path("images", split, s)).convert("RGB"))
     depth = read_depth(ds.root / image["depth_file"])
@@ -96,7 +96,7 @@ def _light_caption(image: dict) -> str:
 
 
 def write_preview(out: Path, max_images: int | None = None) -> Path:
-    ds = Dataset(Path(out))
+    ds = Layout(Path(out))
     folder = ds.root / "preview"
     rows = []
     for split in SPLITS:

@@ -20,13 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from .config import RenderConfig
+from .errors import FrontRenderError
 
 FORMAT = 6  # bump when a field changes meaning; part of every settings fingerprint
 DONE_FORMAT = 2  # 2: a size and a content checksum per file, and the house's inputs
 PROGRESS_MARKER = "front-render: view done"  # one line per finished view in the worker's log
 
 
-class ContractError(ValueError):
+class ContractError(FrontRenderError, ValueError):
     """A job or meta file of another format version, or not one at all."""
 
 
@@ -140,11 +141,11 @@ class Timing:
 
     build: float = 0.0
     beauty: float = 0.0
-    ids: float = 0.0  # the id pass
+    id_pass: float = 0.0
 
 
 @dataclass
-class Meta:
+class RenderedHouse:
     """What the worker rendered: written last but one (before DONE)."""
 
     house: str
@@ -159,12 +160,12 @@ class Meta:
     format: int = FORMAT
 
     @classmethod
-    def from_dict(cls, d: dict) -> Meta:
+    def from_dict(cls, d: dict) -> RenderedHouse:
         _check_format(d, "meta")
         return from_json(cls, d, "meta")
 
     @classmethod
-    def load(cls, path: Path) -> Meta:
+    def load(cls, path: Path) -> RenderedHouse:
         return cls.from_dict(_read(path))
 
     def to_dict(self) -> dict:

@@ -85,7 +85,7 @@ def camera_directions(K: tuple, width: int, height: int) -> np.ndarray:
     return d.reshape(height, width, 3)
 
 
-def model_silhouette(scene: RayScene, vertices: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
+def bvh_silhouette(scene: RayScene, vertices: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
                      width: int, height: int, near: float, far: float = np.inf,
                      known: np.ndarray | None = None) -> np.ndarray:
     """Pixels whose centre ray hits a model whose BVH (`scene`) is built in its own frame, placed by
@@ -100,10 +100,10 @@ def model_silhouette(scene: RayScene, vertices: np.ndarray, object_to_camera: np
     return hit if known is None else hit | known
 
 
-def silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
+def mesh_silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,
                width: int, height: int, near: float = 1e-3) -> np.ndarray:
     """Pixels whose centre ray hits the mesh placed by `object_to_camera`."""
-    return model_silhouette(RayScene(vertices[triangles]), vertices, object_to_camera, K, width, height, near)
+    return bvh_silhouette(RayScene(vertices[triangles]), vertices, object_to_camera, K, width, height, near)
 
 
 def pixel_box(points_cam: np.ndarray, K: np.ndarray, width: int, height: int,

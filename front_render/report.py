@@ -7,9 +7,9 @@ import time
 from pathlib import Path
 
 from .atomic import write_json
-from .paths import Dataset
+from .paths import Layout
 
-STAGES = ("build", "beauty", "ids")  # the worker's timing_s keys
+STAGES = ("build", "beauty", "id_pass")  # the worker's timing_s keys (raw_contract.Timing)
 
 
 def stage_seconds(results) -> dict[str, float]:
@@ -39,5 +39,5 @@ def write_run_report(out: Path, results, render_s: float, post_summary: dict | N
         report["instances"] = sum(c["instances"] for c in post_summary["counts"].values())
         report["post_failed"] = post_summary["failed"]
         report["post_errors"] = post_summary["errors"]
-    write_json(Dataset(Path(out)).run_report, report, indent=1)
+    write_json(Layout(Path(out)).run_report, report, indent=1)
     return report

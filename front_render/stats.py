@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from . import categories
-from .paths import SPLITS, Dataset
+from .paths import SPLITS, Layout
 
 OCCLUSION_BINS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 
 
 def compute(out: Path) -> dict:
-    ds = Dataset(Path(out))
+    ds = Layout(Path(out))
     res = {}
     for split in SPLITS:
         p = ds.annotations("instances", split)

@@ -18,10 +18,10 @@ from . import categories, masks, objio, raycast, records
 from .config import LIGHTING
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
-from .paths import SPLITS, Dataset
+from .paths import SPLITS, Layout
 from .pools import spawn_pool
 
-CHECKS = ("files", "structure", "json_fields", "categories", "ids", "rle", "panoptic", "thing_segments",
+CHECKS = ("files", "structure", "json_fields", "categories", "id_links", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
           "pose_reprojection")
 
@@ -121,7 +121,7 @@ IOU_MIN = 0.98
 
 
 def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, workers: int = 1) -> Report:
-    ds = Dataset(Path(out))
+    ds = Layout(Path(out))
     rep = Report()
     c = rep.checks
     info = _load(ds.dataset_info, c["files"])
@@ -181,7 +181,7 @@ def _check_categories(split, inst, amod, pan, c: Check, classes: str) -> None:
 def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
     c = rep.checks
     inst, amod, pan = files["instances"], files["amodal"], files["panoptic"]
-    c["ids"](inst["images"] == amod["images"] == pan["images"], lambda: f"{split}: image lists differ between files")
+    c["id_links"](inst["images"] == amod["images"] == pan["images"], lambda: f"{split}: image lists differ between files")
     _check_categories(split, inst, amod, pan, c["categories"], rep.classes)
     images = {}
     for im in inst["images"]:
@@ -191,7 +191,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
             c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting,
                              lambda im=im: f"instances_{split} image {im['id']}: no lighting record of the "
                              f"{rep.lighting} lighting the dataset was built with")
-        c["ids"](im["id"] >= 1 and im["id"] not in img_ids, lambda im=im: f"image id {im['id']} < 1 or duplicated")
+        c["id_links"](im["id"] >= 1 and im["id"] not in img_ids, lambda im=im: f"image id {im['id']} < 1 or duplicated")
         img_ids.add(im["id"])
         images[im["id"]] = im
     amodal_by_id = {}
@@ -213,18 +213,18 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
 def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
     if not _types(a, records.ThingAnnotation, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
         return False
-    c["ids"](a["id"] >= 1 and a["id"] not in ann_ids, lambda: f"annotation id {a['id']} < 1 or duplicated")
+    c["id_links"](a["id"] >= 1 and a["id"] not in ann_ids, lambda: f"annotation id {a['id']} < 1 or duplicated")
     ann_ids.add(a["id"])
     c["categories"](a["category_id"] in categories.THING_IDS,
                     lambda: f"annotation {a['id']}: category {a['category_id']} is not a thing")
     c["json_fields"](a["model"] == f"{a['jid']}/raw_model.obj",
                      lambda: f"annotation {a['id']}: model {a['model']!r} is not the model of jid {a['jid']!r}")
     am = amodal_by_id.get(a["id"])
-    c["ids"](am is not None, lambda: f"annotation {a['id']} missing from amodal_{split}")
+    c["id_links"](am is not None, lambda: f"annotation {a['id']} missing from amodal_{split}")
     if am is not None:
         same = {k: (a[k], am[k]) for k in ("image_id", "category_id", "jid", "valid_3d", "boundary") if a[k] != am[k]}
-        c["ids"](not same, lambda: f"annotation {a['id']}: instances and amodal disagree on {sorted(same)}")
-    return c["ids"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
+        c["id_links"](not same, lambda: f"annotation {a['id']}: instances and amodal disagree on {sorted(same)}")
+    return c["id_links"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
 
 
 def _masks_and_pose(a, am, im, split, future, pose_jobs, c) -> None:
@@ -260,7 +260,7 @@ def _pose_iou(job) -> tuple[int, float | str, str]:
         v, t = objio.read_mesh(Path(model))
     except (OSError, ValueError) as e:
         return ann_id, f"model unreadable: {e}", ""
-    sil = raycast.silhouette(v, t, o2c, K, w, h, near)
+    sil = raycast.mesh_silhouette(v, t, o2c, K, w, h, near)
     full = masks.decode(rle)
     return ann_id, float((sil & full).sum() / max((sil | full).sum(), 1)), _bbox3d_problem(bbox3d, o2c, v)
 
@@ -299,7 +299,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
     if not _types(pa, records.PanopticEntry, f"panoptic_{split} entry {pa.get('image_id')}", c["json_fields"]):
         return
     im = images.get(pa["image_id"])
-    if not c["ids"](im is not None, lambda: f"panoptic_{split}: unknown image_id {pa['image_id']}"):
+    if not c["id_links"](im is not None, lambda: f"panoptic_{split}: unknown image_id {pa['image_id']}"):
         return
     p = ds.root / "panoptic" / split / Path(pa["file_name"]).name
     try:
@@ -328,7 +328,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
                         f"{s['category_id']} is not a {'thing' if is_thing else 'stuff'} class")
         if is_thing:
             a = inst_by_id.get(s["instance_id"])
-            if not c["ids"](a is not None and a["image_id"] == im["id"] and a["category_id"] == s["category_id"],
+            if not c["id_links"](a is not None and a["image_id"] == im["id"] and a["category_id"] == s["category_id"],
                             lambda s=s: f"segment {s['id']}: instance_id {s.get('instance_id')} is no instance of "
                             "this image with this category"):
                 continue
@@ -503,7 +503,7 @@ def _check_splits(doc, per_split: dict, c: Check) -> None:
         c(both <= shared, lambda: f"splits.json: models in both splits but not in shared_models: {sorted(both - shared)[:3]}")
 
 
-def _check_orphans(ds: Dataset, per_split: dict, c: Check) -> None:
+def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:
     """Per-view files that no image entry refers to (stale files of a dropped view or removed house)."""
     for kind in ds.VIEW_KINDS + ds.OPTIONAL_KINDS:
         folder = ds.root / kind

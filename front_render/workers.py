@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
 
-from .paths import Dataset
-from .raw_contract import PROGRESS_MARKER, Meta
+from .paths import Layout
+from .raw_contract import PROGRESS_MARKER, RenderedHouse
 
 WORKER = Path(str(files("front_render._blender_scripts") / "render_house.py"))
 SERVE_HOUSES = 25  # a served process is replaced after this many houses (memory hygiene)
@@ -61,7 +61,7 @@ def _exit_reason(rc: int) -> str:
 class _House:
     """One house being rendered: progress from its log, and its result."""
 
-    def __init__(self, house: str, ds: Dataset, timeout: float):
+    def __init__(self, house: str, ds: Layout, timeout: float):
         self.house, self.raw, self.timeout = house, ds.raw(house), timeout
         self.t0 = time.monotonic()
         self._log_pos = 0
@@ -84,7 +84,7 @@ class _House:
             reason = "Blender worker finished without writing DONE"
         if reason:
             return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss_mb, reason=reason)
-        meta = Meta.load(self.raw.meta)
+        meta = RenderedHouse.load(self.raw.meta)
         return HouseResult(self.house, "ok", views=len(meta.views), seconds=elapsed, peak_rss_mb=rss_mb,
                            timing=dataclasses.asdict(meta.timing_s), warnings=meta.warnings, loader_warnings=meta.loader_warnings)
 
@@ -95,7 +95,7 @@ class _House:
 class OneHouse(_House):
     """A Blender process of its own for one house."""
 
-    def __init__(self, house: str, job: Path, ds: Dataset, threads: int, timeout: float):
+    def __init__(self, house: str, job: Path, ds: Layout, threads: int, timeout: float):
         super().__init__(house, ds, timeout)
         self.logf = open(self.raw.log, "wb")
         self.proc = subprocess.Popen([sys.executable, str(WORKER), str(job)], stdout=self.logf,
@@ -207,7 +207,7 @@ class Server:
 class ServedHouse(_House):
     """A house handed to a Server."""
 
-    def __init__(self, house: str, job: Path, ds: Dataset, server: Server, timeout: float):
+    def __init__(self, house: str, job: Path, ds: Layout, server: Server, timeout: float):
         super().__init__(house, ds, timeout)
         self.server, self.job = server, job
         self.raw.log.write_bytes(b"")  # the server truncates and writes it; progress reads it from now on

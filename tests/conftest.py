@@ -70,11 +70,11 @@ def sample_data(tmp_path_factory) -> Path:
 def built_dataset(sample_data, tmp_path_factory):
     """The sample houses built end to end at tiny resolution: the dataset build CI relies on."""
     from front_render.cli import main
-    from front_render.paths import Dataset
+    from front_render.paths import Layout
 
     out = tmp_path_factory.mktemp("ds")
     rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
                "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "96x72",
                "--samples", "2", "--views-per-house", "4"])
     assert rc == 0
-    return Dataset(out)
+    return Layout(out)

@@ -7,12 +7,12 @@ import pytest
 
 from front_render import categories
 from front_render.camera_sampler import SamplerConfig, sample_views
-from front_render.cameras import load_camera_file
+from front_render.cameras import CameraFile
 from front_render.cli import main
 from front_render.conventions import camera_to_world
 from front_render.exrio import read_passes
 from front_render.front3d import load_house, load_model_info
-from front_render.paths import Dataset
+from front_render.paths import Layout
 
 
 def _scenes(sample_data):
@@ -54,15 +54,15 @@ def test_sampled_views_render_furniture_and_no_void(sample_data, tmp_path):
     args = ["render", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
             "--out", str(out), "--houses", house, "--resolution", "64x48", "--samples", "1", "--views-per-room", "2"]
     assert main(args) == 0
-    raw = Dataset(out).raw(house)
+    raw = Layout(out).raw(house)
     meta = json.loads(raw.meta.read_text())
     assert len(meta["views"]) >= 3
     for v in meta["views"]:
-        b = read_passes(raw.ids(v["index"]))
+        b = read_passes(raw.id_pass(v["index"]))
         assert np.mean(b["Depth"] > 1e6) < 0.005  # (almost) no pixel looks into the void
         things = {i for i in np.unique(b["IndexOB"]) if 0 < i < 30000}
         assert len(things) >= 2
     # the chosen views were written in the official format and reproduce the same poses
-    cams = load_camera_file(out / "camera_data.json")[house]
+    cams = CameraFile(out / "camera_data.json").views(house)
     np.testing.assert_allclose([c.world_to_camera for c in cams], [v["world_to_camera"] for v in meta["views"]],
                                atol=1e-9)

@@ -16,8 +16,8 @@ LAYERS = {
              "records",
              "__init__"},
     "load": {"front3d", "cameras", "textures", "sample_houses", "house_inputs"},
-    "render": {"jobspec", "lighting", "camera_sampler", "render", "workers", "report"},
-    "post": {"post", "instance3d", "house_rays"},
+    "render": {"jobspec", "jobs", "resume", "executors", "lighting", "camera_sampler", "render", "workers", "report"},
+    "post": {"post", "splits", "convert", "merge", "instance3d", "house_rays"},
     "consume": {"dataset", "validate", "stats", "preview", "consumer_exports", "glb_export", "integrations"},
 }
 ALLOWED = {"core": {"core"}, "load": {"core", "load"}, "render": {"core", "load", "render"},

@@ -9,8 +9,8 @@ import pytest
 
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
-from front_render.paths import Dataset
-from front_render.render import render_houses
+from front_render.paths import Layout
+from front_render.render import Execution, render_houses
 
 from . import scenes
 
@@ -44,10 +44,10 @@ def test_gpu_renders_the_same_ids_and_depth_as_the_cpu(tmp_path):
     for device in ("cpu", "gpu"):
         out = tmp_path / device
         (r,) = render_houses(front, future, out, RenderConfig(width=128, height=96, samples=4, device=device),
-                             cameras=cams, progress=False)
+                             cameras=cams, execution=Execution(progress=False))
         assert r.status == "ok", r
         assert not any("rendering on the CPU" in w for w in r.warnings) or device == "cpu"
-        passes[device] = read_passes(Dataset(out).raw("box-house").ids(0))
+        passes[device] = read_passes(Layout(out).raw("box-house").ids(0))
     cpu, gpu = passes["cpu"], passes["gpu"]
     assert np.mean(cpu["IndexOB"] == gpu["IndexOB"]) > 0.999  # the same rays; only float ties at edges may differ
     both = (cpu["Depth"] < 1e6) & (gpu["Depth"] < 1e6)

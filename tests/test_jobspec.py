@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from front_render.cameras import load_camera_file
+from front_render.cameras import CameraFile
 from front_render.config import RenderConfig
 from front_render.front3d import load_house, load_model_info
 from front_render.jobspec import build_job, view_seed
-from front_render.raycast import pixel_box, silhouette
+from front_render.raycast import mesh_silhouette, pixel_box
 
 
 def test_pixel_box_is_conservative_and_culls():
@@ -24,7 +24,7 @@ def test_silhouette_rays_go_through_pixel_centres():
     """A square facing the camera covers exactly the pixel centres inside its projection."""
     K = np.array([[50.0, 0, 31.5], [0, 50, 23.5], [0, 0, 1]])
     v = np.array([[-0.51, -0.31, 2.0], [0.51, -0.31, 2.0], [0.51, 0.31, 2.0], [-0.51, 0.31, 2.0]])
-    m = silhouette(v, np.array([[0, 1, 2], [0, 2, 3]]), np.eye(4), K, 64, 48)
+    m = mesh_silhouette(v, np.array([[0, 1, 2], [0, 2, 3]]), np.eye(4), K, 64, 48)
     us, vs = np.meshgrid(np.arange(64), np.arange(48))
     want = (np.abs(us - 31.5) < 12.75) & (np.abs(vs - 23.5) < 7.75)  # edges a quarter pixel off the centres
     np.testing.assert_array_equal(m, want)
@@ -34,7 +34,7 @@ def test_job_for_a_sample_house(sample_data):
     mi = load_model_info(sample_data / "3D-FUTURE-model" / "model_info.json")
     house = sorted((sample_data / "3D-FRONT").glob("*.json"))[-1]
     scene = load_house(house, sample_data / "3D-FUTURE-model", mi)
-    views = load_camera_file(sample_data / "camera_data.json")[scene.uid]
+    views = CameraFile(sample_data / "camera_data.json").views(scene.uid)
     job = build_job(scene, views, RenderConfig(lighting="natural"), sample_data)
     things = [i for i in job.instances if i.thing]
     assert [i.pass_index for i in things] == list(range(1, len(things) + 1))
@@ -60,7 +60,7 @@ def test_job_and_meta_round_trip_and_refuse_another_format(sample_data):
 
     house = sorted((sample_data / "3D-FRONT").glob("*.json"))[0]
     scene = load_house(house, sample_data / "3D-FUTURE-model")
-    views = load_camera_file(sample_data / "camera_data.json")[scene.uid]
+    views = CameraFile(sample_data / "camera_data.json").views(scene.uid)
     job = build_job(scene, views, RenderConfig(), sample_data)
     d = json.loads(json.dumps(job.to_dict()))
     assert Job.from_dict(d) == job

@@ -15,7 +15,7 @@ from front_render.conventions import FRONT_TO_BLENDER, transform_points
 from front_render.front3d import load_house, load_model_info
 from front_render.image_files import CLIP_QUANTILE, MIDDLE_GREY, beauty_to_srgb, exposed_to_srgb
 from front_render.lighting import daylight, lamp_strength, view_lighting
-from front_render.paths import Dataset
+from front_render.paths import Layout
 from front_render.validate import validate
 from tests import raster
 
@@ -59,7 +59,7 @@ def test_lamp_power_is_spread_over_the_lamp_surface():
 def test_class_sets_extend_the_seed_without_moving_it():
     seed, ext = categories.class_set("seed"), categories.class_set("extended")
     assert ext[:len(seed)] == seed and [c.id for c in ext[len(seed):]] == [categories.DOOR, categories.WINDOW]
-    assert categories.stuff_ids("extended") == categories.STUFF_IDS + (38, 39)
+    assert categories.stuff_ids("extended") == categories.LAYOUT_IDS + (38, 39)
     assert [categories.stuff_index(c) for c in categories.stuff_ids("extended")] == [1, 2, 3, 4, 5]
     assert categories.stuff_class("Door") == categories.VOID == categories.stuff_class("Window")
     assert categories.stuff_class("Door", "extended") == 38 and categories.stuff_class("BayWindow", "extended") == 39
@@ -92,10 +92,10 @@ def natural_extended(sample_data, tmp_path_factory):
                "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "96x72",
                "--samples", "4", "--lighting", "natural", "--classes", "extended", "--keep-empty"])
     assert rc == 0
-    return Dataset(out)
+    return Layout(out)
 
 
-def _images(ds: Dataset) -> list[tuple[str, dict]]:
+def _images(ds: Layout) -> list[tuple[str, dict]]:
     return [(sp, im) for sp in ("train", "test")
             for im in json.loads(ds.annotations("panoptic", sp).read_text())["images"]]
 
@@ -198,7 +198,7 @@ def test_mixed_adds_a_camera_fill_to_the_same_daylight(natural_extended, sample_
                  "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--houses", house,
                  "--resolution", "96x72", "--samples", "4", "--lighting", "mixed", "--views-per-house", "2",
                  "--keep-empty"]) == 0
-    mixed, natural = Dataset(out), natural_extended
+    mixed, natural = Layout(out), natural_extended
     images = [im for _, im in _images(mixed)]
     assert images and all(im["lighting"]["mode"] == "mixed" and im["lighting"]["fill_energy"] > 0 for im in images)
     for im in images:  # the same view under the same sun and sky, plus the fill: more light everywhere

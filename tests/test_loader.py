@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from front_render import categories, objio
-from front_render.cameras import load_camera_file
+from front_render.cameras import CameraFile
 from front_render.cli import main
 from front_render.errors import InputError
 from front_render.front3d import load_house, load_model_info
@@ -85,8 +85,8 @@ def test_generated_houses(sample_data):
         assert {m.category_id for m in s.stuff} >= {categories.WALL, categories.FLOOR, categories.CEILING}
         assert any(m.mesh_type == "Cabinet" for m in s.stuff)  # string numbers parsed
     assert len(classes) >= 12
-    cams = load_camera_file(sample_data / "camera_data.json")
-    assert set(cams) == {h.stem for h in houses}
+    cams = CameraFile(sample_data / "camera_data.json")
+    assert set(cams.houses) == {h.stem for h in houses} and not cams.bad_keys
 
 
 def test_sample_is_deterministic(tmp_path):
@@ -209,14 +209,12 @@ def test_instance_keys_made_unique_even_when_the_suffix_is_taken(sample_data, tm
 
 
 def test_resampled_cameras_replace_only_their_own_house(tmp_path):
-    from front_render.cameras import View
-    from front_render.config import RenderConfig
-    from front_render.paths import Dataset
-    from front_render.render import write_sampled_cameras
+    from front_render.cameras import View, write_official
+    from front_render.paths import Layout
 
-    ds = Dataset(tmp_path)
+    ds = Layout(tmp_path)
     ds.cameras.write_text(json.dumps({"house_1.jpg": {"camera": {}}, "house_b_0.jpg": {"camera": {}}}))
-    write_sampled_cameras(ds, {"house": [View(0, 60.0, np.eye(4))]}, RenderConfig())
+    write_official(ds.cameras, {"house": [View(0, 60.0, np.eye(4))]}, 4 / 3)
     assert sorted(json.loads(ds.cameras.read_text())) == ["house_0.jpg", "house_b_0.jpg"]
 
 

@@ -16,7 +16,7 @@ from PIL import Image
 
 from front_render.cli import main
 from front_render.lock import LOCK_NAME
-from front_render.paths import Dataset
+from front_render.paths import Layout
 
 from . import scenes
 
@@ -82,8 +82,8 @@ def test_done_that_does_not_match_its_files_is_rendered_again(box, tmp_path, cap
     front, future, cams = box
     out = tmp_path / "out"
     assert _build(front, future, cams, out, cmd="render") == 0
-    raw = Dataset(out).raw("box-house")
-    ids = raw.ids(0)
+    raw = Layout(out).raw("box-house")
+    ids = raw.id_pass(0)
     ids.unlink()  # a file that DONE lists is gone (another writer, a disk problem, a hand clean-up)
     assert _build(front, future, cams, out, cmd="render") == 0
     assert "not complete" in caplog.text and ids.exists() and raw.verify() is None
@@ -123,7 +123,7 @@ def test_uid_that_differs_from_its_file_name_is_an_error_naming_both(box, tmp_pa
 
 
 def test_reset_refuses_a_symlinked_house_folder(tmp_path):
-    ds = Dataset(tmp_path / "out")
+    ds = Layout(tmp_path / "out")
     victim = tmp_path / "victim"
     victim.mkdir()
     (victim / "keep.txt").write_text("x")
@@ -211,9 +211,10 @@ def test_killed_worker_stays_a_failure_on_a_plain_rerun(box, tmp_path, capsys):
 
 
 def test_a_missing_house_does_not_reshuffle_the_splits(tmp_path):
-    from front_render.post import SplitOptions, _universe, assign_splits
+    from front_render.post import _universe
+    from front_render.splits import SplitOptions, assign_splits
 
-    ds = Dataset(tmp_path)
+    ds = Layout(tmp_path)
     ds.raw_root.mkdir(parents=True)
     ds.settings.write_text(json.dumps({"fingerprint": "x", "houses": ["a", "b", "c", "d"]}))
     houses, _, _ = _universe(ds)
@@ -320,7 +321,7 @@ def test_oversized_models_and_textures_are_refused_with_warnings(box, tmp_path):
     front, future, cams = box
     out = tmp_path / "out"
     assert _build(front, future, cams, out, "--max-model-faces", "20", "--max-texture-pixels", "100") == 0
-    meta = json.loads(Dataset(out).raw("box-house").meta.read_text())
+    meta = json.loads(Layout(out).raw("box-house").meta.read_text())
     text = " ".join(meta["warnings"])
     assert f"model {scenes.SOFA_JID}" in text and "--max-model-faces" in text  # the sofa has > 20 faces
     assert "--max-texture-pixels" in text  # the 64x64 cube texture is over 100 pixels
@@ -342,11 +343,11 @@ def test_obj_mtllib_and_symlinked_models_never_read_outside_the_root(box, tmp_pa
     for p in out.rglob("*"):
         if p.is_file() and p.suffix in (".json", ".log", ".jsonl", ""):
             assert "SECRET-LINE-42" not in p.read_text(errors="replace"), p
-    meta = json.loads(Dataset(out).raw("box-house").meta.read_text())
+    meta = json.loads(Layout(out).raw("box-house").meta.read_text())
     assert {i["jid"] for i in meta["instances"]} == {scenes.BOX_JID}
-    job = json.loads(Dataset(out).raw("box-house").job.read_text())
+    job = json.loads(Layout(out).raw("box-house").job.read_text())
     assert "inputs" in job["models"][scenes.BOX_JID]["obj"]  # imported from the copy without mtllib
-    assert not (Dataset(out).raw("box-house").root / "inputs").exists()  # and the copy is gone
+    assert not (Layout(out).raw("box-house").root / "inputs").exists()  # and the copy is gone
 
 
 # 12. reader commands on a mistyped OUT
@@ -402,3 +403,21 @@ def test_rendering_without_blender_says_what_to_install(tmp_path, caplog, monkey
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
     assert main(["render", "--front", str(tmp_path), "--future", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert 'pip install "front-render[render]"' in caplog.text
+
+
+def test_a_bug_keeps_its_traceback_and_a_user_error_is_one_line(tmp_path, monkeypatch, caplog):
+    from front_render import cli
+    from front_render.errors import UsageError
+
+    def bug(a):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr(cli, "cmd_stats", bug)
+    with pytest.raises(ValueError, match="an internal bug"):  # not swallowed into "exit 2"
+        main(["stats", str(tmp_path)])
+
+    def mistake(a):
+        raise UsageError("--thing: not like that")
+
+    monkeypatch.setattr(cli, "cmd_stats", mistake)
+    assert main(["stats", str(tmp_path)]) == 2 and "--thing: not like that" in caplog.text

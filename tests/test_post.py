@@ -14,7 +14,7 @@ from front_render import masks, objio
 from front_render.cli import main
 from front_render.exrio import read_depth
 from front_render.image_files import rgb_to_id
-from front_render.paths import Dataset
+from front_render.paths import Layout
 
 from . import raster, scenes
 
@@ -159,7 +159,7 @@ def test_boundary_only_image_is_dropped_and_post_is_idempotent(tmp_path):
     base = ["--front", str(front), "--future", str(future), "--cameras", str(cams), "--out", str(out),
             "--resolution", "64x48", "--samples", "1"]
     assert main(["build", *base, "--keep-empty"]) == 0
-    ds = Dataset(out)
+    ds = Layout(out)
     kept = _load(ds, "instances", "test")  # one house: the default split makes it the test house
     close = next(i for i in kept["images"] if i["view_index"] == 1)
     anns = [a for a in kept["annotations"] if a["image_id"] == close["id"]]
@@ -174,7 +174,7 @@ def test_boundary_only_image_is_dropped_and_post_is_idempotent(tmp_path):
 
 
 def test_split_assignment():
-    from front_render.post import SplitOptions, assign_splits
+    from front_render.splits import SplitOptions, assign_splits
 
     houses = [f"h{i:02d}" for i in range(20)]
     s = assign_splits(houses, SplitOptions())
@@ -189,7 +189,7 @@ def test_split_assignment():
 
 def test_splits_file(tmp_path):
     from front_render.errors import InputError
-    from front_render.post import SplitOptions, assign_splits
+    from front_render.splits import SplitOptions, assign_splits
 
     f = tmp_path / "splits.json"
     f.write_text(json.dumps({"train": ["a", "b"], "test": ["c"]}))

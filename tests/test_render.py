@@ -5,14 +5,14 @@ import json
 import numpy as np
 import pytest
 
+from front_render import jobs as jobs_mod
 from front_render import jobspec, masks, objio
-from front_render import render as render_mod
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
 from front_render.house_rays import HouseRays
-from front_render.paths import Dataset
+from front_render.paths import Layout
 from front_render.raw_contract import InstanceSpec, Job, ViewSpec, from_json
-from front_render.render import render_houses
+from front_render.render import Execution, render_houses
 
 from . import raster, scenes
 from .conftest import renders
@@ -23,9 +23,9 @@ W, H = 128, 96
 def _render(root, out, **kw):
     front, future, cams = scenes.box_house(root)
     cfg = RenderConfig(width=W, height=H, samples=4, **kw)
-    res = render_houses(front, future, out, cfg, cameras=cams, progress=False)
+    res = render_houses(front, future, out, cfg, cameras=cams, execution=Execution(progress=False))
     assert [r.status for r in res] == ["ok"], res
-    raw = Dataset(out).raw("box-house")
+    raw = Layout(out).raw("box-house")
     meta = json.loads(raw.meta.read_text())
     return raw, meta, future
 
@@ -44,7 +44,7 @@ def _pass(meta, jid):
 @pytest.mark.render
 def test_box_depth_equals_planar_geometry(box):
     raw, meta, _ = box
-    b = read_passes(raw.ids(0))
+    b = read_passes(raw.id_pass(0))
     K = meta["views"][0]["K"]
     (u0, u1, v0, v1), z = scenes.front_face_pixels(K, W, H)
     us, vs = np.meshgrid(np.arange(W), np.arange(H))
@@ -57,7 +57,7 @@ def test_box_depth_equals_planar_geometry(box):
 @pytest.mark.render
 def test_box_lands_where_K_and_pose_say(box):
     raw, meta, _ = box
-    ids = read_passes(raw.ids(0))["IndexOB"]
+    ids = read_passes(raw.id_pass(0))["IndexOB"]
     K = meta["views"][0]["K"]
     (u0, u1, v0, v1), _ = scenes.front_face_pixels(K, W, H)
     x, y, w, h = masks.bbox(ids == _pass(meta, scenes.BOX_JID))
@@ -70,7 +70,7 @@ def _amodal(raw, meta, view=0):
     """pass index -> ray-cast silhouette, as post computes it."""
     rays = HouseRays(Job.load(raw.job), meta["future_root"])
     v = from_json(ViewSpec, meta["views"][view], "view")
-    return {i["pass_index"]: rays.silhouette(InstanceSpec(**i), v, W, H) for i in meta["instances"]}
+    return {i["pass_index"]: rays.amodal_mask(InstanceSpec(**i), v, W, H) for i in meta["instances"]}
 
 
 @pytest.mark.render
@@ -96,7 +96,7 @@ def test_l_sofa_is_not_mirrored(box):
 @pytest.mark.render
 def test_modal_subset_of_amodal_and_occlusion(box):
     raw, meta, _ = box
-    ids = read_passes(raw.ids(0))["IndexOB"]
+    ids = read_passes(raw.id_pass(0))["IndexOB"]
     amodal = _amodal(raw, meta)
     for inst in meta["instances"]:
         modal = ids == inst["pass_index"]
@@ -111,7 +111,7 @@ def test_modal_subset_of_amodal_and_occlusion(box):
 @pytest.mark.render
 def test_layout_depth_and_stuff_ids(box):
     raw, meta, _ = box
-    b = read_passes(raw.ids(0))
+    b = read_passes(raw.id_pass(0))
     lay = HouseRays(Job.load(raw.job), meta["future_root"]).layout_depth(from_json(ViewSpec, meta["views"][0], "view"), W, H)
     stuff = b["IndexOB"] >= 30000
     assert stuff.sum() > 0.3 * W * H
@@ -124,10 +124,10 @@ def test_layout_depth_and_stuff_ids(box):
 
 @pytest.mark.render
 def test_window_is_no_surface(box, tmp_path):
-    from front_render.post import _depth
+    from front_render.convert import _depth
 
     raw, meta, _ = box
-    b = read_passes(raw.ids(0))
+    b = read_passes(raw.id_pass(0))
     px = scenes.window_pixels(meta["views"][0]["K"])
     assert len(px) >= 4
     d = _depth(b["Depth"], meta["views"][0]["far"])
@@ -139,7 +139,7 @@ def test_window_is_no_surface(box, tmp_path):
 def test_same_seed_same_ids_and_depth(box, tmp_path):
     raw, meta, _ = box
     raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out")
-    a, b = read_passes(raw.ids(0)), read_passes(raw2.ids(0))
+    a, b = read_passes(raw.id_pass(0)), read_passes(raw2.id_pass(0))
     np.testing.assert_array_equal(a["IndexOB"], b["IndexOB"])
     np.testing.assert_array_equal(a["Depth"], b["Depth"])
     assert meta["views"] == meta2["views"]
@@ -151,17 +151,17 @@ def test_failures_are_isolated_and_rerun_resumes(tmp_path, caplog):
     (front / "broken-house.json").write_text('{"uid": "broken-house", "furniture": [')
     out = tmp_path / "out"
     cfg = RenderConfig(width=32, height=24, samples=1)
-    res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, progress=False)}
+    res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, execution=Execution(progress=False))}
     assert res["box-house"].status == "ok" and res["broken-house"].status == "failed"
     fails = [json.loads(line) for line in (out / "failures.jsonl").read_text().splitlines()]
     assert [f["house"] for f in fails] == ["broken-house"] and "malformed JSON" in fails[0]["reason"]
-    done = Dataset(out).raw("box-house").done.stat().st_mtime_ns
-    res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, progress=False)}
+    done = Layout(out).raw("box-house").done.stat().st_mtime_ns
+    res = {r.house: r for r in render_houses(front, future, out, cfg, cameras=cams, execution=Execution(progress=False))}
     assert res["box-house"].status == "skipped"
     # a failure of an earlier run stays a failure (never a silent skip) until it is retried
     assert res["broken-house"].status == "failed" and res["broken-house"].stage == "earlier"
     assert "--retry-failed" in res["broken-house"].reason
-    assert Dataset(out).raw("box-house").done.stat().st_mtime_ns == done
+    assert Layout(out).raw("box-house").done.stat().st_mtime_ns == done
 
 
 @pytest.mark.render
@@ -169,9 +169,9 @@ def test_timeout_kills_the_worker(tmp_path):
     front, future, cams = scenes.box_house(tmp_path / "in")
     out = tmp_path / "out"
     cfg = RenderConfig(width=32, height=24, samples=1, timeout_s=0.3)
-    (r,) = render_houses(front, future, out, cfg, cameras=cams, progress=False)
+    (r,) = render_houses(front, future, out, cfg, cameras=cams, execution=Execution(progress=False))
     assert r.status == "failed" and "timeout" in r.reason
-    assert not Dataset(out).raw("box-house").done.exists()
+    assert not Layout(out).raw("box-house").done.exists()
 
 
 @pytest.mark.render
@@ -179,7 +179,7 @@ def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
     raw, meta, _ = box
     raw2, meta2, _ = _render(tmp_path / "in", tmp_path / "out", device="gpu")
     if any("rendering on the CPU" in w for w in meta2["warnings"]):  # no GPU here: same pixels as the CPU run
-        a, b = read_passes(raw.ids(0)), read_passes(raw2.ids(0))
+        a, b = read_passes(raw.id_pass(0)), read_passes(raw2.id_pass(0))
         np.testing.assert_array_equal(a["IndexOB"], b["IndexOB"])
         np.testing.assert_array_equal(a["Depth"], b["Depth"])
     else:
@@ -190,23 +190,23 @@ def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
 def test_one_served_process_renders_house_after_house_as_fresh_ones_would(sample_data, tmp_path, monkeypatch):
     import re
 
-    from front_render import render, workers
+    from front_render import executors, workers
 
     cfg = RenderConfig(width=32, height=24, samples=1)
     args = (sample_data / "3D-FRONT", sample_data / "3D-FUTURE-model")
-    served = render_houses(*args, tmp_path / "served", cfg, cameras=sample_data / "camera_data.json", progress=False)
-    monkeypatch.setattr(render, "SERVE_HOUSES", 0)  # a new process for every house
-    fresh = render_houses(*args, tmp_path / "fresh", cfg, cameras=sample_data / "camera_data.json", progress=False)
+    served = render_houses(*args, tmp_path / "served", cfg, cameras=sample_data / "camera_data.json", execution=Execution(progress=False))
+    monkeypatch.setattr(executors, "SERVE_HOUSES", 0)  # a new process for every house
+    fresh = render_houses(*args, tmp_path / "fresh", cfg, cameras=sample_data / "camera_data.json", execution=Execution(progress=False))
     assert [r.status for r in served] == [r.status for r in fresh] == ["ok"] * 3
     pids = {}
     for name in ("served", "fresh"):
-        ds = Dataset(tmp_path / name)
+        ds = Layout(tmp_path / name)
         pids[name] = {re.search(r"by process (\d+)", ds.raw(r.house).log.read_text()).group(1) for r in served}
     assert len(pids["served"]) == 1 and len(pids["fresh"]) == 3
     for r in served:  # nothing of one house leaks into the next: the same pixels as a fresh process
-        a, b = Dataset(tmp_path / "served").raw(r.house), Dataset(tmp_path / "fresh").raw(r.house)
+        a, b = Layout(tmp_path / "served").raw(r.house), Layout(tmp_path / "fresh").raw(r.house)
         for k in range(r.views):
-            for pa, pb in ((a.beauty(k), b.beauty(k)), (a.ids(k), b.ids(k))):
+            for pa, pb in ((a.beauty(k), b.beauty(k)), (a.id_pass(k), b.id_pass(k))):
                 x, y = read_passes(pa), read_passes(pb)
                 assert x.keys() == y.keys() and all(np.array_equal(x[n], y[n]) for n in x)
     assert workers.SERVE_HOUSES > 1
@@ -221,10 +221,10 @@ def test_a_house_the_served_process_cannot_run_fails_alone(sample_data, tmp_path
         job.format = 99
         return job
 
-    monkeypatch.setattr(render_mod, "build_job", foreign)
+    monkeypatch.setattr(jobs_mod, "build_job", foreign)
     cfg = RenderConfig(width=32, height=24, samples=1)
     res = render_houses(sample_data / "3D-FRONT", sample_data / "3D-FUTURE-model", tmp_path / "out", cfg,
-                        cameras=sample_data / "camera_data.json", progress=False)
+                        cameras=sample_data / "camera_data.json", execution=Execution(progress=False))
     assert [r.status for r in res] == ["failed"] * 3  # every job refused, each one named, no hang
     assert all("see its log" in r.reason for r in res)
-    assert all("ContractError" in Dataset(tmp_path / "out").raw(r.house).log.read_text() for r in res)
+    assert all("ContractError" in Layout(tmp_path / "out").raw(r.house).log.read_text() for r in res)

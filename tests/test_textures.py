@@ -10,8 +10,8 @@ from front_render import categories
 from front_render.config import RenderConfig
 from front_render.exrio import read_passes
 from front_render.front3d import load_house
-from front_render.paths import Dataset
-from front_render.render import render_houses
+from front_render.paths import Layout
+from front_render.render import Execution, render_houses
 from front_render.scene import StuffMesh
 from front_render.textures import BUNDLED, TextureLibrary, world_uvs
 
@@ -86,11 +86,11 @@ def test_rendered_wall_texture_has_its_physical_period(tmp_path):
     front, future, cams = scenes.box_house(tmp_path / "in")
     W, H = 128, 96
     res = render_houses(front, future, tmp_path / "out", RenderConfig(width=W, height=H, samples=8), cameras=cams,
-                        texture_lib=TextureLibrary(lib_root), progress=False)
+                        texture_lib=TextureLibrary(lib_root), execution=Execution(progress=False))
     assert res[0].status == "ok"
-    meta = json.loads(Dataset(tmp_path / "out").raw("box-house").meta.read_text())
+    meta = json.loads(Layout(tmp_path / "out").raw("box-house").meta.read_text())
     K = meta["views"][0]["K"]
-    rgb = read_passes(Dataset(tmp_path / "out").raw("box-house").beauty(0))["Combined"][..., :3].mean(-1)
+    rgb = read_passes(Layout(tmp_path / "out").raw("box-house").beauty(0))["Combined"][..., :3].mean(-1)
     f, cx, cy = K[0][0], K[0][2], K[1][2]
     row = int(round(cy - f * (2.35 - scenes.CAM_POS[1]) / 5.0))  # back wall, above the window
     u0, u1 = int(cx - f * 2.8 / 5.0), int(cx + f * 2.8 / 5.0)

@@ -99,7 +99,7 @@ def _missing_image(ds):
 @pytest.mark.parametrize("corrupt, check", [
     (lambda ds: _edit_json(ds, "instances", _shift_pose), "pose_reprojection"),
     (lambda ds: _edit_json(ds, "instances", _wrong_area), "rle"),
-    (lambda ds: _edit_json(ds, "instances", _dup_id), "ids"),
+    (lambda ds: _edit_json(ds, "instances", _dup_id), "id_links"),
     (lambda ds: _edit_json(ds, "instances", _drop_field), "json_fields"),
     (lambda ds: _edit_json(ds, "amodal", _shrink_amodal), "modal_in_amodal"),
     (lambda ds: _edit_json(ds, "instances", _swap_instance_masks), "thing_segments"),

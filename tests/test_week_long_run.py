@@ -25,8 +25,8 @@ from front_render.cli import main
 from front_render.config import RenderConfig
 from front_render.exrio import read_depth, write_depth, write_vectors
 from front_render.lock import LOCK_NAME, OutLock
-from front_render.paths import Dataset
-from front_render.render import render_houses
+from front_render.paths import Layout
+from front_render.render import Execution, render_houses
 from front_render.validate import SEAM_FRACTION, seams_only, validate
 
 from . import scenes
@@ -201,7 +201,7 @@ def _track_servers(monkeypatch):
 def test_worker_process_dead_between_houses_costs_no_house(tmp_path, monkeypatch):
     front, future, cams = _two_houses(tmp_path / "in")
     started = _track_servers(monkeypatch)
-    real_finished = render_mod._Run.finished
+    real_finished = render_mod.Run.finished
 
     def finished(self, res):  # the moment between two houses: kill the process that served the first
         real_finished(self, res)
@@ -209,9 +209,9 @@ def test_worker_process_dead_between_houses_costs_no_house(tmp_path, monkeypatch
             s.proc.kill()
             s.proc.wait()
 
-    monkeypatch.setattr(render_mod._Run, "finished", finished)
+    monkeypatch.setattr(render_mod.Run, "finished", finished)
     res = render_houses(front, future, tmp_path / "out", RenderConfig(width=32, height=24, samples=1),
-                        cameras=cams, progress=False)
+                        cameras=cams, execution=Execution(progress=False))
     assert [r.status for r in res] == ["ok", "ok"] and len(started) == 2
     assert not (tmp_path / "out" / "failures.jsonl").exists()
 
@@ -230,7 +230,7 @@ def test_worker_process_dead_at_start_up_costs_no_house(tmp_path, monkeypatch):
 
     monkeypatch.setattr(workers.Server, "__init__", dies_at_once)
     res = render_houses(front, future, tmp_path / "out", RenderConfig(width=32, height=24, samples=1),
-                        cameras=cams, progress=False)
+                        cameras=cams, execution=Execution(progress=False))
     assert [r.status for r in res] == ["ok", "ok"] and len(started) >= 2
 
 
@@ -250,7 +250,7 @@ def test_worker_process_dead_mid_house_costs_that_house_only(tmp_path, monkeypat
 
     monkeypatch.setattr(workers._House, "new_views", new_views)
     res = {r.house: r for r in render_houses(front, future, tmp_path / "out", RenderConfig(width=32, height=24,
-                                             samples=1), cameras=cams, progress=False)}
+                                             samples=1), cameras=cams, execution=Execution(progress=False))}
     assert res["box-b"].status == "failed" and res["box-house"].status == "ok"
     (fail,) = map(json.loads, (tmp_path / "out" / "failures.jsonl").read_text().splitlines())
     assert fail["house"] == "box-b" and "killed by signal 9" in fail["reason"]
@@ -288,7 +288,7 @@ def test_same_size_damage_in_a_raw_file_is_rendered_again(tmp_path, caplog):
     front, future, cams = scenes.box_house(tmp_path / "in")
     out = tmp_path / "out"
     assert main(_args("render", front, future, cams, out)) == 0
-    raw = Dataset(out).raw("box-house")
+    raw = Layout(out).raw("box-house")
     data = bytearray(raw.beauty(0).read_bytes())
     data[len(data) // 2] ^= 0xFF  # bit rot: same size, other content
     raw.beauty(0).write_bytes(bytes(data))
