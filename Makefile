@@ -55,3 +55,4 @@ quality: setup $(BENCH_DATA)/.done
 
 lint: setup
 	$(BIN)/ruff check front_render blender_scripts tests bench textures
+	$(BIN)/mypy

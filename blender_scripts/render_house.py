@@ -19,7 +19,16 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix, Vector
 
-from front_render.raw_contract import PROGRESS_MARKER, Job, RenderedHouse, Timing, done_record, file_record
+from front_render.config import RenderConfig
+from front_render.raw_contract import (
+    PROGRESS_MARKER,
+    Job,
+    RenderedHouse,
+    Timing,
+    ViewSpec,
+    done_record,
+    file_record,
+)
 
 
 def say(msg):
@@ -27,7 +36,7 @@ def say(msg):
     sys.stdout.flush()
 
 
-def setup_scene(cfg, warnings):
+def setup_scene(cfg: RenderConfig, warnings: list[str]):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
     sc.render.engine = "CYCLES"
@@ -122,9 +131,9 @@ def flat_material():
     return mat
 
 
-def add_stuff(sc, job, warnings):
+def add_stuff(sc, job: Job, warnings: list[str]):
     objs = []
-    mats = {}
+    mats: dict = {}
     for m in job.stuff:
         verts = [tuple(m.vertices[i:i + 3]) for i in range(0, len(m.vertices), 3)]
         faces = [tuple(m.faces[i:i + 3]) for i in range(0, len(m.faces), 3)]
@@ -170,7 +179,7 @@ def import_model(jid, spec, warnings):
     return ob
 
 
-def add_instances(sc, job, warnings):
+def add_instances(sc, job: Job, warnings: list[str]):
     base = {}
     for jid, spec in job.models.items():
         ob = import_model(jid, spec, warnings)
@@ -194,7 +203,7 @@ def add_instances(sc, job, warnings):
     return objs
 
 
-def add_camera_and_light(sc, cfg):
+def add_camera_and_light(sc, cfg: RenderConfig):
     cam_data = bpy.data.cameras.new("camera")
     cam_data.sensor_fit = "VERTICAL"
     cam = bpy.data.objects.new("camera", cam_data)
@@ -214,7 +223,7 @@ class Daylight:
     direction (the sky's own sun disc is too small for the world's importance sampling to find through
     a window), both set per view from the job."""
 
-    def __init__(self, sc, cfg):
+    def __init__(self, sc, cfg: RenderConfig):
         nt = sc.world.node_tree
         self.sky = nt.nodes.new("ShaderNodeTexSky")
         self.sky.sky_type = "HOSEK_WILKIE"
@@ -250,7 +259,7 @@ class Passes:
     the scene, so it happens once per house, not twice per view. Layout depth and amodal masks are ray
     cast in post."""
 
-    def __init__(self, sc, cfg, light, gt_filter_width, daylight=None):
+    def __init__(self, sc, cfg: RenderConfig, light, gt_filter_width: float, daylight=None):
         self.sc, self.cfg, self.light, self.gt_filter_width = sc, cfg, light, gt_filter_width
         self.daylight = daylight
         self.flat = flat_material()
@@ -299,7 +308,7 @@ class Passes:
         cy.use_denoising = False
 
 
-def set_view(sc, cam, v, daylight=None):
+def set_view(sc, cam, v: ViewSpec, daylight=None):
     if daylight and v.lighting:
         daylight.set(v.lighting)
     cam.matrix_world = Matrix(v.camera_matrix_world)
@@ -308,7 +317,7 @@ def set_view(sc, cam, v, daylight=None):
     sc.cycles.seed = v.seed
 
 
-def render_views(sc, job, cam, passes, out, timing):
+def render_views(sc, job: Job, cam, passes, out: Path, timing: Timing):
     """Every beauty render, then every id pass: one scene re-sync per house."""
     passes.beauty()
     for v in job.views:
@@ -328,7 +337,7 @@ def write_atomic(path, text):
     os.replace(tmp, path)
 
 
-def build_scene(job, warnings):
+def build_scene(job: Job, warnings: list[str]):
     """The house in Blender, lit and ready for its views: (scene, camera, passes, instances, seconds)."""
     t0 = time.perf_counter()
     cfg = job.config

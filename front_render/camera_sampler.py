@@ -178,7 +178,8 @@ def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float, report: list |
             continue
         tris, weights = floor
         rng = _rng(cfg.seed, scene.uid, room.instance_id)
-        cands, rejected = [], Counter()
+        cands: list = []
+        rejected: Counter[str] = Counter()
         for k in range(cfg.views_per_room * cfg.tries_per_view):
             pos, yaw, w2c = _candidate(rng, tris, weights, geo, in_room, cfg)
             r = evaluate(geo, pos, w2c, cfg, aspect, room.instance_id)

@@ -11,6 +11,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from .camera_sampler import SamplerConfig
 from .config import MAX_SIDE, RenderConfig, option_name, parse_resolution
@@ -122,6 +123,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
             p.add_argument(flag, dest=f.name, action="store_false" if f.default else "store_true",
                            help=f"do not {m['help']}" if f.default else m["help"])
             continue
+        kind: Any
         if m["choices"]:
             kind = None
         elif m["minimum"] is not None or m["above"] is not None:

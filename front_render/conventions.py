@@ -55,7 +55,7 @@ def object_to_world(pos, rot, scale) -> np.ndarray:
     return m
 
 
-def intrinsics(fov_y_deg: float, width: int, height: int) -> np.ndarray:
+def intrinsics(fov_y_deg: float, width: float, height: float) -> np.ndarray:
     """OpenCV K for a vertical field of view, square pixels, unshifted principal point."""
     f = (height / 2.0) / math.tan(math.radians(fov_y_deg) / 2.0)
     return np.array([[f, 0, (width - 1) / 2.0], [0, f, (height - 1) / 2.0], [0, 0, 1.0]])

@@ -173,10 +173,10 @@ class TorchView:
     @staticmethod
     def _optional(r: ImageRecord, torch) -> dict:
         out = {}
-        if r.normal_path:
-            out["normals"] = torch.from_numpy(r.normals().copy()).permute(2, 0, 1)
-        if r.albedo_path:
-            out["albedo"] = torch.from_numpy(r.albedo().copy()).permute(2, 0, 1).float() / 255.0
+        if (n := r.normals()) is not None:
+            out["normals"] = torch.from_numpy(n.copy()).permute(2, 0, 1)
+        if (a := r.albedo()) is not None:
+            out["albedo"] = torch.from_numpy(a.copy()).permute(2, 0, 1).float() / 255.0
         return out
 
     @staticmethod

@@ -12,7 +12,7 @@ from .atomic import atomic_path
 
 def read_passes(path: Path) -> dict[str, np.ndarray]:
     """Blender multilayer EXR -> {"Combined": HxWx4, "Depth": HxW, "IndexOB": HxW int32, ...}."""
-    out = {}
+    out: dict[str, dict[str, np.ndarray]] = {}
     with OpenEXR.File(str(path), separate_channels=True) as f:
         for part in f.parts:
             for name, ch in part.channels.items():

@@ -278,7 +278,8 @@ def _stuff_mesh(r: _Reader, m, muid, room, materials, warnings) -> StuffMesh | N
     color = (0.8, 0.8, 0.8)
     c = materials.get(mat, {}).get("color")
     if isinstance(c, list) and len(c) >= 3 and all(isinstance(v, (int, float)) for v in c[:3]):
-        color = tuple(min(max(float(v) / 255.0, 0.0), 1.0) for v in c[:3])
+        red, green, blue = (min(max(float(v) / 255.0, 0.0), 1.0) for v in c[:3])
+        color = (red, green, blue)
     return StuffMesh(muid, mtype, categories.stuff_class(mtype), room, xyz.reshape(n, 3), fi.reshape(-1, 3),
                      uvs, color)
 

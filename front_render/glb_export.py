@@ -40,7 +40,7 @@ def image_scene(ds: Layout, split: str, image: dict, anns: list[dict], future: P
     for a in anns:
         v, t = objio.read_mesh(Path(future) / a["model"])
         mesh = trimesh.Trimesh(transform_points(np.array(a["object_to_camera"]), v), t, process=False)
-        mesh.visual.face_colors = categories.BY_ID[a["category_id"]].color + (255,)
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, face_colors=categories.BY_ID[a["category_id"]].color + (255,))
         scene.add_geometry(mesh, geom_name=f"instance_{a['id']}")
     return scene
 

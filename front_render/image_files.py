@@ -38,7 +38,7 @@ KNEE = 1.0  # above it, a logarithmic shoulder up to the white point
 # The 99.5th percentile lands on this code, not 254: JPEG's error near white pushes a channel to 255
 # (natural views of real-sized rooms: 1.8 % of pixels clipped in the JPEG with 254, 0.5 % with 250)
 WHITE_CODE = 250
-KNEE_Y = float(tonemap(np.float32(KNEE)))  # where the shoulder starts: the two curves meet there
+KNEE_Y = float(tonemap(np.array(KNEE, np.float32)))  # where the shoulder starts: the two curves meet there
 
 
 def highlight_curve(x: np.ndarray, white: float) -> np.ndarray:

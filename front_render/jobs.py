@@ -71,7 +71,7 @@ class JobWriter:
     def _views(self, scene: Scene, views: list[View]) -> list[View]:
         s = self.sampling
         if s is not None and (s.force or not views):
-            t0, rooms = time.perf_counter(), []
+            t0, rooms = time.perf_counter(), list[dict]()
             views = s.views[scene.uid] = sample_views(scene, s.config, self.cfg.width / self.cfg.height, rooms)
             s.reports[scene.uid] = {"seconds": round(time.perf_counter() - t0, 3), "rooms": rooms}
         if not views:

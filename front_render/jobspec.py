@@ -104,6 +104,7 @@ def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: li
 def _light_up(spec: ModelSpec, inst: Instance, cfg: RenderConfig) -> str | None:
     """A lamp's model emits its class's power over its surface (model frame: instances share the model);
     or why it cannot."""
+    assert inst.lamp is not None  # only lamps are lit up
     try:
         area = surface_area(*read_mesh(inst.raw_model))
     except (OSError, ValueError) as e:

@@ -107,7 +107,7 @@ def _post_locked(ds: Layout, opt: SplitOptions, progress: bool) -> dict:
             if h in earlier:
                 why = f"{earlier[h].get('stage')} failed: {earlier[h].get('reason', '')[:200]}"
             missing.append({"house": h, "reason": f"no complete render ({why})"})
-    mixed = [h for h in ready if settings_fp and ds.raw(h).read_done().get("settings_fingerprint") != settings_fp]
+    mixed = [h for h in ready if settings_fp and (ds.raw(h).read_done() or {}).get("settings_fingerprint") != settings_fp]
     if mixed:
         raise SettingsChangedError(ds.root, "raw/", f"{len(mixed)} houses (e.g. {mixed[0]}) were rendered with "
                                    "other settings than the rest; render them again with --rerender-changed, or "

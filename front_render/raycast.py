@@ -79,7 +79,7 @@ def camera_directions(K: tuple, width: int, height: int) -> np.ndarray:
     vs, us = np.mgrid[0:height, 0:width]
     pix = np.column_stack([us.ravel(), vs.ravel()]).astype(np.float64)
     K_inv = np.linalg.inv(np.array(K).reshape(3, 3))
-    d = np.column_stack([pix, np.ones(len(pix))]) @ K_inv.T
+    d: np.ndarray = np.column_stack([pix, np.ones(len(pix))]) @ K_inv.T
     d /= d[:, 2:3]
     d.flags.writeable = False
     return d.reshape(height, width, 3)

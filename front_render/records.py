@@ -176,7 +176,7 @@ def _type_name(tp) -> str:
     tp = _strip_none(tp)
     origin = typing.get_origin(tp) or tp
     item = _list_item(tp)
-    if origin is list and item is not None and dataclasses.is_dataclass(item):
+    if origin is list and isinstance(item, type) and dataclasses.is_dataclass(item):
         return f"list of {item.__name__}"
     return {float: "number", int: "int", str: "str", bool: "bool", list: "list", dict: "object"}[origin]
 

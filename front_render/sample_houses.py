@@ -10,6 +10,7 @@ import math
 import random
 import uuid
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -101,7 +102,10 @@ class _MeshBuilder:
 
     def add(self, uid: str, mtype: str, quads: list[list[tuple]], material: str, uv_axes=(0, 1),
             junk_normal=False, as_strings=False, null_uv=False) -> str:
-        xyz, faces, uv, normal = [], [], [], []
+        xyz: list[tuple] = []
+        faces: list[int] = []
+        uv: list[tuple] = []
+        normal: list[tuple] = []
         for q in quads:
             base = len(xyz)
             p = np.array(q, dtype=float)
@@ -165,7 +169,7 @@ def make_house(rng: random.Random, models: dict) -> tuple[dict, list]:
 class _House:
     def __init__(self, rng: random.Random, models: dict):
         self.rng, self.models = rng, models
-        self.house = {"uid": _uuid(rng), "design_version": "0.1", "code_version": "0.4", "north_vector": [0, 1, 0],
+        self.house: dict[str, Any] = {"uid": _uuid(rng), "design_version": "0.1", "code_version": "0.4", "north_vector": [0, 1, 0],
                       "furniture": [], "mesh": [], "material": [],
                       "extension": {"door": [], "outdoor": "", "pano": {}, "mini_map": "",
                                     "perspective_view": {"link": []}, "area": []},

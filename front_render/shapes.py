@@ -5,6 +5,8 @@ Model frame as in 3D-FUTURE: metres, +Y up, origin at the bottom centre, front t
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 Box = tuple[float, float, float, float, float, float]  # centre x, y, z, size x, y, z
 
 
@@ -33,7 +35,7 @@ def chair(w=0.45, d=0.48, seat=0.45, back=0.9) -> list[Box]:
 
 
 def sofa(w, d=0.9, seat=0.42, arms=(True, True)) -> list[Box]:
-    out = [(0, seat / 2, 0.05, w, seat, d - 0.1), (0, 0.42 + 0.2, -d / 2 + 0.1, w, 0.8, 0.2)]
+    out: list[Box] = [(0, seat / 2, 0.05, w, seat, d - 0.1), (0, 0.42 + 0.2, -d / 2 + 0.1, w, 0.8, 0.2)]
     for side, on in zip((-1, 1), arms, strict=True):
         if on:
             out.append((side * (w / 2 - 0.1), 0.31, 0.05, 0.2, 0.62, d - 0.1))
@@ -77,7 +79,7 @@ def stool(r=0.36, h=0.45) -> list[Box]:
 
 
 # class name (official 34-list spelling) -> (model_info spelling, super-category, builder)
-CATALOGUE: dict[str, tuple[str, str, callable]] = {
+CATALOGUE: dict[str, tuple[str, str, Callable[[int], list[Box]]]] = {
     "Double Bed": ("King-size Bed", "Bed", lambda v: bed(1.6 + 0.2 * v, 2.05)),
     "Nightstand": ("Nightstand", "Cabinet/Shelf/Desk", lambda v: cabinet(0.45, 0.5 + 0.05 * v, 0.4)),
     "Wardrobe": ("Wardrobe", "Cabinet/Shelf/Desk", lambda v: cabinet(1.2 + 0.3 * v, 2.0, 0.6)),
@@ -108,9 +110,12 @@ CATALOGUE: dict[str, tuple[str, str, callable]] = {
 
 
 def box_mesh(boxes: list[Box]):
-    """Vertices, per-face-corner UVs and quads (1-based OBJ indices) of a union of boxes, recentred so
-    the origin is the bottom centre of the bounding box."""
-    verts, uvs, quads, normals = [], [], [], []
+    """Vertices, per-face-corner UVs and quads (0-based indices into both; the OBJ writer adds 1) of a
+    union of boxes, recentred so the origin is the bottom centre of the bounding box."""
+    verts: list[tuple[float, float, float]] = []
+    uvs: list[tuple[float, float]] = []
+    quads: list[tuple[int, ...]] = []
+    normals: list[tuple[int, int, int]] = []
     faces = [((0, 1, 0), [(-1, 1, -1), (-1, 1, 1), (1, 1, 1), (1, 1, -1)]),
              ((0, -1, 0), [(-1, -1, -1), (1, -1, -1), (1, -1, 1), (-1, -1, 1)]),
              ((1, 0, 0), [(1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1)]),
@@ -132,11 +137,13 @@ def box_mesh(boxes: list[Box]):
 
 
 def subdivide(verts, uvs, quads, n: int):
-    """Each quad into n x n quads, as 2 n² triangles (1-based OBJ indices shared by v and vt): dense
-    models with the same shape, for benchmarks that need real-sized meshes."""
+    """Each quad into n x n quads, as 2 n² triangles (0-based indices shared by v and vt): dense models
+    with the same shape, for benchmarks that need real-sized meshes."""
     import numpy as np
 
-    V, T, tris = [], [], []
+    V: list[tuple] = []
+    T: list[tuple] = []
+    tris: list[tuple[int, int, int]] = []
     g = np.linspace(0.0, 1.0, n + 1)
     for q in quads:
         c = np.array([verts[i] for i in q])

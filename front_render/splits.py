@@ -46,25 +46,27 @@ def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:
 
 
 def _splits_from_file(houses: list[str], opt: SplitOptions) -> dict[str, str]:
-    data = read_json(Path(opt.splits_file))
+    assert opt.splits_file is not None
+    path = Path(opt.splits_file)
+    data = read_json(path)
     if not isinstance(data, dict):
-        raise InputError(opt.splits_file, "$", "expected an object {\"train\": [uids], \"test\": [uids]}")
+        raise InputError(path, "$", "expected an object {\"train\": [uids], \"test\": [uids]}")
     if extra := sorted(set(data) - set(SPLITS) - {"shared_models"}):
-        raise InputError(opt.splits_file, f"$.{extra[0]}", f"unknown split (expected {', '.join(SPLITS)})")
+        raise InputError(path, f"$.{extra[0]}", f"unknown split (expected {', '.join(SPLITS)})")
     known = set(houses)
     out: dict[str, str] = {}
     for split in SPLITS:
         listed = data.get(split, [])
         if not isinstance(listed, list) or not all(isinstance(h, str) for h in listed):
-            raise InputError(opt.splits_file, f"$.{split}", "expected a list of house uids")
+            raise InputError(path, f"$.{split}", "expected a list of house uids")
         for i, h in enumerate(listed):
             if out.setdefault(h, split) != split:
-                raise InputError(opt.splits_file, f"$.{split}[{i}]", f"house {h} is listed in two splits")
+                raise InputError(path, f"$.{split}[{i}]", f"house {h} is listed in two splits")
             if h not in known:
-                raise InputError(opt.splits_file, f"$.{split}[{i}]", f"house {h!r} is not in OUT (never rendered "
+                raise InputError(path, f"$.{split}[{i}]", f"house {h!r} is not in OUT (never rendered "
                                  "there); check the uid")
     unlisted = sorted(known - set(out))
     if unlisted and not opt.subset:
-        raise InputError(opt.splits_file, "$", f"{len(unlisted)} houses of OUT are in no split (e.g. "
+        raise InputError(path, "$", f"{len(unlisted)} houses of OUT are in no split (e.g. "
                          f"{unlisted[0]}); list them, or pass --splits-subset to leave them out of the dataset")
     return out

@@ -24,7 +24,7 @@ def compute(out: Path) -> dict:
         amod = ds.load("amodal", split)
         pan = ds.load("panoptic", split)
         anns = inst["annotations"]
-        per_cat = {}
+        per_cat: dict[str, int] = {}
         for a in anns:
             name = categories.BY_ID[a["category_id"]].name
             per_cat[name] = per_cat.get(name, 0) + 1

@@ -35,7 +35,7 @@ class Check:
     checked: int = 0
     failures: list[str] = field(default_factory=list)
 
-    def __call__(self, ok: bool, what: Callable[[], str] | str) -> bool:
+    def __call__(self, ok: bool, what: Callable[..., str] | str) -> bool:
         """`what` is a message, or a function making it (so that passing checks cost no formatting)."""
         self.checked += 1
         if not ok:
@@ -103,9 +103,13 @@ def seams_only(bad: np.ndarray, pixels: int) -> bool:
         return True
     if n > max(SEAM_MIN, SEAM_FRACTION * pixels):
         return False
-    p = np.pad(bad, 1)
-    neighbours = sum(np.roll(np.roll(p, dy, 0), dx, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
-                     if dy or dx)[1:-1, 1:-1]
+    p = np.pad(bad, 1).astype(np.int32)
+    neighbours = np.zeros_like(p)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy or dx:
+                neighbours += np.roll(np.roll(p, dy, 0), dx, 1)
+    neighbours = neighbours[1:-1, 1:-1]
     return not (bad & (neighbours > 0)).any()
 
 
@@ -128,7 +132,8 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     splits_doc = _load(ds.splits, c["files"])
     future = ds.future_root(future) if isinstance(info, dict) else future
     _read_settings(info, rep)
-    img_ids, ann_ids = set(), set()
+    img_ids: set[int] = set()
+    ann_ids: set[int] = set()
     per_split: dict[str, dict] = {}
     pose_jobs: list = []
     for split in SPLITS:
@@ -387,8 +392,8 @@ def _image_files(ds, split, im, rep: Report) -> None:
                    "than 1 mm")
     st = _png(ds.path("panoptic_stuff", split, stem), W, H, c)
     if st is not None:
-        bad = set(np.unique(st).tolist()) - _stuff_png_values(rep.classes)
-        c["panoptic"](not bad, lambda: f"panoptic_stuff/{split}/{stem}.png: values {sorted(bad)[:5]} are not 0, a "
+        odd = set(np.unique(st).tolist()) - _stuff_png_values(rep.classes)
+        c["panoptic"](not odd, lambda: f"panoptic_stuff/{split}/{stem}.png: values {sorted(odd)[:5]} are not 0, a "
                       "stuff index or 255")
     d, lay = depth["depth"], depth["layout_depth"]
     if d is not None and lay is not None:
@@ -499,8 +504,9 @@ def _check_splits(doc, per_split: dict, c: Check) -> None:
             c(a.get("valid_3d") is want, lambda a=a, want=want, split=split: f"{split} annotation {a.get('id')}: "
               f"valid_3d is {a.get('valid_3d')}, but splits.json says {want} for model {a.get('jid')}")
     if len(jids) == 2:
-        both = jids["train"] & jids["test"]
-        c(both <= shared, lambda: f"splits.json: models in both splits but not in shared_models: {sorted(both - shared)[:3]}")
+        in_both = jids["train"] & jids["test"]
+        c(in_both <= shared, lambda: "splits.json: models in both splits but not in shared_models: "
+          f"{sorted(map(str, in_both - shared))[:3]}")
 
 
 def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:

@@ -142,7 +142,10 @@ class Server:
                                      env=_env(threads), preexec_fn=_die_with_parent)
         os.close(w)
         os.set_blocking(r, False)
-        self._status, self._buf, self.served, self.alive = r, b"", 0, True
+        assert self.proc.stdin is not None
+        self._stdin = self.proc.stdin
+        self._status: int | None = r
+        self._buf, self.served, self.alive = b"", 0, True
 
     @staticmethod
     def can_serve(*paths: Path) -> bool:
@@ -156,8 +159,8 @@ class Server:
         if not self.running():
             raise ServerGone(self._gone())
         try:
-            self.proc.stdin.write(f"{job}\t{log}\n".encode())
-            self.proc.stdin.flush()
+            self._stdin.write(f"{job}\t{log}\n".encode())
+            self._stdin.flush()
         except OSError:  # BrokenPipeError: it died this instant
             raise ServerGone(self._gone()) from None
         self.served += 1
@@ -169,7 +172,7 @@ class Server:
     def status(self) -> tuple[str, float] | None:
         """(ok | failed | died, max RSS in MB or the exit code) of the house it renders; None meanwhile."""
         try:
-            chunk = os.read(self._status, 4096)
+            chunk = os.read(self._status, 4096) if self._status is not None else b""
         except BlockingIOError:
             chunk = None
         self._buf += chunk or b""
@@ -191,7 +194,7 @@ class Server:
     def close(self) -> None:
         """No more houses: it exits when its stdin ends."""
         try:
-            self.proc.stdin.close()
+            self._stdin.close()
             self.proc.wait(timeout=10)
         except (OSError, subprocess.TimeoutExpired):
             self.proc.kill()
