@@ -3,6 +3,7 @@
 Thin on purpose: every decision (pass indices, matrices, seeds, lights) is in the job.
 Writes raw/<house>/beauty_<k>.exr and ids_<k>.exr (the id pass), meta.json, then DONE last.
 Usage: python render_house.py JOB.json        one house
+       python render_house.py --list-gpus     the GPUs Cycles would use (GPUS:name,name)
        python render_house.py --serve FD      house after house: "JOB<TAB>LOG" lines on stdin, one
                                               status line per house on file descriptor FD
 """
@@ -36,6 +37,24 @@ def say(msg):
     sys.stdout.flush()
 
 
+def gpu_devices():
+    """(backend, its devices) of the first of OptiX, CUDA, HIP that Cycles finds, with only those in use;
+    ("", []) on a machine without one. `render_house.py --list-gpus` prints them (tests ask it)."""
+    prefs = bpy.context.preferences.addons["cycles"].preferences
+    for backend in ("OPTIX", "CUDA", "HIP"):
+        try:
+            prefs.compute_device_type = backend
+            prefs.get_devices()
+            devs = [d for d in prefs.devices if d.type == backend]
+        except (TypeError, ValueError):
+            devs = []
+        if devs:
+            for d in prefs.devices:
+                d.use = False
+            return backend, devs
+    return "", []
+
+
 def setup_scene(cfg: RenderConfig, warnings: list[str]):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
@@ -43,20 +62,12 @@ def setup_scene(cfg: RenderConfig, warnings: list[str]):
     cy = sc.cycles
     cy.device = "CPU"
     if cfg.device == "gpu":
-        prefs = bpy.context.preferences.addons["cycles"].preferences
-        for backend in ("OPTIX", "CUDA", "HIP"):
-            try:
-                prefs.compute_device_type = backend
-                prefs.get_devices()
-                devs = [d for d in prefs.devices if d.type == backend]
-            except (TypeError, ValueError):
-                devs = []
-            if devs:
-                for d in prefs.devices:
-                    d.use = d.type == backend
-                cy.device = "GPU"
-                say(f"device {backend}")
-                break
+        backend, devices = gpu_devices()
+        if devices:
+            for d in devices:
+                d.use = True
+            cy.device = "GPU"
+            say(f"device {backend}")
         else:
             warnings.append("gpu requested but no OptiX/CUDA/HIP device found; rendering on the CPU")
     cy.sampling_pattern = "TABULATED_SOBOL"  # filter width, samples and passes: set per pass (Passes)
@@ -399,5 +410,7 @@ def serve(status_fd):
 if __name__ == "__main__":
     if "--serve" in sys.argv:
         serve(int(sys.argv[-1]))
+    elif "--list-gpus" in sys.argv:
+        print("GPUS:" + ",".join(d.name for d in gpu_devices()[1]))
     else:
         main(sys.argv[-1])

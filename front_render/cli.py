@@ -1,4 +1,4 @@
-"""`front-render`: sample | inspect | render | post | build (+ validate, preview, stats)."""
+"""`front-render`: sample | inspect | render | post | build | validate | stats | preview | export | export-3d."""
 
 from __future__ import annotations
 

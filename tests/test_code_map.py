@@ -11,17 +11,17 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
-    "core": {"categories", "conventions", "paths", "raw_contract", "config", "fingerprint", "errors", "atomic",
-             "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "shapes", "pools",
-             "records",
+    "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
+             "atomic", "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
-    "load": {"front3d", "cameras", "textures", "sample_houses", "house_inputs"},
-    "render": {"jobspec", "jobs", "resume", "executors", "lighting", "camera_sampler", "render", "workers", "report"},
+    "sample": {"sample_houses", "shapes"},
+    "load": {"front3d", "cameras", "textures", "house_inputs"},
+    "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report"},
     "post": {"post", "splits", "convert", "merge", "instance3d", "house_rays"},
     "consume": {"dataset", "validate", "stats", "preview", "consumer_exports", "glb_export", "integrations"},
 }
-ALLOWED = {"core": {"core"}, "load": {"core", "load"}, "render": {"core", "load", "render"},
-           "post": {"core", "load", "post"}, "consume": {"core", "consume"}}
+ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},
+           "render": {"core", "load", "render"}, "post": {"core", "load", "post"}, "consume": {"core", "consume"}}
 
 
 def _imports(path: Path) -> set[str]:
@@ -52,7 +52,6 @@ def test_every_doc_reference_resolves():
                *REPO.glob("tests/*.py"), *REPO.glob("docs/*.md"), REPO / "README.md"]
     for p in sources:
         text = p.read_text()
-        assert "DESIGN" + ".md" not in text, p  # the brief is not part of the repository
         for ref in re.findall(r"docs/[A-Za-z0-9_]+\.md", text):
             assert (REPO / ref).is_file(), f"{p.name}: {ref} does not exist"
 

@@ -11,26 +11,14 @@ from front_render.config import RenderConfig
 from front_render.exrio import read_passes
 from front_render.paths import Layout
 from front_render.render import Execution, render_houses
+from front_render.workers import WORKER
 
 from . import scenes
 
-PROBE = """
-import bpy
-prefs = bpy.context.preferences.addons["cycles"].preferences
-found = []
-for backend in ("OPTIX", "CUDA", "HIP"):
-    try:
-        prefs.compute_device_type = backend
-        prefs.get_devices()
-        found += [d.name for d in prefs.devices if d.type == backend]
-    except (TypeError, ValueError):
-        pass
-print("GPUS:" + ",".join(found))
-"""
-
 
 def _gpus() -> list[str]:
-    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120)
+    """Asked of the worker itself (the same device search a --device gpu render does)."""
+    r = subprocess.run([sys.executable, str(WORKER), "--list-gpus"], capture_output=True, text=True, timeout=120)
     line = next((x for x in r.stdout.splitlines() if x.startswith("GPUS:")), "GPUS:")
     return [g for g in line[5:].split(",") if g]
 
@@ -47,7 +35,7 @@ def test_gpu_renders_the_same_ids_and_depth_as_the_cpu(tmp_path):
                              cameras=cams, execution=Execution(progress=False))
         assert r.status == "ok", r
         assert not any("rendering on the CPU" in w for w in r.warnings) or device == "cpu"
-        passes[device] = read_passes(Layout(out).raw("box-house").ids(0))
+        passes[device] = read_passes(Layout(out).raw("box-house").id_pass(0))
     cpu, gpu = passes["cpu"], passes["gpu"]
     assert np.mean(cpu["IndexOB"] == gpu["IndexOB"]) > 0.999  # the same rays; only float ties at edges may differ
     both = (cpu["Depth"] < 1e6) & (gpu["Depth"] < 1e6)
