@@ -12,7 +12,7 @@ import numpy as np
 from .atomic import write_json
 from .conventions import intrinsics, look_at
 from .errors import InputError
-from .front3d import read_json
+from .jsonio import read_json
 
 _KEY = re.compile(r"^(?P<house>.+)_(?P<k>\d+)\.(jpg|png)$")
 

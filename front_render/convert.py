@@ -6,7 +6,6 @@ every file it wrote (by size) are unchanged."""
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ import numpy as np
 from . import categories, masks
 from .atomic import write_json
 from .conventions import FRONT_TO_BLENDER, camera_to_world
+from .errors import InputError
 from .exrio import read_passes, write_vectors
 from .house_rays import HouseRays
 from .image_files import (
@@ -27,6 +27,7 @@ from .image_files import (
     save_png_rgb,
 )
 from .instance3d import instance_3d
+from .jsonio import read_object
 from .objio import read_vertices
 from .paths import Layout, stem
 from .raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec
@@ -135,8 +136,8 @@ def _shard_ok(ds: Layout, house: str, split: str, done: dict) -> bool:
     if not p.exists() or p.stat().st_mtime < ds.raw(house).done.stat().st_mtime:
         return False
     try:
-        shard = json.loads(p.read_text())
-    except json.JSONDecodeError:
+        shard = read_object(p)
+    except InputError:
         return False
     if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
             or shard.get("fingerprint") != done.get("fingerprint")):
@@ -155,7 +156,7 @@ def _size(p: Path) -> int:
 def process_house(ds: Layout, house: str, split: str, future_root: str) -> dict:
     done = ds.raw(house).read_done() or {}
     if _shard_ok(ds, house, split, done):
-        return json.loads(ds.shard(house).read_text())
+        return read_object(ds.shard(house))
     ds.remove_house_outputs(house)  # in every split: nothing of an earlier build (other settings) survives
     meta = RenderedHouse.load(ds.raw(house).meta)
     rays = HouseRays(Job.load(ds.raw(house).job), future_root)

@@ -7,7 +7,6 @@ damage raises InputError naming file and JSON path; per-object problems are skip
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import re
@@ -18,6 +17,7 @@ import numpy as np
 from . import categories
 from .conventions import object_to_world
 from .errors import InputError
+from .jsonio import read_json
 from .scene import Instance, Room, Scene, StuffMesh, Warnings
 
 log = logging.getLogger(__name__)
@@ -31,20 +31,6 @@ def safe_id(value, file, field: str) -> str:
     if not isinstance(value, str) or not SAFE_ID.match(value) or ".." in value:
         raise InputError(file, field, f"unsafe or malformed id {value!r} (must be a plain folder name)")
     return value
-
-
-def read_json(path: Path, data: bytes | None = None):
-    """The parsed file (or `data`, its bytes already read); InputError naming the file otherwise."""
-    try:
-        if data is None:
-            data = Path(path).read_bytes()
-        return json.loads(data)
-    except FileNotFoundError:
-        raise InputError(path, "$", "file not found") from None
-    except json.JSONDecodeError as e:
-        raise InputError(path, "$", f"malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
-    except (UnicodeDecodeError, OSError) as e:
-        raise InputError(path, "$", f"cannot read: {e}") from None
 
 
 def load_model_info(path: Path | None) -> dict[str, str | None]:

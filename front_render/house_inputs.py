@@ -10,7 +10,6 @@ modification time in OUT: a rerun over thousands of houses hashes only what chan
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import os
 from dataclasses import dataclass
@@ -19,7 +18,8 @@ from pathlib import Path
 from .atomic import write_json
 from .errors import InputError
 from .fingerprint import file_digest
-from .front3d import SAFE_ID, read_json, safe_id
+from .front3d import SAFE_ID, safe_id
+from .jsonio import read_json
 
 log = logging.getLogger(__name__)
 CACHE_VERSION = 1
@@ -51,10 +51,10 @@ class InputDigests:
         self.hashed_bytes = 0  # what this run had to read (the rest came from the cache)
         if cache is not None and cache.is_file():
             try:
-                d = json.loads(cache.read_text())
-                if d.get("version") == CACHE_VERSION and isinstance(d.get("files"), dict):
+                d = read_json(cache)
+                if isinstance(d, dict) and d.get("version") == CACHE_VERSION and isinstance(d.get("files"), dict):
                     self.entries = d["files"]
-            except (OSError, ValueError, AttributeError):
+            except InputError:
                 log.warning("%s: unreadable digest cache; every input is hashed again", cache)
 
     def _entry(self, path: Path) -> tuple[dict | None, os.stat_result | None]:

@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 
 from .atomic import sweep_temporaries
-from .errors import FrontRenderError
+from .errors import FrontRenderError, InputError
+from .jsonio import read_object
 
 log = logging.getLogger(__name__)
 LOCK_NAME = ".front-render.lock"
@@ -42,11 +43,11 @@ def _describe(holder: dict | None) -> str:
 
 
 def _read(fd: int) -> dict | None:
+    """Who holds the lock, if its file says (it may be empty: being written, or never written)."""
     try:
-        d = json.loads(os.pread(fd, 1 << 16, 0).decode("utf-8", "replace") or "null")
-    except (OSError, ValueError):
+        return read_object(Path(LOCK_NAME), os.pread(fd, 1 << 16, 0))
+    except (InputError, OSError):
         return None
-    return d if isinstance(d, dict) else None
 
 
 def _same_file(fd: int, path: Path) -> bool:

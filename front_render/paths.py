@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import re
 import shutil
 from collections import defaultdict
@@ -10,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import FrontRenderError, InputError
+from .jsonio import read_object
 from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
 
 SPLITS = ("train", "test")
@@ -62,10 +62,9 @@ class RawHouse:
 
     def read_done(self) -> dict | None:
         try:
-            d = json.loads(self.done.read_text())
-        except (OSError, ValueError):
+            return read_object(self.done)
+        except InputError:
             return None
-        return d if isinstance(d, dict) else None
 
     def verify(self) -> str | None:
         """None when DONE proves a complete, intact render, else why not: every file it lists is there
@@ -127,9 +126,10 @@ class Layout:
     def built_with(self, key: str, default=None):
         """One setting the build recorded in dataset_info.json's config (default when unreadable)."""
         try:
-            return json.loads(self.dataset_info.read_text()).get("config", {}).get(key, default)
-        except (OSError, ValueError, AttributeError):
+            config = read_object(self.dataset_info).get("config")
+        except InputError:
             return default
+        return config.get(key, default) if isinstance(config, dict) else default
 
     def future_root(self, override: str | Path | None = None) -> Path | None:
         """The 3D-FUTURE root the `model` paths are relative to: `override`, else the absolute path the
@@ -182,7 +182,7 @@ class Layout:
         return self.root / "annotations" / "panoptic_categories.json"
 
     def load(self, kind: str, split: str) -> dict:
-        return json.loads(self.annotations(kind, split).read_text())
+        return read_object(self.annotations(kind, split))
 
     # per-view files; `rel` gives the path relative to the dataset root as stored in the JSON
     def rel(self, kind: str, split: str, s: str) -> str:

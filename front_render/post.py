@@ -18,7 +18,7 @@ from . import failures
 from .config import output_settings
 from .convert import process_house
 from .errors import FrontRenderError, InputError, SettingsChangedError
-from .front3d import read_json
+from .jsonio import read_json
 from .lock import OutLock
 from .merge import merge
 from .paths import Layout, NotADatasetError

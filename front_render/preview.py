@@ -6,7 +6,6 @@ Sheet: RGB | depth | layout depth | panoptic colours with class names | amodal o
 from __future__ import annotations
 
 import html
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ from . import categories, masks
 from .atomic import write_bytes
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id, save_pil
+from .jsonio import read_json
 from .paths import SPLITS, Layout, by_image
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
@@ -103,7 +103,7 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
         p = ds.annotations("panoptic", split)
         if not p.exists():
             continue
-        pan = json.loads(p.read_text())
+        pan = read_json(p)
         by_img = by_image(ds.load("amodal", split)["annotations"])
         pan_by = {a["image_id"]: a for a in pan["annotations"]}
         for image in pan["images"][:max_images]:

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from .config import RenderConfig
-from .errors import FrontRenderError
+from .errors import FrontRenderError, InputError
+from .jsonio import read_object
 
 FORMAT = 6  # bump when a field changes meaning; part of every settings fingerprint
 DONE_FORMAT = 2  # 2: a size and a content checksum per file, and the house's inputs
@@ -194,12 +195,9 @@ def done_record(job: Job, files: dict[str, dict]) -> dict:
 
 def _read(path: Path) -> dict:
     try:
-        d = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:
-        raise ContractError(f"{path}: unreadable ({e})") from None
-    if not isinstance(d, dict):
-        raise ContractError(f"{path}: not a JSON object")
-    return d
+        return read_object(path)
+    except InputError as e:
+        raise ContractError(str(e)) from None
 
 
 def from_json(cls, d, where: str):

@@ -9,7 +9,6 @@ run stays one until --retry-failed.
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,9 +17,9 @@ from . import failures, fingerprint
 from .atomic import write_json
 from .cameras import CameraFile, View
 from .errors import InputError, SettingsChangedError
-from .front3d import read_json
 from .house_inputs import InputDigests, NotAHouse, changed_inputs, list_houses
 from .jobs import HouseIdentity
+from .jsonio import read_json
 from .paths import Layout
 from .workers import HouseResult
 
@@ -155,7 +154,7 @@ class Planner:
 
     def _changed_error(self, houses: list[str]) -> SettingsChangedError:
         ds = self.ds
-        old = json.loads(ds.settings.read_text()).get("settings", {}) if ds.settings.exists() else {}
+        old = read_json(ds.settings).get("settings", {}) if ds.settings.exists() else {}
         diff = fingerprint.differences(old, self.settings) if old else []
         for h in houses if not diff else []:
             done = ds.raw(h).read_done() or {}

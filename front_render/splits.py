@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InputError, UsageError
-from .front3d import read_json
+from .jsonio import read_json
 from .paths import SPLITS
 
 

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from . import categories
+from .jsonio import read_json
 from .paths import SPLITS, Layout
 
 OCCLUSION_BINS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
@@ -20,7 +20,7 @@ def compute(out: Path) -> dict:
         p = ds.annotations("instances", split)
         if not p.exists():
             continue
-        inst = json.loads(p.read_text())
+        inst = read_json(p)
         amod = ds.load("amodal", split)
         pan = ds.load("panoptic", split)
         anns = inst["annotations"]

@@ -7,7 +7,6 @@ coordinates divided by the texture's physical tile size, so a 30 cm tile is 30 c
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 from dataclasses import dataclass
 from importlib.resources import files
@@ -18,6 +17,7 @@ from PIL import Image
 
 from . import categories
 from .fingerprint import file_digest
+from .jsonio import read_json
 from .scene import Scene, StuffMesh
 
 log = logging.getLogger(__name__)
@@ -61,7 +61,7 @@ class TextureLibrary:
         manifest = self.root / "manifest.json"
         tile = {}
         if manifest.exists():
-            for t in json.loads(manifest.read_text()):
+            for t in read_json(manifest):
                 tile[(t["class"], Path(t["file"]).name)] = float(t["tile_m"])
         for cls in self.by_class:
             folder = self.root / cls

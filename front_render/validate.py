@@ -6,7 +6,6 @@ a user asks validate exactly when something looks wrong.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,8 +15,10 @@ from PIL import Image
 
 from . import categories, masks, objio, raycast, records
 from .config import LIGHTING
+from .errors import InputError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
+from .jsonio import read_json
 from .paths import SPLITS, Layout
 from .pools import spawn_pool
 
@@ -67,9 +68,9 @@ def _types(obj, cls, where: str, chk: Check) -> bool:
 
 def _load(path: Path, c: Check):
     try:
-        d = json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        c(False, f"{path}: {type(e).__name__}: {e}")
+        d = read_json(path)
+    except InputError as e:
+        c(False, str(e))
         return None
     c(True, str)
     return d

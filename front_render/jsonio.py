@@ -1,0 +1,31 @@
+"""The one JSON reader: every file front-render reads (inputs, its own contracts and outputs) fails the
+same way, with an InputError naming the file and what is wrong with it. (Writing: atomic.write_json.)"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .errors import InputError
+
+
+def read_json(path: Path, data: bytes | None = None):
+    """The parsed file (or `data`, its bytes already read)."""
+    try:
+        if data is None:
+            data = Path(path).read_bytes()
+        return json.loads(data)
+    except FileNotFoundError:
+        raise InputError(path, "$", "file not found") from None
+    except json.JSONDecodeError as e:
+        raise InputError(path, "$", f"malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except (UnicodeDecodeError, OSError) as e:
+        raise InputError(path, "$", f"cannot read: {e}") from None
+
+
+def read_object(path: Path, data: bytes | None = None) -> dict:
+    """read_json of a file whose top level must be an object."""
+    d = read_json(path, data)
+    if not isinstance(d, dict):
+        raise InputError(path, "$", f"expected an object, got {type(d).__name__}")
+    return d
