@@ -1,7 +1,9 @@
-"""The benchmark's baseline, run by Blender's Python: the beauty renders of one job alone, no pass, no
-file written, with the worker's own scene set-up. Prints {"beauty": seconds, "views": n} as its last line.
+"""The benchmark's baseline, run by Blender's Python: the beauty renders of the jobs alone, no pass, no
+file written, with the worker's own scene set-up, house after house in one process as a served worker
+renders them (so Cycles' and the denoiser's start-up are paid once, as there).
+Prints {"beauty": seconds, "views": n} as its last line.
 
-    python bench/bare_beauty.py JOB.json
+    python bench/bare_beauty.py JOB.json [JOB.json ...]
 """
 
 import importlib.util
@@ -20,18 +22,20 @@ worker = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(worker)
 
 
-def main(job_path: str) -> None:
-    job = Job.load(Path(job_path))
-    sc, cam, passes, _, _ = worker.build_scene(job, [])
-    passes.beauty()
-    seconds = 0.0
-    for v in job.views:
-        worker.set_view(sc, cam, v, passes.daylight)
-        t = time.perf_counter()
-        bpy.ops.render.render(write_still=False)
-        seconds += time.perf_counter() - t
-    print(json.dumps({"beauty": seconds, "views": len(job.views)}))
+def main(job_paths: list[str]) -> None:
+    seconds, views = 0.0, 0
+    for path in job_paths:
+        job = Job.load(Path(path))
+        sc, cam, passes, _, _ = worker.build_scene(job, [])
+        passes.beauty()
+        for v in job.views:
+            worker.set_view(sc, cam, v, passes.daylight)
+            t = time.perf_counter()
+            bpy.ops.render.render(write_still=False)
+            seconds += time.perf_counter() - t
+        views += len(job.views)
+    print(json.dumps({"beauty": seconds, "views": views}))
 
 
 if __name__ == "__main__":
-    main(sys.argv[-1])
+    main(sys.argv[1:])

@@ -55,17 +55,12 @@ def bare_run(data: Path, out: Path, cfg: RenderConfig) -> dict:
     cams, mi = CameraFile(data / "camera_data.json"), load_model_info(future / "model_info.json")
     threads = cfg.threads or os.cpu_count() or 1
     cfg_w = dataclasses.replace(cfg, threads=threads)
-    total = {"beauty": 0.0, "views": 0}
     writer = JobWriter(front, future, mi, cfg_w, Layout(out), TextureLibrary())
-    for house in sorted(p.stem for p in front.glob("*.json")):
-        job = writer.write(house, cams.views(house))
-        r = subprocess.run([sys.executable, str(Path(__file__).with_name("bare_beauty.py")), str(job)],
-                           capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS=str(threads)))
-        assert r.returncode == 0, r.stderr[-2000:]
-        got = json.loads(r.stdout.strip().splitlines()[-1])
-        total["beauty"] += got["beauty"]
-        total["views"] += got["views"]
-    return total
+    jobs = [str(writer.write(house, cams.views(house))) for house in sorted(p.stem for p in front.glob("*.json"))]
+    r = subprocess.run([sys.executable, str(Path(__file__).with_name("bare_beauty.py")), *jobs],
+                       capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS=str(threads)))
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def render_ratio(data: Path, cfg: RenderConfig, repeat: int, tmp: Path) -> tuple[dict, Path]:

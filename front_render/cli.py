@@ -104,6 +104,11 @@ def _post_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--splits-subset", action="store_true",
                    help="with --splits: houses of OUT that are not listed are left out (their files removed)")
     p.add_argument("--keep-empty", action="store_true", help="keep images without a usable thing")
+    p.add_argument("--min-visible-px", type=_int_at_least(0), default=0, metavar="N",
+                   help="things with fewer visible pixels are marked iscrowd 1 (ignored) and not usable for shape "
+                   "(default 0: none)")
+    p.add_argument("--min-visible-fraction", type=_number(0), default=0.0, metavar="F",
+                   help="the same for things with less than F of their amodal mask visible (default 0)")
     p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
                    help="post processes, one house each (default: the cores, here %(default)s)")
 
@@ -226,7 +231,10 @@ def _post_options(a):
 
     if a.splits_subset and not a.splits:
         raise UsageError("--splits-subset: only with --splits")
-    return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers)
+    if a.min_visible_fraction > 1:
+        raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
+    return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
+                        a.min_visible_px, a.min_visible_fraction)
 
 
 def _post_failed(s) -> bool:

@@ -9,7 +9,7 @@ import numpy as np
 from scipy import io as sio
 from scipy import ndimage
 
-from . import categories, masks, objio
+from . import categories, masks, objio, records
 from .atomic import atomic_path, write_json
 from .image_files import save_gray
 from .paths import SPLITS, Layout, by_image
@@ -70,7 +70,7 @@ def _meshrcnn_annotation(ds: Layout, split: str, a: dict, im: dict, future: Path
     R, t = meshrcnn_pose(np.array(a["object_to_camera"]), c, s, f)
     mask_rel = f"masks/{split}/{stem}_{a['id']:07d}.png"
     save_gray(masks.decode(a["segmentation"]).astype(np.uint8) * 255, ds.root / mask_rel)
-    return {"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": 0,
+    return {"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": a["iscrowd"],
             "area": a["area"], "bbox": a["bbox"], "segmentation": mask_rel,
             "model": f"models/{a['jid']}/model.obj", "voxel": f"models/{a['jid']}/voxel.mat",
             "K": [f, im["width"] / 2, im["height"] / 2], "rot_mat": R.tolist(), "trans_mat": t.tolist(),
@@ -92,7 +92,7 @@ def export_meshrcnn(out: Path, future: Path) -> list[Path]:
         src = ds.load("instances", split)
         images = {im["id"]: im for im in src["images"]}
         anns = [_meshrcnn_annotation(ds, split, a, images[a["image_id"]], future) for a in src["annotations"]]
-        usable = [a for a in anns if a["valid_3d"] and not a["boundary"]]
+        usable = [a for a in anns if records.usable_for_shape(a)]
         imgs = [{"id": im["id"], "file_name": f"images/{split}/{im['file_name']}", "width": im["width"],
                  "height": im["height"]} for im in src["images"]]
         by_id = {im["id"]: im for im in imgs}

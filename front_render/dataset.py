@@ -14,6 +14,7 @@ import numpy as np
 from PIL import Image
 
 from . import categories, masks, records
+from .errors import UsageError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import Layout
@@ -34,6 +35,7 @@ class InstanceRecord:
     z_center: float
     _rle: dict = field(repr=False, default_factory=dict)
     _amodal_rle: dict = field(repr=False, default_factory=dict)
+    iscrowd: int = 0  # 1: a sliver the build's --min-visible-* filter marked to be ignored
 
     @property
     def category(self) -> str:
@@ -41,7 +43,8 @@ class InstanceRecord:
 
     @property
     def usable_for_shape(self) -> bool:
-        return self.valid_3d and not self.boundary
+        return records.usable_for_shape({"valid_3d": self.valid_3d, "boundary": self.boundary,
+                                         "iscrowd": self.iscrowd})
 
     def mask(self) -> np.ndarray:
         return masks.decode(self._rle)
@@ -92,10 +95,19 @@ class ImageRecord:
         return np.asarray(Image.open(self.albedo_path).convert("RGB")) if self.albedo_path else None
 
 
+# What the torch view can decode per sample, and what each costs on the sample build at 640x480
+# (`python bench/loader_cost.py`): ask only for what a model trains on.
+FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo")
+
+
 class FrontPanoptic3D(Sequence):
-    def __init__(self, root: str | Path, split: str = "train", future: str | Path | None = None):
-        """`future`: the 3D-FUTURE root for `InstanceRecord.model` (default: the one the build recorded)."""
-        self.root, self.split = Path(root), split
+    def __init__(self, root: str | Path, split: str = "train", future: str | Path | None = None,
+                 fields: tuple[str, ...] = FIELDS):
+        """`future`: the 3D-FUTURE root for `InstanceRecord.model` (default: the one the build recorded);
+        `fields`: what `torch()` decodes per sample (FIELDS; normals and albedo where the build has them)."""
+        if unknown := [f for f in fields if f not in FIELDS]:
+            raise UsageError(f"fields: {unknown[0]!r} is not one of {', '.join(FIELDS)}")
+        self.root, self.split, self.fields = Path(root), split, tuple(fields)
         ds = Layout(self.root)
         ds.require()
         inst = ds.load("instances", split)
@@ -109,7 +121,7 @@ class FrontPanoptic3D(Sequence):
             by_image.setdefault(a.image_id, []).append(InstanceRecord(
                 a.id, a.category_id, a.bbox, am.bbox, a.jid, Path(future_root) / a.model if future_root else None,
                 np.array(a.object_to_camera), a.boundary, a.valid_3d, am.occlude_rate, a.z_center, a.segmentation,
-                am.segmentation))
+                am.segmentation, a.iscrowd))
         self.records = []
         for im in (records.from_json(records.ImageEntry, x) for x in inst["images"]):
             stem = Path(im.file_name).stem
@@ -128,7 +140,8 @@ class FrontPanoptic3D(Sequence):
         return self.records[i]
 
     def torch(self) -> TorchView:
-        """A map-style dataset of tensors for torch.utils.data.DataLoader (any worker start method)."""
+        """A map-style dataset of tensors for torch.utils.data.DataLoader (any worker start method),
+        decoding only `fields`."""
         return TorchView(self)
 
 
@@ -145,39 +158,39 @@ class TorchView:
     def __getitem__(self, i) -> dict:
         import torch
 
-        r = self.base[i]
+        r, want = self.base[i], self.base.fields
+        out = {"image_id": r.id, "K": torch.from_numpy(r.K).float(),
+               "world_to_camera": torch.from_numpy(r.world_to_camera).float()}
+        if "image" in want:
+            out["image"] = torch.from_numpy(r.image().copy()).permute(2, 0, 1).float() / 255.0
+        for name in ("depth", "layout_depth"):
+            if name in want:
+                out[name] = torch.from_numpy(getattr(r, name)())[None]
+        if "panoptic" in want:
+            out["panoptic"] = torch.from_numpy(r.panoptic().astype(np.int64))
+        if "instances" in want:
+            out |= self._instances(r, torch)
+        if "amodal" in want:
+            out["amodal_masks"] = self._stack([x.amodal_mask() for x in r.instances], r, torch)
+        if "normals" in want and (n := r.normals()) is not None:
+            out["normals"] = torch.from_numpy(n.copy()).permute(2, 0, 1)
+        if "albedo" in want and (a := r.albedo()) is not None:
+            out["albedo"] = torch.from_numpy(a.copy()).permute(2, 0, 1).float() / 255.0
+        return out
+
+    @staticmethod
+    def _stack(ms: list[np.ndarray], r: ImageRecord, torch):
+        return torch.from_numpy(np.stack(ms)) if ms else torch.zeros((0, r.height, r.width), dtype=torch.bool)
+
+    def _instances(self, r: ImageRecord, torch) -> dict:
         n = len(r.instances)
         boxes = torch.tensor([[b[0], b[1], b[0] + b[2], b[1] + b[3]] for b in (x.bbox for x in r.instances)],
                              dtype=torch.float32).reshape(n, 4)
-
-        def stack(ms):
-            return torch.from_numpy(np.stack(ms)) if ms else torch.zeros((0, r.height, r.width), dtype=torch.bool)
-
-        return {
-            "image_id": r.id,
-            "image": torch.from_numpy(r.image().copy()).permute(2, 0, 1).float() / 255.0,
-            "depth": torch.from_numpy(r.depth())[None],
-            "layout_depth": torch.from_numpy(r.layout_depth())[None],
-            "panoptic": torch.from_numpy(r.panoptic().astype(np.int64)),
-            "K": torch.from_numpy(r.K).float(),
-            "world_to_camera": torch.from_numpy(r.world_to_camera).float(),
-            "boxes": boxes,
-            "labels": torch.tensor([x.category_id for x in r.instances], dtype=torch.int64),
-            "masks": stack([x.mask() for x in r.instances]),
-            "amodal_masks": stack([x.amodal_mask() for x in r.instances]),
-            "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
-                                             dtype=torch.float32).reshape(n, 4, 4),
-            "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool),
-        } | self._optional(r, torch)
-
-    @staticmethod
-    def _optional(r: ImageRecord, torch) -> dict:
-        out = {}
-        if (n := r.normals()) is not None:
-            out["normals"] = torch.from_numpy(n.copy()).permute(2, 0, 1)
-        if (a := r.albedo()) is not None:
-            out["albedo"] = torch.from_numpy(a.copy()).permute(2, 0, 1).float() / 255.0
-        return out
+        return {"boxes": boxes, "labels": torch.tensor([x.category_id for x in r.instances], dtype=torch.int64),
+                "masks": self._stack([x.mask() for x in r.instances], r, torch),
+                "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
+                                                 dtype=torch.float32).reshape(n, 4, 4),
+                "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool)}
 
     @staticmethod
     def collate(batch: list[dict]) -> list[dict]:

@@ -35,7 +35,7 @@ def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
         geo = {f.name: inst[f.name] for f in dataclasses.fields(records.Geometry3D)}
-        base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": 0}
+        base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": inst["iscrowd"]}
         instances.append(records.ThingAnnotation(**base, segmentation=inst["segmentation"], area=inst["area"],
                                                  bbox=inst["bbox"], **geo))
         amodal.append(records.AmodalAnnotation(**base, segmentation=inst["amodal_segmentation"],
@@ -43,7 +43,7 @@ def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int
                                                visible_mask=inst["segmentation"], invisible_mask=inst["invisible_mask"],
                                                occlude_rate=inst["occlude_rate"], **geo))
         segments.append(records.Segment(id=inst["pass_index"], category_id=inst["category_id"], area=inst["area"],
-                                        bbox=inst["bbox"], iscrowd=0, instance_id=ann_id))
+                                        bbox=inst["bbox"], iscrowd=inst["iscrowd"], instance_id=ann_id))
     segments += [records.Segment(**s, iscrowd=0) for s in im["stuff"]]
     pan = records.PanopticEntry(image_id=img_id, file_name=f"{im['stem']}.png", segments_info=segments)
     return {"images": records.to_json(image), "instances": [records.to_json(a) for a in instances],
@@ -59,13 +59,14 @@ def merge(ds: Layout, shards: list[dict], opt: SplitOptions, config: dict | None
     shared = sorted(jids["train"] & jids["test"])
     files: dict[str, dict[str, list]] = {sp: {"images": [], "instances": [], "amodal": [], "panoptic": []} for sp in SPLITS}
     img_id = ann_id = 0
-    counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0} for sp in SPLITS}
+    counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0, "ignored": 0} for sp in SPLITS}
     for shard in shards:
         sp = shard["split"]
         for im in shard["images"]:
             for inst in im["instances"]:
                 inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared)
-            usable = [i for i in im["instances"] if i["valid_3d"] and not i["boundary"]]
+                inst["iscrowd"] = int(opt.ignored(inst))
+            usable = [i for i in im["instances"] if records.usable_for_shape(i)]
             if not usable and not opt.keep_empty:
                 counts[sp]["dropped"] += 1
                 ds.remove_view_files(sp, im["stem"])
@@ -77,6 +78,7 @@ def merge(ds: Layout, shards: list[dict], opt: SplitOptions, config: dict | None
             counts[sp]["images"] += 1
             counts[sp]["instances"] += len(im["instances"])
             counts[sp]["usable_for_shape"] += len(usable)
+            counts[sp]["ignored"] += sum(i["iscrowd"] for i in im["instances"])
     houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
     _write(ds, files, houses, shared, counts, opt, config, settings_fp)
     return {"counts": counts, "shared_models": shared, "houses": houses}
@@ -96,7 +98,11 @@ def _write(ds: Layout, files, houses, shared, counts, opt: SplitOptions, config,
         "name": "Panoptic 3D 3D-FRONT", "generator": "front-render", "version": __version__,
         "config": config or {}, "post": {"train_houses": opt.train_houses, "test_houses": opt.test_houses,
                                          "splits_file": str(opt.splits_file) if opt.splits_file else None,
-                                         "keep_empty": opt.keep_empty, "splits_subset": opt.subset},
+                                         "keep_empty": opt.keep_empty, "splits_subset": opt.subset,
+                                         "min_visible_px": opt.min_visible_px,
+                                         "min_visible_fraction": opt.min_visible_fraction,
+                                         "ignored": "things below either minimum: iscrowd 1 in instances, amodal "
+                                                    "and panoptic segments, not usable for shape"},
         "settings_fingerprint": settings_fp,
         "conventions": CONVENTIONS, "categories": _categories(False, classes), "counts": counts,
         "shared_models": len(shared), **_class_notes(classes),

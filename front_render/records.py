@@ -50,7 +50,8 @@ class AnnotationBase:
     id: int = doc("annotation id, from 1; the same thing has the same id in instances, amodal and panoptic")
     image_id: int = doc("its image")
     category_id: int = doc("1–34, a thing class (`categories.py`)")
-    iscrowd: int = doc("always 0")
+    iscrowd: int = doc("1 for a sliver below `--min-visible-px` / `--min-visible-fraction` (COCO's ignore: "
+                       "detectron2 and COCOeval skip it), else 0; always 0 by default")
     segmentation: dict[str, Any] = doc("compressed COCO RLE (str counts): the modal mask in instances, the "
                                        "amodal mask in amodal")
     area: int = doc("pixels of `segmentation`")
@@ -94,7 +95,7 @@ class Segment:
     category_id: int = doc("its class")
     area: int = doc("pixels")
     bbox: list[float] = doc("xywh")
-    iscrowd: int = doc("always 0")
+    iscrowd: int = doc("a thing's as in instances; 0 for stuff")
     instance_id: int | None = doc("things only: the annotation id in instances and amodal", None)
 
 
@@ -103,6 +104,18 @@ class PanopticEntry:
     image_id: int = doc("its image")
     file_name: str = doc("`<stem>.png` under `panoptic/<split>/`")
     segments_info: list[Segment] = doc("one per thing and stuff class in the PNG")
+
+
+def is_sliver(area: int, amodal_area: int, min_visible_px: int, min_visible_fraction: float) -> bool:
+    """A thing too little of which is visible to learn from (--min-visible-px, --min-visible-fraction):
+    marked iscrowd 1 (ignored) and not usable for shape."""
+    return area < min_visible_px or area < min_visible_fraction * amodal_area
+
+
+def usable_for_shape(ann: dict) -> bool:
+    """The seed's rule for the 3D losses and metrics: a model of this split (valid_3d), not cut by the
+    image border, and not an ignored sliver."""
+    return bool(ann["valid_3d"] and not ann["boundary"] and not ann.get("iscrowd", 0))
 
 
 RECORDS = {"image entries": ImageEntry, "thing annotations (instances)": ThingAnnotation,

@@ -9,6 +9,7 @@ from pathlib import Path
 from .errors import InputError, UsageError
 from .jsonio import read_json
 from .paths import SPLITS
+from .records import is_sliver
 
 
 @dataclass
@@ -19,6 +20,13 @@ class SplitOptions:
     keep_empty: bool = False
     subset: bool = False  # --splits may leave houses of OUT out; their files are removed
     workers: int = 1  # post processes (houses in parallel)
+    # slivers: a thing with fewer visible pixels, or less of its amodal mask visible, is kept but marked
+    # iscrowd 1 (ignored by COCO training and evaluation) and not usable for shape; 0 = the seed's: none
+    min_visible_px: int = 0
+    min_visible_fraction: float = 0.0
+
+    def ignored(self, inst: dict) -> bool:
+        return is_sliver(inst["area"], inst["amodal_area"], self.min_visible_px, self.min_visible_fraction)
 
 
 def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories
+from . import categories, records
 from .jsonio import read_json
 from .paths import SPLITS, Layout
 
@@ -35,7 +35,7 @@ def compute(out: Path) -> dict:
             "images": len(inst["images"]),
             "panoptic_segments": sum(len(a["segments_info"]) for a in pan["annotations"]),
             "thing_instances": len(anns),
-            "usable_for_shape": sum(1 for a in anns if a["valid_3d"] and not a["boundary"]),
+            "usable_for_shape": sum(1 for a in anns if records.usable_for_shape(a)),
             "unique_models": len({a["jid"] for a in anns}),
             "thing_categories_present": len(per_cat),
             "per_category": dict(sorted(per_cat.items(), key=lambda kv: -kv[1])),

@@ -50,6 +50,7 @@ class Report:
     classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
     lighting: str = "camera"
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
+    sliver: tuple[int, float] = (0, 0.0)  # the build's --min-visible-px and --min-visible-fraction
 
     @property
     def ok(self) -> bool:
@@ -169,6 +170,9 @@ def _read_settings(info, rep: Report) -> None:
         if rep.checks["structure"](value in allowed, f"dataset_info.json: config.{key} {value!r} is not one of "
                                    f"{', '.join(allowed)}"):
             setattr(rep, key, value)
+    post = info.get("post") if isinstance(info, dict) else None
+    post = post if isinstance(post, dict) else {}
+    rep.sliver = (post.get("min_visible_px") or 0, post.get("min_visible_fraction") or 0.0)
 
 
 def _check_categories(split, inst, amod, pan, c: Check, classes: str) -> None:
@@ -206,7 +210,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
             amodal_by_id[a["id"]] = a
     inst_by_id = {}
     for a in inst["annotations"]:
-        if _annotation(a, split, images, amodal_by_id, ann_ids, c):
+        if _annotation(a, split, images, amodal_by_id, ann_ids, c, rep.sliver):
             inst_by_id[a["id"]] = a
     for im in images.values():
         _image_files(ds, split, im, rep)
@@ -216,7 +220,7 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
 
 
-def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
+def _annotation(a, split, images, amodal_by_id, ann_ids, c, sliver: tuple[int, float]) -> bool:
     if not _types(a, records.ThingAnnotation, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
         return False
     c["id_links"](a["id"] >= 1 and a["id"] not in ann_ids, lambda: f"annotation id {a['id']} < 1 or duplicated")
@@ -228,8 +232,12 @@ def _annotation(a, split, images, amodal_by_id, ann_ids, c) -> bool:
     am = amodal_by_id.get(a["id"])
     c["id_links"](am is not None, lambda: f"annotation {a['id']} missing from amodal_{split}")
     if am is not None:
-        same = {k: (a[k], am[k]) for k in ("image_id", "category_id", "jid", "valid_3d", "boundary") if a[k] != am[k]}
+        same = {k: (a[k], am[k]) for k in ("image_id", "category_id", "jid", "valid_3d", "boundary", "iscrowd")
+                if a[k] != am[k]}
         c["id_links"](not same, lambda: f"annotation {a['id']}: instances and amodal disagree on {sorted(same)}")
+        want = int(records.is_sliver(a["area"], am["area"], *sliver))
+        c["json_fields"](a["iscrowd"] == want, lambda: f"annotation {a['id']}: iscrowd {a['iscrowd']}, but the build's "
+                         f"--min-visible-px / --min-visible-fraction {sliver} give {want}")
     return c["id_links"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
 
 

@@ -150,3 +150,23 @@ def test_python_api_and_torch_view(built_dataset):
     assert b["boxes"].shape == (n, 4) and torch.all(b["boxes"][:, 2:] >= b["boxes"][:, :2])
     assert b["object_to_camera"].shape == (n, 4, 4)
     np.testing.assert_allclose(b["K"].numpy(), r.K, rtol=1e-6)
+
+
+def test_torch_view_decodes_only_the_fields_asked_for(built_dataset):
+    import torch
+
+    from front_render.dataset import FIELDS, FrontPanoptic3D
+    from front_render.errors import UsageError
+
+    full = FrontPanoptic3D(built_dataset.root, "train").torch()[0]
+    light = FrontPanoptic3D(built_dataset.root, "train", fields=("image", "instances")).torch()[0]
+    assert {"depth", "layout_depth", "panoptic", "amodal_masks"} <= set(full)
+    assert set(light) == {"image_id", "K", "world_to_camera", "image", "boxes", "labels", "masks",
+                          "object_to_camera", "usable_for_shape"}
+    for k in light:  # the same tensors as the full sample, nothing else
+        assert torch.equal(light[k], full[k]) if torch.is_tensor(light[k]) else light[k] == full[k]
+    only_depth = FrontPanoptic3D(built_dataset.root, "train", fields=("depth",)).torch()[0]
+    assert set(only_depth) == {"image_id", "K", "world_to_camera", "depth"}
+    with pytest.raises(UsageError, match="'rgb' is not one of"):
+        FrontPanoptic3D(built_dataset.root, "train", fields=("rgb",))
+    assert "normals" in FIELDS and "albedo" in FIELDS

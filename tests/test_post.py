@@ -208,3 +208,40 @@ def test_splits_file(tmp_path):
     f.write_text(json.dumps({"train": "a"}))
     with pytest.raises(InputError, match=r"\$\.train"):
         assign_splits(["a"], SplitOptions(splits_file=f))
+
+
+@pytest.mark.render
+def test_slivers_below_the_minimums_are_ignored_and_recorded(sample_data, tmp_path):
+    from front_render.cli import main
+
+    out = tmp_path / "out"
+    assert main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                 "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "96x72",
+                 "--samples", "1", "--views-per-house", "4", "--min-visible-px", "150",
+                 "--min-visible-fraction", "0.2"]) == 0
+    info = json.loads((out / "dataset_info.json").read_text())
+    assert info["post"]["min_visible_px"] == 150 and info["post"]["min_visible_fraction"] == 0.2
+    ignored = 0
+    for split in ("train", "test"):
+        inst = json.loads((out / "annotations" / f"instances_{split}.json").read_text())
+        amodal = {a["id"]: a for a in json.loads((out / "annotations" / f"amodal_{split}.json").read_text())["annotations"]}
+        pan = json.loads((out / "annotations" / f"panoptic_{split}.json").read_text())
+        crowd_segments = {s["instance_id"]: s["iscrowd"] for p in pan["annotations"] for s in p["segments_info"]
+                          if "instance_id" in s}
+        for a in inst["annotations"]:
+            am = amodal[a["id"]]
+            sliver = a["area"] < 150 or a["area"] < 0.2 * am["area"]  # the rule, restated
+            assert a["iscrowd"] == am["iscrowd"] == crowd_segments[a["id"]] == int(sliver)
+            ignored += a["iscrowd"]
+        assert info["counts"][split]["usable_for_shape"] == sum(
+            1 for a in inst["annotations"] if a["valid_3d"] and not a["boundary"] and not a["iscrowd"])
+    assert ignored > 0 and ignored == sum(c["ignored"] for c in info["counts"].values())
+    assert main(["validate", str(out)]) == 0
+    for split in ("train", "test"):  # and validate notices an iscrowd that contradicts the recorded filter
+        p = out / "annotations" / f"instances_{split}.json"
+        d = json.loads(p.read_text())
+        if d["annotations"]:
+            d["annotations"][0]["iscrowd"] = 1 - d["annotations"][0]["iscrowd"]
+            p.write_text(json.dumps(d))
+            break
+    assert main(["validate", str(out)]) == 1
