@@ -1,4 +1,5 @@
-"""`front-render`: sample | inspect | render | post | build | validate | stats | preview | export | export-3d."""
+"""`front-render`: sample | inspect | render | post | build | validate | evaluate | stats | preview | export |
+export-3d."""
 
 from __future__ import annotations
 
@@ -322,6 +323,16 @@ def cmd_validate(a) -> int:
     return 0 if rep.ok else 1
 
 
+def cmd_evaluate(a) -> int:
+    from .evaluate import evaluate, load_predictions
+
+    Layout(a.out).require()
+    _warn_if_being_written(a.out)
+    res = evaluate(a.out, load_predictions(a.predictions), a.split, a.future)
+    print(json.dumps(res, indent=1))
+    return 0
+
+
 def cmd_stats(a) -> int:
     from .stats import compute, format_table
 
@@ -363,6 +374,42 @@ def cmd_export(a) -> int:
     return 0
 
 
+def _reader_commands(sub) -> None:
+    """The commands that read a built dataset."""
+    p = sub.add_parser("preview", help="contact sheets + index.html under OUT/preview")
+    p.add_argument("out", type=Path)
+    p.add_argument("--max", type=int, help="at most N images per split")
+    p.set_defaults(fn=cmd_preview)
+    p = sub.add_parser("validate", help="check every file of a dataset against the contract")
+    p.add_argument("out", type=Path)
+    p.add_argument("--future", type=Path, help="3D-FUTURE root for the pose check (default: from dataset_info)")
+    p.add_argument("--iou", type=_number(0), default=IOU_MIN,
+                   help="minimum pose re-projection IoU at the pixel centres (default %(default)s)")
+    p.add_argument("--workers", type=_int_at_least(1), default=1, help="processes for the pose check")
+    p.set_defaults(fn=cmd_validate)
+    p = sub.add_parser("evaluate", help="box, mask and mesh AP of predictions over every visible thing of a split")
+    p.add_argument("out", type=Path)
+    p.add_argument("predictions", type=Path, help="JSON list of detections (see front_render/evaluate.py)")
+    p.add_argument("--split", default="test", choices=("train", "test"))
+    p.add_argument("--future", type=Path, help="3D-FUTURE root (default: the one the build recorded)")
+    p.set_defaults(fn=cmd_evaluate)
+    p = sub.add_parser("stats", help="dataset statistics per split")
+    p.add_argument("out", type=Path)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(fn=cmd_stats)
+    p = sub.add_parser("export-3d", help="GLB per image: stuff points + placed models, camera frame")
+    p.add_argument("out", type=Path)
+    p.add_argument("image_id", type=int, nargs="?")
+    p.add_argument("--all", action="store_true")
+    p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
+    p.set_defaults(fn=cmd_export_3d)
+    p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style) or cocoa (de-occlusion)")
+    p.add_argument("--format", choices=("meshrcnn", "cocoa"), required=True)
+    p.add_argument("out", type=Path)
+    p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
+    p.set_defaults(fn=cmd_export)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="front-render", description=__doc__)
     ap.add_argument("-v", "--verbose", action="store_true")
@@ -391,32 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     _render_args(p)
     _post_args(p)
     p.set_defaults(fn=cmd_build)
-    p = sub.add_parser("preview", help="contact sheets + index.html under OUT/preview")
-    p.add_argument("out", type=Path)
-    p.add_argument("--max", type=int, help="at most N images per split")
-    p.set_defaults(fn=cmd_preview)
-    p = sub.add_parser("validate", help="check every file of a dataset against the contract")
-    p.add_argument("out", type=Path)
-    p.add_argument("--future", type=Path, help="3D-FUTURE root for the pose check (default: from dataset_info)")
-    p.add_argument("--iou", type=_number(0), default=IOU_MIN,
-                   help="minimum pose re-projection IoU at the pixel centres (default %(default)s)")
-    p.add_argument("--workers", type=_int_at_least(1), default=1, help="processes for the pose check")
-    p.set_defaults(fn=cmd_validate)
-    p = sub.add_parser("stats", help="dataset statistics per split")
-    p.add_argument("out", type=Path)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(fn=cmd_stats)
-    p = sub.add_parser("export-3d", help="GLB per image: stuff points + placed models, camera frame")
-    p.add_argument("out", type=Path)
-    p.add_argument("image_id", type=int, nargs="?")
-    p.add_argument("--all", action="store_true")
-    p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
-    p.set_defaults(fn=cmd_export_3d)
-    p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style) or cocoa (de-occlusion)")
-    p.add_argument("--format", choices=("meshrcnn", "cocoa"), required=True)
-    p.add_argument("out", type=Path)
-    p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
-    p.set_defaults(fn=cmd_export)
+    _reader_commands(sub)
     return ap
 
 

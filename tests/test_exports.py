@@ -10,6 +10,7 @@ from scipy import io as sio
 from scipy import ndimage
 
 from front_render import masks, objio
+from front_render.cli import main
 from front_render.consumer_exports import export_cocoa, export_meshrcnn, outer_polygon
 from front_render.dataset import FrontPanoptic3D
 from front_render.glb_export import backproject, export_3d
@@ -170,3 +171,30 @@ def test_torch_view_decodes_only_the_fields_asked_for(built_dataset):
     with pytest.raises(UsageError, match="'rgb' is not one of"):
         FrontPanoptic3D(built_dataset.root, "train", fields=("rgb",))
     assert "normals" in FIELDS and "albedo" in FIELDS
+
+
+def _perfect(ds_root, split):
+    inst = json.loads((ds_root / "annotations" / f"instances_{split}.json").read_text())
+    return [{"image_id": a["image_id"], "category_id": a["category_id"], "score": 1.0, "bbox": a["bbox"],
+             "segmentation": a["segmentation"], "object_to_camera": a["object_to_camera"], "model": a["model"]}
+            for a in inst["annotations"]]
+
+
+def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_errors(built_dataset, tmp_path, capsys):
+    from front_render.evaluate import evaluate
+
+    root = built_dataset.root
+    perfect = _perfect(root, "test")
+    res = evaluate(root, perfect, "test")
+    assert res["box_ap"] == res["mask_ap"] == res["mesh_ap"] == 1.0 and res["things"] == len(perfect) > 1
+    moved = json.loads(json.dumps(perfect))
+    for p in moved:  # every placed mesh 0.5 m to the side: 2D stays perfect, 3D fails
+        p["object_to_camera"][0][3] += 0.5
+    res = evaluate(root, moved, "test")
+    assert res["mask_ap"] == 1.0 and res["mesh_ap"] < 0.2
+    half = perfect[::2]
+    res = evaluate(root, half, "test")
+    assert res["box_ap"] < 1.0 and res["mesh_ap"] < 1.0
+    (tmp_path / "p.json").write_text(json.dumps(perfect))
+    assert main(["evaluate", str(root), str(tmp_path / "p.json")]) == 0
+    assert json.loads(capsys.readouterr().out)["mesh_ap"] == 1.0
