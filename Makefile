@@ -18,7 +18,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[dev,ray,render]"
+	$(BIN)/pip install -q -e ".[dev,ray,render,train]"
 	touch $(STAMP)
 
 $(DATA)/.done: | setup
@@ -54,5 +54,5 @@ quality: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/quality.py --data $(BENCH_DATA) $(ARGS)
 
 lint: setup
-	$(BIN)/ruff check front_render blender_scripts tests bench textures
+	$(BIN)/ruff check front_render blender_scripts tests bench textures examples
 	$(BIN)/mypy

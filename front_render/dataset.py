@@ -190,7 +190,8 @@ class TorchView:
                 "masks": self._stack([x.mask() for x in r.instances], r, torch),
                 "object_to_camera": torch.tensor(np.array([x.object_to_camera for x in r.instances]),
                                                  dtype=torch.float32).reshape(n, 4, 4),
-                "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool)}
+                "usable_for_shape": torch.tensor([x.usable_for_shape for x in r.instances], dtype=torch.bool),
+                "iscrowd": torch.tensor([bool(x.iscrowd) for x in r.instances], dtype=torch.bool)}
 
     @staticmethod
     def collate(batch: list[dict]) -> list[dict]:

@@ -163,7 +163,7 @@ def test_torch_view_decodes_only_the_fields_asked_for(built_dataset):
     light = FrontPanoptic3D(built_dataset.root, "train", fields=("image", "instances")).torch()[0]
     assert {"depth", "layout_depth", "panoptic", "amodal_masks"} <= set(full)
     assert set(light) == {"image_id", "K", "world_to_camera", "image", "boxes", "labels", "masks",
-                          "object_to_camera", "usable_for_shape"}
+                          "object_to_camera", "usable_for_shape", "iscrowd"}
     for k in light:  # the same tensors as the full sample, nothing else
         assert torch.equal(light[k], full[k]) if torch.is_tensor(light[k]) else light[k] == full[k]
     only_depth = FrontPanoptic3D(built_dataset.root, "train", fields=("depth",)).torch()[0]
