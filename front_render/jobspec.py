@@ -29,17 +29,21 @@ def view_seed(seed: int, house: str, view_index: int) -> int:
     return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
 
 
-def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelSpec, str | None] | str:
-    """(what the worker imports for one 3D-FUTURE model, what is wrong with its texture), or why the
-    model is refused. The OBJ is imported from a copy without `mtllib` when it has one, so Blender reads
-    nothing outside the model folder."""
+class ModelRefused(Exception):
+    """A 3D-FUTURE model the job will not import (unreadable, too large): its instances are skipped."""
+
+
+def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelSpec, str | None]:
+    """(what the worker imports for one 3D-FUTURE model, what is wrong with its texture); ModelRefused
+    says why a model is not imported. The OBJ is imported from a copy without `mtllib` when it has one,
+    so Blender reads nothing outside the model folder."""
     try:
         data = inst.raw_model.read_bytes()
     except OSError as e:
-        return f"unreadable ({e})"
+        raise ModelRefused(f"unreadable ({e})") from None
     faces = count_faces(data)
     if faces > cfg.max_model_faces:
-        return f"has {faces} faces, more than the limit of {cfg.max_model_faces} (--max-model-faces)"
+        raise ModelRefused(f"has {faces} faces, more than the limit of {cfg.max_model_faces} (--max-model-faces)")
     obj = inst.raw_model
     clean = without_mtllib(data)
     if clean is not None:
@@ -76,11 +80,11 @@ def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: li
     for pass_index, inst in enumerate(scene.instances, start=1):
         is_thing = pass_index <= len(scene.things)
         if inst.jid not in models and inst.jid not in refused:
-            spec = model_spec(inst, cfg, out_dir)
-            if isinstance(spec, str):
-                refused[inst.jid] = spec
+            try:
+                models[inst.jid], problem = model_spec(inst, cfg, out_dir)
+            except ModelRefused as e:
+                refused[inst.jid] = str(e)
             else:
-                models[inst.jid], problem = spec
                 if problem:
                     warnings.append(f"model {inst.jid}: texture.png {problem}; plain colour used")
         if inst.jid in refused:  # an OBJ we cannot or will not read costs its instances only
