@@ -73,7 +73,10 @@ def _start(run: Run, servers: list, slot: int, house: str, job: Path,
     for _ in range(3):  # the slot's process, then up to two fresh ones
         s = servers[slot]
         if s is not None and (fresh_only or not s.running() or s.served >= SERVE_HOUSES):
-            s.close() if s.running() else s.kill()
+            if s.running():
+                s.close()
+            else:
+                s.kill()
             s = None
         if s is None:
             s = servers[slot] = Server(run.threads)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .raw_contract import FORMAT
+from .raw_contract import FORMAT, file_record
 
 
 def digest(obj) -> str:
@@ -24,12 +24,8 @@ def digest(obj) -> str:
 
 
 def file_digest(path: Path) -> str:
-    """Content digest of a file (blake2b: about 1 GB/s, and it names content, not a place)."""
-    h = hashlib.blake2b(digest_size=16)
-    with open(path, "rb") as f:
-        while block := f.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
+    """Content digest of a file: it names content, not a place (the checksum DONE records)."""
+    return file_record(path)["blake2b"]
 
 
 def settings_record(cfg_settings: dict, texture_lib, sampler_cfg) -> dict:

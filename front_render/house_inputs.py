@@ -9,7 +9,6 @@ modification time in OUT: a rerun over thousands of houses hashes only what chan
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from .errors import InputError
 from .fingerprint import file_digest
 from .front3d import SAFE_ID, safe_id
 from .jsonio import read_json
+from .raw_contract import bytes_digest
 
 log = logging.getLogger(__name__)
 CACHE_VERSION = 1
@@ -36,10 +36,6 @@ class HouseFile:
     uid: str
     digest: str
     jids: tuple[str, ...]  # every furniture model it names (valid ones with a safe jid)
-
-
-def blake(data: bytes) -> str:
-    return hashlib.blake2b(data, digest_size=16).hexdigest()  # == fingerprint.file_digest of those bytes
 
 
 class InputDigests:
@@ -90,7 +86,7 @@ class InputDigests:
                 raise InputError(path, "$", "file not found")
             raw = path.read_bytes()
             self.hashed_bytes += len(raw)
-            e = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "digest": blake(raw),
+            e = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "digest": bytes_digest(raw),
                  "house": _house_summary(read_json(path, raw))}
             self.entries[str(path)] = e
         summary = e["house"]

@@ -169,8 +169,12 @@ class Layout:
     def cameras(self) -> Path:
         return self.root / "camera_data.json"
 
+    @property
+    def shards_root(self) -> Path:
+        return self.root / "shards"
+
     def shard(self, house: str) -> Path:
-        return self.root / "shards" / f"{house}.json"
+        return self.shards_root / f"{house}.json"
 
     def annotations(self, kind: str, split: str) -> Path:
         """kind: instances | amodal | panoptic"""

@@ -93,8 +93,7 @@ def _shards(jobs: list, workers: int):
 def _post_locked(ds: Layout, opt: SplitOptions, progress: bool) -> dict:
     houses, settings_fp, future_root = _universe(ds)
     splits = assign_splits(houses, opt)
-    shards_dir = ds.shard("x").parent
-    sharded = {p.stem for p in shards_dir.glob("*.json")} if shards_dir.is_dir() else set()
+    sharded = {p.stem for p in ds.shards_root.glob("*.json")} if ds.shards_root.is_dir() else set()
     for h in sorted((set(houses) | sharded) - set(splits)):  # left out (--splits-subset) or forgotten
         ds.remove_house_outputs(h)
     earlier = {f["house"]: f for f in failures.read(ds.failures)}

@@ -173,10 +173,21 @@ class RenderedHouse:
         return dataclasses.asdict(self)
 
 
+def _hasher():
+    """The one content hash of front-render (DONE checksums, input digests): blake2b reads ~1 GB/s."""
+    return hashlib.blake2b(digest_size=16)
+
+
+def bytes_digest(data: bytes) -> str:
+    h = _hasher()
+    h.update(data)
+    return h.hexdigest()
+
+
 def file_record(path: Path) -> dict:
-    """Size and content checksum of one raw file, as DONE lists it. blake2b reads ~1 GB/s: a view's
-    3 MB cost 3 ms against seconds of rendering."""
-    h = hashlib.blake2b(digest_size=16)
+    """Size and content checksum of one file, as DONE lists it (a view's 3 MB cost 3 ms against seconds
+    of rendering)."""
+    h = _hasher()
     size = 0
     with open(path, "rb") as f:
         while block := f.read(1 << 20):

@@ -19,7 +19,7 @@ from .cameras import CameraFile, View
 from .errors import InputError, SettingsChangedError
 from .house_inputs import InputDigests, NotAHouse, changed_inputs, list_houses
 from .jobs import HouseIdentity
-from .jsonio import read_json
+from .jsonio import read_object
 from .paths import Layout
 from .workers import HouseResult
 
@@ -59,9 +59,10 @@ class Planner:
     expected: dict[str, str | None] = field(default_factory=dict)  # house -> fingerprint (None: fails to load)
     inputs: dict[str, dict] = field(default_factory=dict)  # house -> its inputs by content
 
-    @property
-    def settings_fp(self) -> str:
-        return fingerprint.digest(self.settings)
+    def __post_init__(self) -> None:
+        self.settings_fp = fingerprint.digest(self.settings)
+        # what the previous run recorded (settings.json): its settings and the houses OUT holds
+        self.recorded: dict = read_object(self.ds.settings) if self.ds.settings.exists() else {}
 
     def views_of(self, h: str) -> list[View]:
         return self.cams.views(h) if self.cams is not None else []
@@ -95,7 +96,7 @@ class Planner:
             log.warning("forgetting house %s (%s): its raw renders and dataset files are removed", h, why)
             ds.remove_house(h)
         failures.forget(ds.failures, set(plan.gone))
-        known = read_json(ds.settings).get("houses", []) if ds.settings.exists() else []
+        known = self.recorded.get("houses", [])
         ds.raw_root.mkdir(parents=True, exist_ok=True)
         write_json(ds.settings, {"fingerprint": self.settings_fp, "settings": self.settings,
                                  "houses": sorted((set(known) - set(plan.gone)) | set(uids)),
@@ -134,7 +135,7 @@ class Planner:
 
     def _gone(self, uids: list[str], digests: InputDigests, forget_missing: bool) -> dict[str, str]:
         """{house OUT holds from an earlier run that is no longer a house of --front: why}."""
-        known = read_json(self.ds.settings).get("houses", []) if self.ds.settings.exists() else []
+        known = self.recorded.get("houses", [])
         gone = {}
         for h in sorted(set(known) - set(uids)):
             path = self.front / f"{h}.json"
@@ -154,7 +155,7 @@ class Planner:
 
     def _changed_error(self, houses: list[str]) -> SettingsChangedError:
         ds = self.ds
-        old = read_json(ds.settings).get("settings", {}) if ds.settings.exists() else {}
+        old = self.recorded.get("settings", {})
         diff = fingerprint.differences(old, self.settings) if old else []
         for h in houses if not diff else []:
             done = ds.raw(h).read_done() or {}

@@ -78,3 +78,19 @@ def built_dataset(sample_data, tmp_path_factory):
                "--samples", "2", "--views-per-house", "4"])
     assert rc == 0
     return Layout(out)
+
+
+@pytest.fixture(scope="session")
+@renders
+def normals_build(tmp_path_factory) -> Path:
+    """The box house built with --normals and --albedo (128x96, 4 spp)."""
+    from front_render.cli import main
+
+    from . import scenes
+
+    root = tmp_path_factory.mktemp("normals")
+    front, future, cams = scenes.box_house(root / "in")
+    out = root / "out"
+    assert main(["build", "--front", str(front), "--future", str(future), "--cameras", str(cams), "--out", str(out),
+                 "--resolution", "128x96", "--samples", "4", "--normals", "--albedo"]) == 0
+    return out

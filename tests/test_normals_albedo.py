@@ -13,18 +13,6 @@ from front_render.dataset import FrontPanoptic3D
 from front_render.validate import validate
 
 from . import scenes
-from .conftest import renders
-
-
-@pytest.fixture(scope="module")
-@renders
-def built(tmp_path_factory):
-    root = tmp_path_factory.mktemp("normals")
-    front, future, cams = scenes.box_house(root / "in")
-    out = root / "out"
-    assert main(["build", "--front", str(front), "--future", str(future), "--cameras", str(cams), "--out", str(out),
-                 "--resolution", "128x96", "--samples", "4", "--normals", "--albedo"]) == 0
-    return out
 
 
 def _angle_deg(n, want):
@@ -32,11 +20,11 @@ def _angle_deg(n, want):
 
 
 @pytest.mark.render
-def test_normals_of_walls_floor_and_ceiling_are_the_plane_normals(built):
-    r = FrontPanoptic3D(built, "test")[0]
+def test_normals_of_walls_floor_and_ceiling_are_the_plane_normals(normals_build):
+    r = FrontPanoptic3D(normals_build, "test")[0]
     n = r.normals()
     assert n.shape == (r.height, r.width, 3)
-    stuff = np.asarray(Image.open(built / "panoptic_stuff" / "test" / f"{r.house_uid}_{r.view_index}.png"))
+    stuff = np.asarray(Image.open(normals_build / "panoptic_stuff" / "test" / f"{r.house_uid}_{r.view_index}.png"))
     depth = r.depth()
     # the camera looks along world -z with +y up: the floor's +y is camera (0, -1, 0), the ceiling's -y is
     # (0, 1, 0), the back wall's +z (towards the camera) is (0, 0, -1)
@@ -53,10 +41,10 @@ def test_normals_of_walls_floor_and_ceiling_are_the_plane_normals(built):
 
 
 @pytest.mark.render
-def test_albedo_is_the_diffuse_colour_and_everything_is_referenced(built):
-    ds = FrontPanoptic3D(built, "test")
+def test_albedo_is_the_diffuse_colour_and_everything_is_referenced(normals_build):
+    ds = FrontPanoptic3D(normals_build, "test")
     r = ds[0]
-    im = json.loads((built / "annotations" / "instances_test.json").read_text())["images"][0]
+    im = json.loads((normals_build / "annotations" / "instances_test.json").read_text())["images"][0]
     assert im["normal_file"] == f"normals/test/{r.house_uid}_{r.view_index}.exr"
     assert im["albedo_file"] == f"albedo/test/{r.house_uid}_{r.view_index}.png"
     a = r.albedo()
@@ -67,20 +55,20 @@ def test_albedo_is_the_diffuse_colour_and_everything_is_referenced(built):
     assert red > 2 * green  # the cube's texture is red (no light, no shading: the albedo)
     b = ds.torch()[0]
     assert b["normals"].shape == (3, r.height, r.width) and b["albedo"].shape == (3, r.height, r.width)
-    rep = validate(built)
+    rep = validate(normals_build)
     assert rep.ok, rep.as_dict()
     assert rep.checks["normals"].checked > 0
-    assert main(["preview", str(built)]) == 0
+    assert main(["preview", str(normals_build)]) == 0
 
 
 @pytest.mark.render
-def test_validate_catches_normals_that_face_away(built, tmp_path):
+def test_validate_catches_normals_that_face_away(normals_build, tmp_path):
     import shutil
 
     from front_render.exrio import read_vectors, write_vectors
 
     ds = tmp_path / "ds"
-    shutil.copytree(built, ds, ignore=shutil.ignore_patterns("raw", "shards"))
+    shutil.copytree(normals_build, ds, ignore=shutil.ignore_patterns("raw", "shards"))
     p = next((ds / "normals" / "test").glob("*.exr"))
     write_vectors(p, -read_vectors(p))
     rep = validate(ds)

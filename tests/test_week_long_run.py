@@ -319,16 +319,6 @@ def test_rerender_without_normals_leaves_no_stale_normals_and_a_truncated_jpg_is
 
 # 8. validate catches what it missed
 
-@pytest.fixture(scope="module")
-@renders
-def with_normals(tmp_path_factory):
-    root = tmp_path_factory.mktemp("wn")
-    front, future, cams = scenes.box_house(root / "in")
-    out = root / "out"
-    assert main(_args("build", front, future, cams, out, "--normals", "--albedo", "--resolution", "64x48")) == 0
-    return out
-
-
 def _cats_edited(ds):
     p = ds / "annotations" / "panoptic_categories.json"
     cats = json.loads(p.read_text())
@@ -375,9 +365,9 @@ def _zero_bbox3d(ds):
     (lambda ds: _set_png(ds, "panoptic_stuff", 255), "panoptic"),
     (_zero_bbox3d, "pose_reprojection"),
 ])
-def test_validate_catches_the_corruptions_it_missed(with_normals, tmp_path, corrupt, check):
+def test_validate_catches_the_corruptions_it_missed(normals_build, tmp_path, corrupt, check):
     ds = tmp_path / "ds"
-    shutil.copytree(with_normals, ds, ignore=shutil.ignore_patterns("raw", "shards"))
+    shutil.copytree(normals_build, ds, ignore=shutil.ignore_patterns("raw", "shards"))
     assert validate(ds).ok
     corrupt(ds)
     rep = validate(ds)
