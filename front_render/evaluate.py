@@ -41,6 +41,11 @@ def evaluate(out: Path, predictions: list[dict], split: str = "test", future: Pa
     gt_path = ds.annotations("instances", split)
     with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
         gt = COCO(str(gt_path))
+    bad = next((i for i, p in enumerate(predictions) if p["image_id"] not in gt.imgs), None)
+    if bad is not None:
+        raise InputError("predictions", f"$[{bad}].image_id", f"image {predictions[bad]['image_id']} is not in the "
+                         f"{split} split of {out}; predictions of another split? (--split)")
+    with contextlib.redirect_stdout(io.StringIO()):
         box, mask = (_coco_ap(gt, predictions, kind) for kind in ("bbox", "segm"))
     root = ds.future_root(future)
     per_cat = _mesh_ap(gt, predictions, root)

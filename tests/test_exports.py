@@ -180,7 +180,8 @@ def _perfect(ds_root, split):
             for a in inst["annotations"]]
 
 
-def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_errors(built_dataset, tmp_path, capsys):
+def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_errors(built_dataset, tmp_path, capsys,
+                                                                                    caplog):
     from front_render.evaluate import evaluate
 
     root = built_dataset.root
@@ -198,3 +199,7 @@ def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_erro
     (tmp_path / "p.json").write_text(json.dumps(perfect))
     assert main(["evaluate", str(root), str(tmp_path / "p.json")]) == 0
     assert json.loads(capsys.readouterr().out)["mesh_ap"] == 1.0
+    # a user's mistake: the train split's predictions scored against test
+    (tmp_path / "train.json").write_text(json.dumps(_perfect(root, "train")))
+    assert main(["evaluate", str(root), str(tmp_path / "train.json")]) == 2
+    assert "predictions of another split" in caplog.text and "$[0].image_id" in caplog.text
