@@ -47,8 +47,8 @@ $(BENCH_DATA)/.done: | setup  # real-sized houses: ~15k-triangle models, 1024² 
 bench: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/bench_render.py --data $(BENCH_DATA) $(ARGS)
 
-exposure: setup $(DATA)/.done
-	$(BIN)/python bench/exposure.py --data $(DATA) $(ARGS)
+exposure: setup $(BENCH_DATA)/.done
+	$(BIN)/python bench/exposure.py --data $(BENCH_DATA) $(ARGS)
 
 quality: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/quality.py --data $(BENCH_DATA) $(ARGS)

@@ -1,12 +1,15 @@
-"""Exposure of the camera-mounted point light: mean brightness and clipped fraction per image over the
-sample houses' official views, for a few light energies. Picks RenderConfig.light_energy.
+"""Camera-light exposure: mean brightness and clipped pixels of every view, with the seed's fixed tone
+curve and with per-view exposure (`--exposure auto`), from one render (exposure is post's job).
 
-    .venv/bin/python bench/exposure.py --data data/sample [--energies 40,80,160] [--resolution 160x120]
+    .venv/bin/python bench/exposure.py --data data/bench [--resolution 320x240] [--samples 16]
+
+Clipped: a pixel whose brightest channel is 255 in the dataset's JPEG (quality 95, as post saves it).
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import logging
 import shutil
@@ -14,51 +17,57 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
-from front_render.config import RenderConfig, parse_resolution
+from front_render.config import EXPOSURES, RenderConfig, parse_resolution
 from front_render.exrio import read_passes
-from front_render.image_files import beauty_to_srgb
+from front_render.image_files import dataset_srgb
 from front_render.paths import Layout
 from front_render.render import Execution, render_houses
 from front_render.textures import TextureLibrary
 
+BAND = (90.0, 130.0)  # mean sRGB brightness a view should have; natural light's views: 103-113
+
+
+def _jpeg(rgb: np.ndarray) -> np.ndarray:
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, "JPEG", quality=95)
+    return np.asarray(Image.open(buf))
+
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", type=Path, default=Path("data/sample"))
-    ap.add_argument("--energies", default="40,80,160")
-    ap.add_argument("--ambient", type=float, default=RenderConfig.ambient)
-    ap.add_argument("--resolution", default="160x120")
+    ap.add_argument("--data", type=Path, default=Path("data/bench"))
+    ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--out", type=Path, default=Path("bench/results/exposure.json"))
     a = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     w, h = parse_resolution(a.resolution)
-    rows = []
     tmp = Path(tempfile.mkdtemp(prefix="fr-exposure-"))
     try:
-        for e in (float(x) for x in a.energies.split(",")):
-            cfg = RenderConfig(width=w, height=h, samples=a.samples, light_energy=e, ambient=a.ambient)
-            out = tmp / f"e{e}"
-            res = render_houses(a.data / "3D-FRONT", a.data / "3D-FUTURE-model", out, cfg,
-                                cameras=a.data / "camera_data.json", execution=Execution(progress=False), texture_lib=TextureLibrary())
-            per_image = []
-            for r in res:
-                raw = Layout(out).raw(r.house)
-                for v in json.loads(raw.meta.read_text())["views"]:
-                    rgb = beauty_to_srgb(read_passes(raw.beauty(v["index"]))["Combined"])
-                    per_image.append({"image": f"{r.house}_{v['index']}", "mean": round(float(rgb.mean()), 1),
-                                      "clipped": round(float((rgb.max(-1) >= 254).mean()), 4),
-                                      "dark": round(float((rgb.max(-1) <= 10).mean()), 4)})
-            means = [p["mean"] for p in per_image]
-            rows.append({"light_energy": e, "ambient": a.ambient, "mean_brightness": round(float(np.mean(means)), 1),
-                         "min_mean": min(means), "max_mean": max(means),
-                         "max_clipped": max(p["clipped"] for p in per_image),
-                         "mean_clipped": round(float(np.mean([p["clipped"] for p in per_image])), 4),
-                         "max_dark": max(p["dark"] for p in per_image), "images": per_image})
-            print(json.dumps({k: v for k, v in rows[-1].items() if k != "images"}), flush=True)
+        cfg = RenderConfig(width=w, height=h, samples=a.samples)
+        res = render_houses(a.data / "3D-FRONT", a.data / "3D-FUTURE-model", tmp, cfg,
+                            cameras=a.data / "camera_data.json", execution=Execution(progress=False),
+                            texture_lib=TextureLibrary())
+        per_mode: dict[str, list] = {m: [] for m in EXPOSURES}
+        for r in res:
+            raw = Layout(tmp).raw(r.house)
+            for v in json.loads(raw.meta.read_text())["views"]:
+                combined = read_passes(raw.beauty(v["index"]))["Combined"]
+                for mode in EXPOSURES:
+                    j = _jpeg(dataset_srgb(combined, "camera", mode)[0])
+                    per_mode[mode].append({"image": f"{r.house}_{v['index']}", "mean": round(float(j.mean()), 1),
+                                           "clipped": round(float((j.max(-1) == 255).mean()), 5)})
+        summary = {"resolution": a.resolution, "samples": a.samples, "band": BAND}
+        for mode, rows in per_mode.items():
+            means = [p["mean"] for p in rows]
+            summary[mode] = {"views": len(rows), "min_mean": min(means), "max_mean": max(means),
+                             "in_band": round(float(np.mean([BAND[0] <= m <= BAND[1] for m in means])), 4),
+                             "max_clipped": max(p["clipped"] for p in rows), "images": rows}
+            print(mode, json.dumps({k: v for k, v in summary[mode].items() if k != "images"}), flush=True)
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(json.dumps(rows, indent=1))
+        a.out.write_text(json.dumps(summary, indent=1))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -21,7 +21,7 @@ from PIL import Image
 
 from front_render.config import LIGHTING, RenderConfig, parse_resolution
 from front_render.exrio import read_passes
-from front_render.image_files import beauty_to_srgb, exposed_to_srgb
+from front_render.image_files import dataset_srgb
 from front_render.paths import Layout
 from front_render.render import Execution, render_houses
 from front_render.textures import TextureLibrary
@@ -65,8 +65,7 @@ def render_set(data: Path, out: Path, houses: list[str], cfg: RenderConfig) -> t
         secs += meta["timing_s"]["beauty"]
         for v in meta["views"]:
             combined = read_passes(raw.beauty(v["index"]))["Combined"]  # as post turns it into the dataset's RGB
-            imgs[(r.house, v["index"])] = (beauty_to_srgb(combined) if cfg.lighting == "camera"
-                                           else exposed_to_srgb(combined)[0])
+            imgs[(r.house, v["index"])] = dataset_srgb(combined, cfg.lighting, cfg.exposure)[0]
             n += 1
     return imgs, secs / max(n, 1)
 

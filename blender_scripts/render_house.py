@@ -229,12 +229,17 @@ def add_camera_and_light(sc, cfg: RenderConfig):
     return cam, light
 
 
+GROUND_RADIUS_M = 500.0  # the horizon is within 0.2 degrees of eye level
+GROUND_BELOW_M = 0.05  # under the floors: never seen from inside
+GROUND_COLOR = (0.16, 0.2, 0.12)  # grass and paths, about 18 % albedo
+
+
 class Daylight:
     """Natural and mixed lighting: a Hosek-Wilkie sky as the world and a sun lamp along the same
     direction (the sky's own sun disc is too small for the world's importance sampling to find through
-    a window), both set per view from the job."""
+    a window), both set per view from the job; the ground outside and the windows' portals."""
 
-    def __init__(self, sc, cfg: RenderConfig):
+    def __init__(self, sc, cfg: RenderConfig, job: Job):
         nt = sc.world.node_tree
         self.sky = nt.nodes.new("ShaderNodeTexSky")
         self.sky.sky_type = "HOSEK_WILKIE"
@@ -246,6 +251,27 @@ class Daylight:
         self.sun = bpy.data.objects.new("sun", sun_data)
         self.sun.rotation_mode = "QUATERNION"
         sc.collection.objects.link(self.sun)
+        self.ground = self._outdoors(sc, job)
+
+    @staticmethod
+    def _outdoors(sc, job: Job):
+        """Light portals in the windows (the job places them) and a ground to the horizon outside, so a
+        window shows an outdoors; the ground is hidden in the id pass: ground truth sees no surface there."""
+        for k, p in enumerate(job.portals):
+            data = bpy.data.lights.new(f"portal{k}", "AREA")
+            data.shape = "RECTANGLE"
+            data.size, data.size_y = p.size
+            data.cycles.is_portal = True
+            ob = bpy.data.objects.new(f"portal{k}", data)
+            ob.matrix_world = Matrix(p.matrix_world)
+            sc.collection.objects.link(ob)
+        me = bpy.data.meshes.new("ground")
+        r, z = GROUND_RADIUS_M, GROUND_BELOW_M
+        me.from_pydata([(-r, -r, -z), (r, -r, -z), (r, r, -z), (-r, r, -z)], [], [(0, 1, 2, 3)])
+        me.materials.append(principled("ground", GROUND_COLOR))
+        ground = bpy.data.objects.new("ground", me)
+        sc.collection.objects.link(ground)
+        return ground
 
     def set(self, lighting):
         d = Vector(lighting.sun_direction_blender)
@@ -290,7 +316,7 @@ class Passes:
         self.light.hide_render = cfg.lighting == "natural"
         self.background.default_value = cfg.sky_strength if natural else cfg.ambient
         if self.daylight:
-            self.daylight.sun.hide_render = False
+            self.daylight.sun.hide_render = self.daylight.ground.hide_render = False
         cy.filter_width = cfg.filter_width
         cy.samples = cfg.samples
         cy.use_adaptive_sampling = cfg.adaptive_threshold > 0
@@ -311,7 +337,7 @@ class Passes:
         self.exr.exr_codec = "ZIP"  # flat ids and depth: 0.75 MB instead of 4.9
         self.light.hide_render = True
         if self.daylight:
-            self.daylight.sun.hide_render = True
+            self.daylight.sun.hide_render = self.daylight.ground.hide_render = True
         self.background.default_value = 0.0
         cy.filter_width = self.gt_filter_width
         cy.samples = 1
@@ -356,7 +382,7 @@ def build_scene(job: Job, warnings: list[str]):
     stuff = add_stuff(sc, job, warnings)
     things = add_instances(sc, job, warnings)
     cam, light = add_camera_and_light(sc, cfg)
-    daylight = Daylight(sc, cfg) if cfg.lighting != "camera" else None
+    daylight = Daylight(sc, cfg, job) if cfg.lighting != "camera" else None
     passes = Passes(sc, cfg, light, job.gt_filter_width, daylight)
     seconds = time.perf_counter() - t0
     say(f"scene built in {seconds:.2f}s by process {os.getpid()}: {len(stuff)} stuff, {len(things)} instances")

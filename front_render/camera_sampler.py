@@ -1,10 +1,13 @@
 """Camera sampler for houses without official cameras (`--views-per-room N`).
 
 Per room with enough things: positions inside the room's floor polygon at a height in a range, a yaw
-towards one of the room's pieces of furniture (jittered) and a small downward pitch. A candidate is rejected when it stands above or inside furniture, is too
-close to geometry, sees the void (through a window or hole) or sees too few things; the rest are
-scored by how much of the image is furniture and how many pieces it shows. Deterministic by
-(seed, house, room). Ray casts use the stuff meshes and each model's box.
+towards one of the room's pieces of furniture (jittered) and a small downward pitch. A candidate is
+rejected when it stands above or inside furniture, is too close to geometry, sees the void or sees
+too few things; the rest are scored by how much of the image is furniture and how many pieces it
+shows. A furnished room is small and full in real houses, so when the strict rules find too few
+views the sampler relaxes them step by step (RELAXATION: clearance, then view distance, then the
+look-at) and the per-room report says which step it needed.
+Deterministic by (seed, house, room). Ray casts use the stuff meshes and each model's box.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import math
 import random
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,6 +47,15 @@ class SamplerConfig:
     min_view_distance: float = 0.8  # m, no ray of the view grid may hit closer
     grid: tuple[int, int] = (20, 15)
     seed: int = 0
+
+
+# Each step keeps the ones before it and relaxes one more constraint; the first is the strict sampler.
+RELAXATION: tuple[tuple[str, dict], ...] = (
+    ("strict", {}),
+    ("clearance", {"min_clearance": 0.2}),
+    ("distance", {"min_view_distance": 0.4}),
+    ("look-at", {"yaw_jitter_deg": 0.0, "min_coverage": 0.06, "min_things_seen": 1}),
+)
 
 
 @dataclass
@@ -180,20 +192,26 @@ def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float, report: list |
         rng = _rng(cfg.seed, scene.uid, room.instance_id)
         cands: list = []
         rejected: Counter[str] = Counter()
-        for k in range(cfg.views_per_room * cfg.tries_per_view):
-            pos, yaw, w2c = _candidate(rng, tris, weights, geo, in_room, cfg)
-            r = evaluate(geo, pos, w2c, cfg, aspect, room.instance_id)
-            if isinstance(r, str):
-                rejected[r] += 1
-            else:
-                cands.append((r[0], k, pos, yaw, w2c))
+        tried, step_cfg = 0, cfg
+        for step, relaxed in RELAXATION:
+            entry["step"], step_cfg = step, replace(step_cfg, **relaxed)
+            for _ in range(cfg.views_per_room * cfg.tries_per_view):
+                pos, yaw, w2c = _candidate(rng, tris, weights, geo, in_room, step_cfg)
+                r = evaluate(geo, pos, w2c, step_cfg, aspect, room.instance_id)
+                if isinstance(r, str):
+                    rejected[r] += 1
+                else:
+                    cands.append((r[0], tried, pos, yaw, w2c))
+                tried += 1
+            if len(_diverse(cands, cfg.views_per_room)) == cfg.views_per_room:
+                break
         chosen = _diverse(cands, cfg.views_per_room)
         views += [View(len(views) + i, cfg.fov_y, c[4], 0.1, 100.0) for i, c in enumerate(chosen)]
-        entry.update(found=len(chosen), tried=cfg.views_per_room * cfg.tries_per_view, good=len(cands),
+        entry.update(found=len(chosen), tried=tried, good=len(cands),
                      seconds=round(time.perf_counter() - t0, 3), rejected=dict(rejected.most_common()))
         if len(chosen) < cfg.views_per_room:
-            entry["why"] = (f"only {len(cands)} good candidates, {len(chosen)} of them distinct" if cands
-                            else f"every candidate rejected, mostly: {rejected.most_common(1)[0][0]}")
+            entry["why"] = (f"only {len(cands)} good candidates, {len(chosen)} of them distinct, after every "
+                            "relaxation" if cands else f"every candidate rejected, mostly: {rejected.most_common(1)[0][0]}")
         if report is not None:
             report.append(entry)
     return views

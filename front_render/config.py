@@ -10,15 +10,16 @@ from .errors import UsageError
 
 MIN_SIDE, MAX_SIDE = 8, 8192
 LIGHTING = ("camera", "natural", "mixed")
+EXPOSURES = ("auto", "fixed")
 CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 32
 # Settings that change how a run is executed but not one pixel or annotation of its output.
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
 # Settings a lighting mode never reads (the worker's Passes.beauty and jobspec's lamps): changing one
 # cannot change a pixel of that mode, so it must not force a re-render.
 UNUSED_BY_MODE = {
-    "camera": frozenset({"sun_strength", "sky_strength", "lamp_scale", "fill_energy"}),
-    "natural": frozenset({"light_energy", "light_radius", "ambient", "fill_energy"}),
-    "mixed": frozenset({"light_energy", "ambient"}),
+    "camera": frozenset({"sun_strength", "sky_strength", "lamp_scale", "fill_energy", "portals"}),
+    "natural": frozenset({"light_energy", "light_radius", "ambient", "fill_energy", "exposure"}),
+    "mixed": frozenset({"light_energy", "ambient", "exposure"}),
 }
 
 
@@ -66,6 +67,8 @@ class RenderConfig:
     light_tree: bool | None = setting(None, "Cycles' light tree for light sampling (default: on with the camera "
                                       "light, off with natural or mixed lighting)", flag=True)
     path_guiding: bool = setting(False, "use path guiding (CPU only)")
+    portals: bool = setting(True, "natural, mixed: a Cycles light portal in every window, so paths find the sky "
+                            "through it instead of by chance")
     max_bounces: int = setting(8, "total light bounces", minimum=0)
     diffuse_bounces: int = setting(6, "diffuse bounces", minimum=0)
     glossy_bounces: int = setting(1, "glossy bounces", minimum=0)
@@ -79,12 +82,17 @@ class RenderConfig:
     device: str = setting("cpu", "cpu, or gpu (OptiX/CUDA/HIP when present, else the CPU with a warning)",
                           choices=("cpu", "gpu"))
     seed: int = setting(0, "seed of every random choice (cameras, textures)")
-    # W, point light mounted on the camera. bench/exposure.py over the sample houses' 21 official views
-    # (with the tone curve of image_files.tonemap): 180 W gives mean sRGB brightness 117.5 (per image
+    # W, point light mounted on the camera. Picked over the sample houses' 21 official views with the fixed
+    # tone curve (image_files.tonemap): 180 W gives mean sRGB brightness 117.5 (per image
     # 82-145) with at most 0.07 % clipped pixels; 90 W gives 90.7 (61-114).
     light_energy: float = setting(180.0, "camera point light, W", minimum=0)
     light_radius: float = setting(0.15, "camera light radius in m (soft shadows)", minimum=0)
     ambient: float = setting(0.15, "world ambient strength (a weak grey term; 0 = black)", minimum=0)
+    # bench/exposure.py: on the sample houses' views at 320x240 the fixed curve gave means 104-166 and up
+    # to 4.1 % clipped pixels (a wardrobe close to the light); auto gives 103-113 and none.
+    exposure: str = setting("auto", "camera lighting: auto exposes each view to middle grey with a highlight "
+                            "roll-off, as natural lighting always does (recorded per image); fixed keeps the "
+                            "seed's one tone curve for every view", choices=EXPOSURES)
     lighting: str = setting("camera", "camera: the seed's point light at the camera; natural: the house's "
                             "lamps plus sky and sun through its openings, sun and sky varied per view; mixed: "
                             "natural plus a weak camera fill", choices=LIGHTING)

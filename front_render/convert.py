@@ -17,8 +17,7 @@ from .errors import InputError
 from .exrio import read_passes, write_vectors
 from .house_rays import HouseRays
 from .image_files import (
-    beauty_to_srgb,
-    exposed_to_srgb,
+    dataset_srgb,
     linear_to_srgb,
     save_depth,
     save_gray,
@@ -65,14 +64,12 @@ def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, ra
     beauty = read_passes(raw.root / view.files[0])
     ids = read_passes(raw.root / view.files[1])
     index = ids["IndexOB"]
-    lighting = dataclasses.asdict(view.lighting) if view.lighting else {}
-    if lighting:  # natural or mixed: exposed per view, and the exposure is part of the record
-        rgb, exposure = exposed_to_srgb(beauty["Combined"])
-        lighting.update(exposure)
-    else:
-        rgb = beauty_to_srgb(beauty["Combined"])
+    rgb, exposure = dataset_srgb(beauty["Combined"], meta.config.lighting, meta.config.exposure)
+    lighting = {**(dataclasses.asdict(view.lighting) if view.lighting else {"mode": "camera"}), **exposure} \
+        if exposure else {}  # an exposed view records its exposure
     save_jpeg(rgb, ds.path("images", split, s))
-    save_depth(_depth(ids["Depth"], view.far), ds.path("depth", split, s), ds.path("depth_mm", split, s))
+    depth = _depth(ids["Depth"], view.far)
+    save_depth(depth, ds.path("depth", split, s), ds.path("depth_mm", split, s))
     save_depth(rays.layout_depth(view, W, H), ds.path("layout_depth", split, s))
     extra = _optional_files(ds, meta, view, split, s, beauty, ids)
     instances = []
@@ -88,9 +85,11 @@ def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, ra
         instances.append(_thing(inst, rays.model_path(inst), modal, full, view, W, H))
         pan[modal] = inst.pass_index
         sem[modal] = 0
+    window = rays.through_windows(view, W, H, depth) & (sem != 0)  # a thing in a window stays itself
     stuff = []
     for cid in categories.stuff_ids(meta.config.classes):
         m = index == categories.STUFF_PASS_BASE + cid
+        m = (m | window) if cid == categories.WINDOW else (m & ~window)
         if m.any():
             pan[m] = categories.STUFF_PASS_BASE + cid
             sem[m] = categories.stuff_index(cid)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories
+from . import categories, openings
 from .conventions import object_to_world
 from .errors import InputError
 from .jsonio import read_json
@@ -112,7 +112,9 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
         walk.room(room, f"$.scene.room[{ri}]")
     stuff = [mesh for muid, m in meshes.items()
              if (mesh := _stuff_mesh(r, m, muid, walk.mesh_room.get(muid), materials, warnings)) is not None]
-    s = Scene(uid, house_json, walk.rooms, stuff, walk.things, walk.void, warnings, furniture_refs=walk.refs)
+    stuff, found = openings.resolve(stuff)
+    s = Scene(uid, house_json, walk.rooms, stuff, walk.things, walk.void, warnings, furniture_refs=walk.refs,
+              openings=found)
     log.debug("loaded %s: %d things, %d void, %d stuff meshes", uid, len(s.things), len(s.void), len(stuff))
     return s
 

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories
+from . import categories, openings
 from .conventions import FRONT_TO_BLENDER
 from .objio import read_mesh
 from .raw_contract import InstanceSpec, Job, ViewSpec
-from .raycast import RayScene, bvh_silhouette, depth_image
+from .raycast import RayScene, bvh_silhouette, camera_directions, depth_image
 
 
 class HouseRays:
@@ -30,6 +30,8 @@ class HouseRays:
                 v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
                 tris.append(v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)])
         self.layout = RayScene(np.concatenate(tris) if tris else np.zeros((0, 3, 3)))
+        self.windows = [op for op in job.openings if op.category_id == categories.WINDOW]
+        self.classes = job.config.classes
 
     def model_path(self, inst: InstanceSpec) -> Path:
         return self.future / inst.model
@@ -37,6 +39,17 @@ class HouseRays:
     def layout_depth(self, view: ViewSpec, width: int, height: int) -> np.ndarray:
         return depth_image(self.layout, np.array(view.K), np.array(view.world_to_camera), width, height,
                            view.near, view.far)
+
+    def through_windows(self, view: ViewSpec, width: int, height: int, depth: np.ndarray) -> np.ndarray:
+        """Pixels that see the outdoors or a window's own reveal through a window (`extended` only): their
+        first surface (planar `depth`, 0 = none) lies behind the window's room-side face."""
+        if self.classes != "extended" or not self.windows:
+            return np.zeros((height, width), bool)
+        d_cam = camera_directions(tuple(np.asarray(view.K, dtype=np.float64).ravel().tolist()), width, height)
+        c2w = np.linalg.inv(np.array(view.world_to_camera))
+        dirs = d_cam.reshape(-1, 3) @ c2w[:3, :3].T  # planar depth is the parameter of these rays
+        t_hit = np.where(depth.ravel() > 0, depth.ravel(), np.inf)
+        return openings.seen_through_windows(self.windows, c2w[:3, 3], dirs, t_hit).reshape(height, width)
 
     def amodal_mask(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int,
                    visible: np.ndarray | None = None) -> np.ndarray:

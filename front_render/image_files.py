@@ -75,6 +75,14 @@ def exposed_to_srgb(combined: np.ndarray) -> tuple[np.ndarray, dict]:
                                                        "middle_grey": MIDDLE_GREY}
 
 
+def dataset_srgb(combined: np.ndarray, lighting: str, exposure: str) -> tuple[np.ndarray, dict | None]:
+    """A beauty render's RGB as the dataset has it, and the exposure record when the view was exposed on
+    its own (natural and mixed light always, the camera light with `--exposure auto`)."""
+    if lighting != "camera" or exposure == "auto":
+        return exposed_to_srgb(combined)
+    return beauty_to_srgb(combined), None
+
+
 def save_pil(img: Image.Image, path: Path, **kw) -> None:
     fmt = {".jpg": "JPEG", ".png": "PNG"}[Path(path).suffix]
     with atomic_path(path) as tmp:

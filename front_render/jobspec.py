@@ -9,14 +9,15 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from . import openings
 from .cameras import View
-from .categories import stuff_class, stuff_pass_index
+from .categories import WINDOW, stuff_class, stuff_pass_index
 from .config import RenderConfig
 from .conventions import FRONT_TO_BLENDER, blender_camera_matrix, blender_object_matrix
 from .lighting import LAMP_COLOR, lamp_strength, surface_area, view_lighting
 from .objio import count_faces, read_mesh, read_vertices, without_mtllib
 from .paths import RawHouse
-from .raw_contract import InstanceSpec, Job, ModelSpec, StuffSpec, ViewSpec
+from .raw_contract import InstanceSpec, Job, ModelSpec, PortalSpec, StuffSpec, ViewSpec
 from .scene import Instance, Scene
 from .textures import image_problem
 
@@ -55,11 +56,12 @@ def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelS
 
 
 def _stuff_specs(scene: Scene, stuff_materials: dict, classes: str) -> list[StuffSpec]:
-    """The layout meshes, labelled in the run's class set (doors and windows are stuff only in `extended`)."""
+    """The layout meshes, labelled in the run's class set (doors and windows are stuff only in `extended`,
+    every piece of an opening as its opening: docs/openings.md)."""
     c3 = FRONT_TO_BLENDER[:3, :3]
     out = []
     for m in scene.stuff:
-        cid = stuff_class(m.mesh_type, classes)
+        cid = openings.label(m, scene.openings, classes, stuff_class(m.mesh_type, classes))
         spec = StuffSpec(m.uid, m.mesh_type, cid, stuff_pass_index(cid), list(m.color),
                          (m.vertices @ c3.T).round(6).ravel().tolist(), m.faces.ravel().tolist())
         tex = stuff_materials.get(m.uid)
@@ -118,6 +120,19 @@ def _light_up(spec: ModelSpec, inst: Instance, cfg: RenderConfig) -> str | None:
     return None
 
 
+def _portals(scene: Scene, cfg: RenderConfig) -> list[PortalSpec]:
+    """Natural and mixed light: one portal per window that has a room on exactly one side."""
+    if cfg.lighting == "camera" or not cfg.portals:
+        return []
+    floors = [m.vertices[m.faces] for m in scene.stuff if m.mesh_type == "Floor"]
+    out = []
+    for op in scene.openings:
+        if op.category_id == WINDOW and (side := openings.room_side(op, floors)):
+            m, size = openings.portal(op, side)
+            out.append(PortalSpec(blender_object_matrix(m).round(9).tolist(), [round(x, 6) for x in size]))
+    return out
+
+
 def _view_spec(v: View, cfg: RenderConfig, house: str, raw: RawHouse) -> ViewSpec:
     K = v.K(cfg.width, cfg.height)
     seed = view_seed(cfg.seed, house, v.index)
@@ -133,4 +148,5 @@ def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
     models, instances = _instance_specs(scene, cfg, Path(out_dir), warnings)
     raw = RawHouse(Path(out_dir))
     return Job(scene.uid, str(out_dir), cfg, _stuff_specs(scene, stuff_materials or {}, cfg.classes), models,
-               instances, [_view_spec(v, cfg, scene.uid, raw) for v in views], raw.files(), warnings)
+               instances, [_view_spec(v, cfg, scene.uid, raw) for v in views], raw.files(), scene.openings,
+               _portals(scene, cfg), warnings)

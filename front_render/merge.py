@@ -114,8 +114,11 @@ def _class_notes(classes: str) -> dict:
     if classes == "seed":
         return {}
     return {"classes": {"set": classes, "stuff": list(categories.stuff_ids(classes)),
-                        "void": "id 0 in the panoptic PNGs and 255 in panoptic_stuff: sky seen through window and "
-                                "door openings (no surface: depth 0), and meshes of no class (holes, baseboards, "
-                                "built-in cabinets, objects outside the 34 things)",
+                        "openings": "docs/openings.md: a window's pieces and whatever is seen through it (the "
+                                    "outdoors, depth 0 where no surface) are window; a door's pieces are door; what "
+                                    "is seen through a doorway keeps its own label",
+                        "void": "id 0 in the panoptic PNGs and 255 in panoptic_stuff: sky seen through a doorway "
+                                "(no surface: depth 0), and meshes of no class (baseboards, built-in cabinets, "
+                                "objects outside the 34 things)",
                         "layout_depth": "walls, floors and ceilings only, as in the seed: doors and windows are "
                                         "openings in the layout"}}

@@ -86,13 +86,13 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
 
 
 def _light_caption(image: dict) -> str:
-    """Natural or mixed lighting: the sun, the sky and the exposure of this view, so odd ones stand out."""
+    """The sun, the sky (natural, mixed) and the exposure of this view, so odd ones stand out."""
     light = image.get("lighting")
     if not light:
         return ""
-    return html.escape(f" · {light['mode']} light: sun {light['sun_elevation_deg']:.0f}° up, "
-                       f"{light['sun_azimuth_deg']:.0f}° azimuth, turbidity {light['turbidity']:.1f}, "
-                       f"exposure x{light['exposure']:.3g}")
+    sun = (f", sun {light['sun_elevation_deg']:.0f}° up, {light['sun_azimuth_deg']:.0f}° azimuth, turbidity "
+           f"{light['turbidity']:.1f}" if "sun_elevation_deg" in light else "")
+    return html.escape(f" · {light['mode']} light{sun}, exposure x{light['exposure']:.3g}")
 
 
 def write_preview(out: Path, max_images: int | None = None) -> Path:

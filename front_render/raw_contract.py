@@ -23,7 +23,7 @@ from .config import RenderConfig
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
 
-FORMAT = 6  # bump when a field changes meaning; part of every settings fingerprint
+FORMAT = 7  # bump when a field changes meaning; part of every settings fingerprint
 DONE_FORMAT = 2  # 2: a size and a content checksum per file, and the house's inputs
 PROGRESS_MARKER = "front-render: view done"  # one line per finished view in the worker's log
 
@@ -43,6 +43,27 @@ class StuffSpec:
     faces: list[int]  # flat triangles
     texture: str | None = None
     loop_uvs: list[float] | None = None  # flat u, v per face corner
+
+
+@dataclass
+class OpeningSpec:
+    """A door or window (openings.py): its pieces and its box in the frame (along the wall, up, through
+    it), in the 3D-FRONT world frame; post labels what is seen through a window's box."""
+
+    category_id: int
+    uids: list[str]
+    origin: list[float]
+    axes: list[list[float]]  # rows: along, up, through; world -> box frame
+    lo: list[float]
+    hi: list[float]
+
+
+@dataclass
+class PortalSpec:
+    """A Cycles light portal filling a window (natural and mixed light): it guides the sky's light in."""
+
+    matrix_world: list[list[float]]  # Blender frame; the area light's -Z points into the room
+    size: list[float]  # x (along the wall), y (up), metres
 
 
 @dataclass
@@ -114,6 +135,8 @@ class Job:
     instances: list[InstanceSpec]
     views: list[ViewSpec]
     files: RawFiles
+    openings: list[OpeningSpec] = field(default_factory=list)
+    portals: list[PortalSpec] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     gt_filter_width: float = 0.01  # px: the id pass puts its rays through the pixel centres
     settings_fingerprint: str = ""

@@ -41,8 +41,9 @@ class ImageEntry:
     layout_depth_file: str = doc("`layout_depth/<split>/<stem>.exr`")
     normal_file: str | None = doc("with `--normals`: `normals/<split>/<stem>.exr`", None)
     albedo_file: str | None = doc("with `--albedo`: `albedo/<split>/<stem>.png`", None)
-    lighting: dict[str, Any] | None = doc("with `--lighting natural|mixed`: the view's sun, sky and fill, "
-                                          "and the exposure post applied (see below)", None)
+    lighting: dict[str, Any] | None = doc("the exposure post applied and, with `--lighting natural|mixed`, the "
+                                          "view's sun, sky and fill (see below); absent with `--exposure fixed`",
+                                          None)
 
 
 @dataclass

@@ -30,6 +30,7 @@ ROOM_PLANS = {
                 ("Ceiling Lamp", "ceiling")],
 }
 WALL_T = 0.12
+DOOR_TOP = 2.05
 
 
 def _uuid(rng: random.Random) -> str:
@@ -160,6 +161,37 @@ def _reveal(x0, x1, z0, z1, y0, y1, axis):
     return sides
 
 
+FRAME_M = 0.05  # width of a window frame's or door jamb's strip
+
+
+def _box_quads(x0, x1, y0, y1, z0, z1):
+    """The six faces of an axis-aligned box, outward."""
+    return [[(x0, y0, z0), (x0, y0, z1), (x0, y1, z1), (x0, y1, z0)], [(x1, y0, z0), (x1, y1, z0), (x1, y1, z1), (x1, y0, z1)],
+            [(x0, y0, z0), (x1, y0, z0), (x1, y0, z1), (x0, y0, z1)], [(x0, y1, z0), (x0, y1, z1), (x1, y1, z1), (x1, y1, z0)],
+            [(x0, y0, z0), (x0, y1, z0), (x1, y1, z0), (x1, y0, z0)], [(x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)]]
+
+
+def _window_frame(x0, x1, z0, z1, y0, y1):
+    """A window's own mesh in real houses: a sill that juts 3 cm into the rooms and a thin frame in the
+    middle of the wall, around glass that is not there."""
+    f, zm = FRAME_M, (z0 + z1) / 2
+    sill = _box_quads(x0, x1, y0, y0 + 0.04, z0 - 0.03, z1 + 0.03)
+    frame = [[(x0, y0, zm), (x0 + f, y0, zm), (x0 + f, y1, zm), (x0, y1, zm)],
+             [(x1 - f, y0, zm), (x1, y0, zm), (x1, y1, zm), (x1 - f, y1, zm)],
+             [(x0, y1 - f, zm), (x1, y1 - f, zm), (x1, y1, zm), (x0, y1, zm)]]
+    return sill + frame
+
+
+def _door_frame(x0, x1, z0, z1, top):
+    """A door's own mesh: a threshold across the wall and two jambs and a head in its middle plane."""
+    f, xm = FRAME_M, (x0 + x1) / 2
+    threshold = [[(x0, 0.005, z0), (x0, 0.005, z1), (x1, 0.005, z1), (x1, 0.005, z0)]]
+    jambs = [[(xm, 0, z0), (xm, 0, z0 + f), (xm, top, z0 + f), (xm, top, z0)],
+             [(xm, 0, z1 - f), (xm, 0, z1), (xm, top, z1), (xm, top, z1 - f)],
+             [(xm, top - f, z0), (xm, top - f, z1), (xm, top, z1), (xm, top, z0)]]
+    return threshold + jambs
+
+
 def make_house(rng: random.Random, models: dict) -> tuple[dict, list]:
     """One house of 2-3 rooms in a row, as the real JSON has it, and its cameras. Every random draw
     happens in a fixed order, so a seed always gives the same bytes."""
@@ -256,8 +288,8 @@ class _House:
         walls = {
             "back": ((x0, 0), (x1, 0), (0, 1), [win] if ri % 2 == 0 else []),
             "front": ((x1, depth), (x0, depth), (0, -1), [win] if ri % 2 == 1 or self.n_rooms == 2 else []),
-            "left": ((x0, depth), (x0, 0), (1, 0), [(depth - dz[1], depth - dz[0], 0, 2.05)] if ri > 0 else []),
-            "right": ((x1, 0), (x1, depth), (-1, 0), [(dz[0], dz[1], 0, 2.05)] if ri < last else []),
+            "left": ((x0, depth), (x0, 0), (1, 0), [(depth - dz[1], depth - dz[0], 0, DOOR_TOP)] if ri > 0 else []),
+            "right": ((x1, 0), (x1, depth), (-1, 0), [(dz[0], dz[1], 0, DOOR_TOP)] if ri < last else []),
         }
         for k, (p0, p1, inward, openings) in enumerate(walls.values()):
             muid = f"{_uuid(rng)}/{rng.randrange(10**7, 10**8)}"
@@ -272,25 +304,36 @@ class _House:
         return walls
 
     def openings(self, ri: int, rid: str, x0: float, x1: float, walls: dict, children: list) -> None:
-        """Window reveals in the exterior walls; a door frame and a door furniture (no `valid`) in the
-        wall to the next room."""
-        rng, depth = self.rng, self.depth
-        for s0, s1, y0, y1 in walls["back"][3]:
-            self.mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Window",
-                        _reveal(x0 + s0, x0 + s1, -WALL_T, 0, y0, y1, "z"), self.mats["window"])
-        for s0, s1, y0, y1 in walls["front"][3]:
-            self.mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Window",
-                        _reveal(x1 - s1, x1 - s0, depth, depth + WALL_T, y0, y1, "z"), self.mats["window"])
-        if ri < self.n_rooms - 1:
-            door_mesh = self.mb.add(f"{_uuid(rng)}/{rng.randrange(100, 999)}", "Door",
-                                    _reveal(x1, x1 + WALL_T, self.door_z[0], self.door_z[1], 0, 2.05, "x"),
-                                    self.mats["door"])
-            door_fur = f"{rng.randrange(1000, 9999)}/model"
-            self.house["furniture"].append({"uid": door_fur, "jid": _uuid(rng), "aid": []})
-            self.house["extension"]["door"].append({"type": "interiorDoor", "roomId": rid, "dir": "innerLeft",
-                                                    "ref": [door_fur, door_mesh]})
-            children.append({"ref": door_fur, "instanceid": "furniture/door", "pos": [x1, 0, depth / 2],
-                             "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+        """Openings built from pieces as real houses store them: a Pocket lines each cut in the wall, a
+        window has a sill and a thin frame (Window), a door a threshold and jambs (Door) and a door
+        furniture without `valid`. Between the second and third room there is no door: a passage whose
+        Hole is a closed box filling it, with a flat Hole on the floor, as some real houses have."""
+        rng, depth, t = self.rng, self.depth, WALL_T
+        cuts = [(x0 + s0, x0 + s1, -t, 0.0, y0, y1) for s0, s1, y0, y1 in walls["back"][3]]
+        cuts += [(x1 - s1, x1 - s0, depth, depth + t, y0, y1) for s0, s1, y0, y1 in walls["front"][3]]
+        for a0, a1, z0, z1, y0, y1 in cuts:
+            self.mb.add(self._part_uid(), "Pocket", _reveal(a0, a1, z0, z1, y0, y1, "z"), self.mats["wall"])
+            self.mb.add(self._part_uid(), "Window", _window_frame(a0, a1, z0, z1, y0, y1), self.mats["window"])
+        if ri >= self.n_rooms - 1:
+            return
+        (z0, z1), top = self.door_z, DOOR_TOP
+        if ri == 1:  # the passage
+            box = _box_quads(x1, x1 + t, 0.0, top, z0, z1)
+            self.mb.add(self._part_uid(), "Hole", box, self.mats["wall"])
+            self.mb.add(self._part_uid(), "Hole", [[(x1, 0, z0), (x1, 0, z1), (x1 + t, 0, z1), (x1 + t, 0, z0)]],
+                        self.mats["floor"])
+            return
+        self.mb.add(self._part_uid(), "Pocket", _reveal(x1, x1 + t, z0, z1, 0, top, "x"), self.mats["wall"])
+        door_mesh = self.mb.add(self._part_uid(), "Door", _door_frame(x1, x1 + t, z0, z1, top), self.mats["door"])
+        door_fur = f"{rng.randrange(1000, 9999)}/model"
+        self.house["furniture"].append({"uid": door_fur, "jid": _uuid(rng), "aid": []})
+        self.house["extension"]["door"].append({"type": "interiorDoor", "roomId": rid, "dir": "innerLeft",
+                                                "ref": [door_fur, door_mesh]})
+        children.append({"ref": door_fur, "instanceid": "furniture/door", "pos": [x1, 0, depth / 2],
+                         "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+
+    def _part_uid(self) -> str:
+        return f"{_uuid(self.rng)}/{self.rng.randrange(100, 999)}"
 
     def cabinet(self, x0: float, children: list) -> None:
         """A built-in cabinet with string numbers and a null uv, like real Cabinet meshes."""

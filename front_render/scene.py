@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .raw_contract import OpeningSpec
+
 
 @dataclass
 class StuffMesh:
@@ -78,6 +80,7 @@ class Scene:
     void: list[Instance]
     warnings: Warnings
     furniture_refs: int = 0  # room children that reference a valid furniture entry (found or not)
+    openings: list[OpeningSpec] = field(default_factory=list)  # openings.resolve: doors and windows
 
     @property
     def missing_models(self) -> int:

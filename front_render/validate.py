@@ -14,7 +14,7 @@ import numpy as np
 from PIL import Image
 
 from . import categories, masks, objio, raycast, records
-from .config import LIGHTING
+from .config import EXPOSURES, LIGHTING
 from .errors import InputError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
@@ -49,6 +49,7 @@ class Report:
     checks: dict[str, Check] = field(default_factory=lambda: {c: Check() for c in CHECKS})
     classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
     lighting: str = "camera"
+    exposure: str = "fixed"  # datasets from before per-view exposure in camera mode have no setting
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
     sliver: tuple[int, float] = (0, 0.0)  # the build's --min-visible-px and --min-visible-fraction
 
@@ -162,10 +163,10 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
 
 
 def _read_settings(info, rep: Report) -> None:
-    """The class set and lighting the dataset says it was built with: they decide what is expected."""
+    """The class set, lighting and exposure the dataset says it was built with: they decide what is expected."""
     config = info.get("config") if isinstance(info, dict) else None
     config = config if isinstance(config, dict) else {}
-    for key, allowed in (("classes", categories.CLASS_SETS), ("lighting", LIGHTING)):
+    for key, allowed in (("classes", categories.CLASS_SETS), ("lighting", LIGHTING), ("exposure", EXPOSURES)):
         value = config.get(key, getattr(rep, key))
         if rep.checks["structure"](value in allowed, f"dataset_info.json: config.{key} {value!r} is not one of "
                                    f"{', '.join(allowed)}"):
@@ -197,10 +198,11 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
     for im in inst["images"]:
         if not _types(im, records.ImageEntry, f"instances_{split} image {im.get('id')}", c["json_fields"]):
             continue
-        if rep.lighting != "camera":
-            c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting,
-                             lambda im=im: f"instances_{split} image {im['id']}: no lighting record of the "
-                             f"{rep.lighting} lighting the dataset was built with")
+        if rep.lighting != "camera" or rep.exposure == "auto":
+            c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting
+                             and isinstance(im["lighting"].get("exposure"), (int, float)),
+                             lambda im=im: f"instances_{split} image {im['id']}: no lighting record (mode, exposure) "
+                             f"of the {rep.lighting} lighting the dataset was built with")
         c["id_links"](im["id"] >= 1 and im["id"] not in img_ids, lambda im=im: f"image id {im['id']} < 1 or duplicated")
         img_ids.add(im["id"])
         images[im["id"]] = im

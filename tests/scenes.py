@@ -124,3 +124,51 @@ def seam_house(root: Path, n_views: int = 1, seed: int = 0, gap: float = 2e-4) -
                                                     "near": 0.1, "far": 100, "aspect": 4 / 3}}
     cams.write_text(json.dumps(entries))
     return front, future, cams
+
+
+CRAMPED = (2.2, 3.0, 2.6)  # x, z, height of the bedroom
+
+
+def cramped_house(root: Path) -> tuple[Path, Path]:
+    """A small, full bedroom as real houses have them (a bed filling the back, wardrobes on both sides of
+    the space in front of it, two nightstands) and a roomy living room with two things. Returns (front
+    dir, future dir)."""
+    front, future = root / "3D-FRONT", root / "3D-FUTURE-model"
+    front.mkdir(parents=True, exist_ok=True)
+    rng = random.Random(1)
+    w, d, h = CRAMPED
+    furniture = {  # jid: (category, size x, y, z, position of the bottom centre)
+        "bed": ("Double Bed", (1.4, 0.55, 2.0), (w / 2, 0, d - 1.0)),
+        "wardrobe-a": ("Wardrobe", (0.6, 2.1, 1.4), (0.3, 0, 0.7)),
+        "wardrobe-b": ("Wardrobe", (0.6, 2.1, 1.4), (w - 0.3, 0, 0.7)),
+        "stand-a": ("Nightstand", (0.45, 0.5, 0.45), (0.25, 0, d - 0.25)),
+        "stand-b": ("Nightstand", (0.45, 0.5, 0.45), (w - 0.25, 0, d - 0.25)),
+        "sofa": ("Three-Seat / Multi-person sofa", (2.0, 0.8, 0.9), (w + 2.6, 0, d - 0.5)),
+        "table": ("Tea Table", (1.0, 0.45, 0.6), (w + 2.6, 0, 1.2)),
+    }
+    info, fur, kids = [], [], {"Bedroom-1": [], "LivingRoom-2": []}
+    for k, (jid, (cat, (sx, sy, sz), pos)) in enumerate(furniture.items()):
+        write_model(future / jid, [(0, sy / 2, 0, sx, sy, sz)], (0.6, 0.5, 0.4), rng)
+        info.append({"model_id": jid, "category": cat, "super-category": "x"})
+        fur.append({"uid": f"{k}/model", "jid": jid, "aid": [], "category": cat, "valid": True})
+        room = "LivingRoom-2" if pos[0] > w else "Bedroom-1"
+        kids[room].append({"ref": f"{k}/model", "instanceid": f"furniture/{k}", "pos": list(pos),
+                           "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+    (future / "model_info.json").write_text(json.dumps(info))
+    meshes = []
+    for room, (x0, x1) in (("Bedroom-1", (0.0, w)), ("LivingRoom-2", (w + 0.1, w + 5.1))):
+        n = len(meshes)
+        meshes += [
+            _mesh(f"{n}/0", "Floor", [[(x0, 0, 0), (x0, 0, d), (x1, 0, d), (x1, 0, 0)]]),
+            _mesh(f"{n}/1", "Ceiling", [[(x0, h, 0), (x1, h, 0), (x1, h, d), (x0, h, d)]]),
+            _mesh(f"{n}/2", "WallInner", [[(x0, 0, 0), (x1, 0, 0), (x1, h, 0), (x0, h, 0)],
+                                          [(x1, 0, d), (x0, 0, d), (x0, h, d), (x1, h, d)],
+                                          [(x0, 0, d), (x0, 0, 0), (x0, h, 0), (x0, h, d)],
+                                          [(x1, 0, 0), (x1, 0, d), (x1, h, d), (x1, h, 0)]]),
+        ]
+        kids[room] += [{"ref": m["uid"], "instanceid": f"mesh/{m['uid']}", "pos": [0, 0, 0], "rot": [0, 0, 0, 1],
+                        "scale": [1, 1, 1]} for m in meshes[n:]]
+    house = {"uid": "cramped", "furniture": fur, "mesh": meshes, "material": [{"uid": "m0", "color": [200, 200, 200, 255]}],
+             "scene": {"room": [{"type": r.split("-")[0], "instanceid": r, "children": c} for r, c in kids.items()]}}
+    (front / "cramped.json").write_text(json.dumps(house))
+    return front, future

@@ -66,3 +66,36 @@ def test_sampled_views_render_furniture_and_no_void(sample_data, tmp_path):
     cams = CameraFile(out / "camera_data.json").views(house)
     np.testing.assert_allclose([c.world_to_camera for c in cams], [v["world_to_camera"] for v in meta["views"]],
                                atol=1e-9)
+
+
+def test_a_cramped_bedroom_gets_its_views_by_relaxing_one_step(tmp_path, monkeypatch):
+    """The issue's case: every strict candidate in a small, full bedroom is too close to a wall or a
+    wardrobe; relaxing the clearance finds both views, and the report says so."""
+    from front_render import camera_sampler
+
+    from . import scenes
+
+    front, future = scenes.cramped_house(tmp_path)
+    scene = load_house(front / "cramped.json", future, load_model_info(future / "model_info.json"))
+    cfg = SamplerConfig(views_per_room=2)
+    report: list = []
+    views = sample_views(scene, cfg, 4 / 3, report)
+    bedroom, living = report
+    assert bedroom["found"] == 2 and bedroom["step"] == "clearance" and "why" not in bedroom
+    assert living["found"] == 2 and living["step"] == "strict"
+    floor = next(m for m in scene.stuff if m.room == "Bedroom-1" and m.category_id == categories.FLOOR)
+    for v in views[:2]:
+        assert _inside(camera_to_world(v.world_to_camera)[:3, 3][[0, 2]], floor.vertices[floor.faces])
+    monkeypatch.setattr(camera_sampler, "RELAXATION", camera_sampler.RELAXATION[:1])
+    strict: list = []
+    sample_views(scene, cfg, 4 / 3, strict)
+    assert strict[0]["found"] == 0 and strict[0]["why"].endswith("too close to a wall or furniture")
+
+
+def test_every_furnished_sample_room_gets_the_views_asked(sample_data):
+    for scene in _scenes(sample_data):
+        report: list = []
+        sample_views(scene, SamplerConfig(views_per_room=2), 4 / 3, report)
+        for room in report:
+            if room["things"] >= 2:
+                assert room["found"] == 2, room

@@ -12,7 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "lock", "failures", "scene", "objio", "exrio", "image_files", "masks", "raycast", "pools",
+             "atomic", "jsonio", "lock", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
     "sample": {"sample_houses", "shapes"},
     "load": {"front3d", "cameras", "textures", "house_inputs"},

@@ -116,7 +116,7 @@ def test_natural_build_is_valid_exposed_and_records_its_light(natural_extended):
         assert (rgb == 255).any(-1).mean() < 0.01, im["file_name"]  # fewer than 1 % of pixels clip (the JPEG)
     assert len(suns) == len(_images(ds))  # the sun moves from view to view
     assert main(["preview", str(ds.root), "--max", "1"]) == 0
-    assert "natural light: sun" in (ds.root / "preview" / "index.html").read_text()
+    assert "natural light, sun" in (ds.root / "preview" / "index.html").read_text()
 
 
 def _luma(ds, sp, im):
@@ -138,38 +138,119 @@ def test_lamps_glow_and_the_sky_shows_through_openings(natural_extended):
                 lamp_ratio.append(luma[pan == s["id"]].mean() / luma.mean())
         depth = np.asarray(Image.open(ds.path("depth_mm", sp, im["file_name"][:-4])))
         if (depth == 0).mean() > 0.01:  # the camera looks out through a window or door
-            sky.append((luma[depth == 0].mean() / luma.mean(), rgb[depth == 0].mean(0)))
+            H, W = depth.shape
+            vs, us = np.mgrid[0:H, 0:W]
+            rays = np.stack([us, vs, np.ones_like(us)], -1) @ np.linalg.inv(im["K"]).T
+            up = (rays @ np.array(im["camera_to_world"])[:3, :3].T)[..., 1] > 0  # above the horizon
+            out = depth == 0
+            sky.append((luma[out].mean() / luma.mean(), rgb[out & up].mean(0) if (out & up).any() else None,
+                        rgb[out & ~up].mean(0) if (out & ~up).any() else None))
     assert lamp_ratio and np.median(lamp_ratio) > 1.5, lamp_ratio  # lamps are among the brightest things
     assert sky, "no sample view looks out of a window"
-    assert all(ratio > 1.0 for ratio, _ in sky)  # daylight outside is brighter than the room
-    # blue rather than red, but for a low sun or the ground below the horizon
-    assert np.mean([colour[2] >= colour[0] for _, colour in sky]) > 0.5
+    assert all(ratio > 1.0 for ratio, _, _ in sky)  # daylight outside is brighter than the room
+    above = [c for _, c, _ in sky if c is not None]
+    below = [c for _, _, c in sky if c is not None]
+    assert above and np.mean([c[2] >= c[0] for c in above]) > 0.5  # the sky is blue rather than red
+    assert below, "no view sees the ground outside"  # a horizon, not a sky below the window sill
+    assert np.mean([c[1] / c[2] for c in below]) > np.mean([c[1] / c[2] for c in above])  # greener than the sky
+
+
+def _oracle_openings(house: dict) -> tuple[list, list, dict]:
+    """The sample house's openings as the rule in docs/openings.md describes them, written here on its own
+    terms (axis-aligned walls): (triangles with their labels, window boxes, mesh uid -> label). A Window or
+    Door piece and the Pockets and Holes within 10 cm of it are one opening; a Hole with height is not a
+    surface and a Hole-only opening is lined by its box's sides; an opening at the floor is a door."""
+    parts = [m for m in house["mesh"] if m["type"] in ("Window", "Door", "Pocket", "Hole")]
+    box = {m["uid"]: (np.reshape(m["xyz"], (-1, 3)).min(0), np.reshape(m["xyz"], (-1, 3)).max(0)) for m in parts}
+    groups: list[list[dict]] = []
+    for m in sorted(parts, key=lambda m: m["type"] not in ("Window", "Door")):
+        lo, hi = box[m["uid"]]
+        home = next((g for g in groups if any(np.all(lo <= box[o["uid"]][1] + 0.1) and
+                                              np.all(box[o["uid"]][0] - 0.1 <= hi) for o in g)), None)
+        if home is None:
+            groups.append([m])
+        else:
+            home.append(m)
+    tris, labels, windows, by_uid = [], [], [], {}
+    for g in groups:
+        types = {m["type"] for m in g}
+        lo = np.min([box[m["uid"]][0] for m in g], axis=0)
+        hi = np.max([box[m["uid"]][1] for m in g], axis=0)
+        cid = categories.WINDOW if "Window" in types or ("Door" not in types and lo[1] > 0.3) else categories.DOOR
+        by_uid.update({m["uid"]: cid for m in g})
+        if cid == categories.WINDOW:
+            windows.append((lo, hi))
+        if "Pocket" not in types:  # a passage: its box's sides and head
+            thin = 0 if hi[0] - lo[0] < hi[2] - lo[2] else 2
+            side = 2 - thin
+            for k, v in ((side, lo[side]), (side, hi[side]), (1, hi[1])):
+                i, j = (a_ for a_ in range(3) if a_ != k)
+                corners = []
+                for ci, cj in ((lo[i], lo[j]), (hi[i], lo[j]), (hi[i], hi[j]), (lo[i], hi[j])):
+                    p = np.zeros(3)
+                    p[k], p[i], p[j] = v, ci, cj
+                    corners.append(p)
+                tris += [np.array(corners[:3]), np.array([corners[0], corners[2], corners[3]])]
+                labels += [cid, cid]
+    return list(zip(tris, labels, strict=True)), windows, by_uid
+
+
+def _entry(lo, hi, origin, dirs):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - origin) / dirs, (hi - origin) / dirs
+    t_in = np.nan_to_num(np.minimum(t1, t2), nan=-np.inf).max(-1)
+    t_out = np.nan_to_num(np.maximum(t1, t2), nan=np.inf).min(-1)
+    return np.where((t_out >= t_in) & (t_in > 0), t_in, np.inf)
 
 
 def test_door_and_window_pixels_agree_with_the_oracle(natural_extended, sample_data):
-    """Every stuff class, door and window included, against an independent z-buffer of the house's meshes
-    and its placed models at the pixel centres."""
+    """Every stuff class against an independent z-buffer of the house's meshes and its placed models at
+    the pixel centres, with the opening rule of docs/openings.md: a window's pieces and whatever is seen
+    through its box are window, a door's pieces are door, what is seen through a doorway is itself."""
     from front_render.objio import read_mesh
 
     ds = natural_extended
     mi = load_model_info(sample_data / "3D-FUTURE-model" / "model_info.json")
     scenes, agree, total = {}, {c: 0 for c in categories.stuff_ids("extended")}, dict.fromkeys(
         categories.stuff_ids("extended"), 0)
+    seen_through = 0
     for sp, im in _images(ds):
         h = im["house_uid"]
         if h not in scenes:
+            house = json.loads((sample_data / "3D-FRONT" / f"{h}.json").read_text())
+            extra, windows, by_uid = _oracle_openings(house)
+            tris, labels = [t for t, _ in extra], [lab for _, lab in extra]
+            for m in house["mesh"]:
+                xyz = np.reshape(np.array(m["xyz"], float), (-1, 3))
+                if m["type"] == "Hole" and np.ptp(xyz[:, 1]) > 0.01:
+                    continue
+                t = np.reshape(m["faces"], (-1, 3))
+                tris += list(xyz[t])
+                plain = categories.stuff_class(m["type"], "extended")
+                labels += [by_uid.get(m["uid"], plain)] * len(t)
             scene = load_house(sample_data / "3D-FRONT" / f"{h}.json", sample_data / "3D-FUTURE-model", mi)
-            tris = [m.vertices[m.faces] for m in scene.stuff]
-            labels = [np.full(len(m.faces), categories.stuff_class(m.mesh_type, "extended")) for m in scene.stuff]
             for inst in scene.instances:
                 v, t = read_mesh(inst.raw_model)
-                tris.append(transform_points(inst.object_to_world, v)[t])
-                labels.append(np.full(len(t), -1))
-            scenes[h] = (np.concatenate(tris), np.concatenate(labels))
-        tris, labels = scenes[h]
+                tris += list(transform_points(inst.object_to_world, v)[t])
+                labels += [-1] * len(t)
+            scenes[h] = (np.array(tris), np.array(labels), windows)
+        tris, labels, windows = scenes[h]
         w2c = np.array(im["world_to_camera"])
+        K = np.array(im["K"])
         cam = transform_points(w2c, tris.reshape(-1, 3)).reshape(-1, 3, 3)
-        _, want = raster.zbuffer(cam, labels, np.array(im["K"]), im["width"], im["height"], im["near"])
+        depth, want = raster.zbuffer(cam, labels, K, im["width"], im["height"], im["near"])
+        vs, us = np.mgrid[0:im["height"], 0:im["width"]]
+        d_cam = np.stack([us, vs, np.ones_like(us)], -1).reshape(-1, 3) @ np.linalg.inv(K).T
+        c2w = np.linalg.inv(w2c)
+        dirs, origin = d_cam @ c2w[:3, :3].T, c2w[:3, 3]
+        t_hit = np.where(depth.ravel() > 0, depth.ravel(), np.inf)
+        through = np.zeros(len(dirs), bool)
+        for lo, hi in windows:
+            t_in = _entry(lo, hi, origin, dirs)
+            through |= np.isfinite(t_in) & (t_hit > t_in + 1e-3)
+        through = through.reshape(want.shape) & (want != -1)
+        seen_through += int((through & (depth == 0)).sum())
+        want[through] = categories.WINDOW
         got = np.asarray(Image.open(ds.path("panoptic_stuff", sp, im["file_name"][:-4])))
         for cid in total:
             a, b = want == cid, got == categories.stuff_index(cid)
@@ -177,14 +258,17 @@ def test_door_and_window_pixels_agree_with_the_oracle(natural_extended, sample_d
             total[cid] += int((a | b).sum())
     for cid in (categories.DOOR, categories.WINDOW):
         assert total[cid] > 20, f"no sample view shows a {categories.BY_ID[cid].name}"
+    assert seen_through > 20, "no sample view sees the outdoors through a window"
     for cid in total:
         assert agree[cid] / total[cid] > 0.995, (categories.BY_ID[cid].name, agree[cid], total[cid])
 
 
-def test_the_seed_build_has_neither_new_classes_nor_light_records(built_dataset):
+def test_the_seed_build_has_no_new_classes_and_records_only_its_exposure(built_dataset):
     pan = json.loads(built_dataset.annotations("panoptic", "train").read_text())
     assert [c["id"] for c in pan["categories"]] == [c.id for c in categories.CATEGORIES]
-    assert all("lighting" not in im for im in pan["images"])
+    # the camera light is the seed's: an image records only the exposure post gave it
+    assert all(set(im["lighting"]) == {"mode", "exposure", "white", "middle_grey"} and im["lighting"]["mode"] == "camera"
+               for im in pan["images"])
     info = json.loads(built_dataset.dataset_info.read_text())
     assert "classes" not in info and info["config"]["lighting"] == "camera"
 
@@ -205,7 +289,7 @@ def test_mixed_adds_a_camera_fill_to_the_same_daylight(natural_extended, sample_
         k = im["view_index"]
         lin = {name: read_passes(ds.raw(house).beauty(k))["Combined"][..., :3].mean() for name, ds in
                (("mixed", mixed), ("natural", natural))}
-        assert lin["mixed"] > 1.02 * lin["natural"], lin
+        assert lin["mixed"] > 1.01 * lin["natural"], lin  # a weak fill (20 W) on brighter openings: ~1.4 %
 
 
 def test_detectron2_metadata_follows_the_class_set():
@@ -216,3 +300,35 @@ def test_detectron2_metadata_follows_the_class_set():
     assert ext["stuff_classes"] == seed["stuff_classes"] + ["door", "window"]
     # the contiguous id is the value panoptic_stuff holds, in both sets
     assert ext["stuff_dataset_id_to_contiguous_id"] == {c: categories.stuff_index(c) for c in categories.stuff_ids("extended")}
+
+
+@pytest.mark.render
+def test_camera_exposure_evens_views_out_and_leaves_ground_truth_alone(sample_data, tmp_path):
+    """--exposure auto (the default) against the seed's fixed curve on the same views: only the RGB and
+    its exposure record differ; every view lands in the stated band with nothing clipped."""
+    house = sorted(p.stem for p in (sample_data / "3D-FRONT").glob("*.json"))[0]
+    built = {}
+    for mode in ("fixed", "auto"):
+        out = tmp_path / mode
+        assert main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                     "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--houses", house,
+                     "--resolution", "80x60", "--samples", "4", "--exposure", mode, "--keep-empty"]) == 0
+        built[mode] = Layout(out)
+        assert validate(out).ok
+    fixed, auto = built["fixed"], built["auto"]
+    means = []
+    for sp, im in _images(auto):
+        stem = im["file_name"][:-4]
+        for kind in ("panoptic", "panoptic_stuff", "depth_mm"):
+            assert np.array_equal(np.asarray(Image.open(auto.path(kind, sp, stem))),
+                                  np.asarray(Image.open(fixed.path(kind, sp, stem)))), kind
+        rgb = np.asarray(Image.open(auto.path("images", sp, stem)))
+        means.append(rgb.mean())
+        assert (rgb.max(-1) == 255).mean() <= 0.005
+        assert im["lighting"]["mode"] == "camera" and im["lighting"]["exposure"] > 0
+    assert all(90 <= m <= 130 for m in means), means
+    for kind in ("instances", "amodal"):
+        a = json.loads(auto.annotations(kind, "test").read_text())
+        f = json.loads(fixed.annotations(kind, "test").read_text())
+        assert a["annotations"] == f["annotations"]
+        assert [{k: v for k, v in im.items() if k != "lighting"} for im in a["images"]] == f["images"]

@@ -12,8 +12,8 @@ from front_render.exrio import read_passes
 from front_render.front3d import load_house
 from front_render.paths import Layout
 from front_render.render import Execution, render_houses
-from front_render.scene import StuffMesh
-from front_render.textures import BUNDLED, TextureLibrary, world_uvs
+from front_render.scene import Room, Scene, StuffMesh, Warnings
+from front_render.textures import BUNDLED, RoomFinder, TextureLibrary, surface_of, world_uvs
 
 from . import scenes
 
@@ -48,19 +48,54 @@ def test_world_uvs_keep_physical_size():
     assert abs(abs(uv[1, 0] - uv[0, 0]) - 6.0) < 1e-9
 
 
-def test_choice_is_per_room_and_deterministic(sample_data):
+def test_one_texture_per_room_and_surface_and_deterministic(sample_data):
+    """Every mesh that looks like a room's wall (walls, reveals, linings), floor or ceiling wears that room's
+    one texture for it; a changed seed changes the draw."""
     lib = TextureLibrary(BUNDLED)
-    house = sorted((sample_data / "3D-FRONT").glob("*.json"))[0]
-    scene = load_house(house, sample_data / "3D-FUTURE-model")
-    a, b = lib.assign(scene, seed=0), lib.assign(scene, seed=0)
-    assert {k: v["texture"] for k, v in a.items()} == {k: v["texture"] for k, v in b.items()}
-    per_room = {}
-    for m in scene.stuff:
-        if m.uid in a and m.room:
-            per_room.setdefault((m.room, m.category_id), set()).add(a[m.uid]["texture"])
-    assert per_room and all(len(v) == 1 for v in per_room.values())
+    for house in sorted((sample_data / "3D-FRONT").glob("*.json")):
+        scene = load_house(house, sample_data / "3D-FUTURE-model")
+        a, b = lib.assign(scene, seed=0), lib.assign(scene, seed=0)
+        assert {k: v["texture"] for k, v in a.items()} == {k: v["texture"] for k, v in b.items()}
+        rooms = RoomFinder(scene)
+        per_room: dict = {}
+        for m in scene.stuff:
+            if surface_of(m) is not None and m.mesh_type != "WallOuter":
+                per_room.setdefault((rooms.room_of(m), surface_of(m)), set()).add(a[m.uid]["texture"])
+        assert all(len(v) == 1 for v in per_room.values()), per_room
+        pockets = [m for m in scene.stuff if m.mesh_type == "Pocket"]
+        assert pockets and all(m.uid in a for m in pockets)  # reveals are the room's wall, not a colour
     c = lib.assign(scene, seed=1)
     assert {k: v["texture"] for k, v in a.items()} != {k: v["texture"] for k, v in c.items()}
+
+
+def test_textures_suit_the_room_type_and_feature_walls_stand_out():
+    lib = TextureLibrary(BUNDLED)
+    by_name = {t.name: t for ts in lib.by_class.values() for t in ts}
+    draws = {(g, s): {lib.choose(seed, "h", "r", s, g).name for seed in range(200)}
+             for g in ("bedroom", "bathroom", "kitchen", "living") for s in ("floor", "wall")}
+    assert "beige_carpet" in draws["bedroom", "floor"] and not draws["bedroom", "floor"] & {"white_ceramic_tiles"}
+    assert not draws["bathroom", "floor"] & {"beige_carpet", "oak_planks", "walnut_planks"}
+    assert "white_wall_tiles" in draws["bathroom", "wall"] and "white_wall_tiles" not in draws["bedroom", "wall"]
+    assert "red_brick" not in draws["bedroom", "wall"] | draws["living", "wall"]  # brick: feature walls only
+    walls = [lib.choose(seed, "h", "r", "wall", "living").name for seed in range(400)]
+    assert walls.count("white_plaster") > walls.count("sage_paint")  # plaster on most walls
+    features = {lib.choose(seed, "h", "r", "feature").name for seed in range(100)}
+    assert features and all(by_name[n].feature for n in features)
+
+
+def test_a_wall_listed_under_the_neighbouring_room_wears_the_room_it_faces():
+    floor = lambda room, x0, x1: StuffMesh(f"f{room}", "Floor", categories.FLOOR, room,  # noqa: E731
+                                           np.array([[x0, 0, 0], [x0, 0, 4], [x1, 0, 4], [x1, 0, 0.0]]),
+                                           np.array([[0, 1, 2], [0, 2, 3]]), None)
+    # a pillar face at x = 2.9 facing -x, into room A (x 0..3), but listed under room B (x 3.1..6)
+    face = StuffMesh("p", "WallInner", categories.WALL, "B", np.array([[2.9, 0, 1], [2.9, 0, 2], [2.9, 2.5, 2],
+                                                                       [2.9, 2.5, 1.0]]),
+                     np.array([[0, 2, 1], [0, 3, 2]]), None)
+    scene = Scene("h", None, [Room("A", "Bedroom", 1), Room("B", "Kitchen", 1)], [floor("A", 0, 3), floor("B", 3.1, 6), face],
+                  [], [], Warnings())
+    assert RoomFinder(scene).room_of(face) == "A"
+    lone = StuffMesh("q", "Column", 0, None, face.vertices - [0.5, 0, 0], face.faces, None)  # listed nowhere
+    assert RoomFinder(scene).room_of(lone) == "A" and surface_of(lone) == "wall"
 
 
 def test_user_library_with_broken_and_missing_textures(tmp_path, caplog):
@@ -71,7 +106,8 @@ def test_user_library_with_broken_and_missing_textures(tmp_path, caplog):
     assert [t.name for t in lib.by_class["wall"]] == ["red"]
     assert any("broken.png" in w for w in lib.warnings)
     assert any("no usable floor textures" in w for w in lib.warnings)
-    assert lib.choose(0, "h", "r", categories.FLOOR) is None
+    assert lib.choose(0, "h", "r", "floor") is None
+    assert lib.choose(0, "h", "r", "feature").name == "red"  # no feature textures: the walls' own
 
 
 @pytest.mark.render

@@ -142,7 +142,39 @@ LIBRARY = [
     ("ceiling", "wood_slats", 1.0, lambda r: slats(r, (0.7, 0.55, 0.38))),
     ("ceiling", "grey_paint", 1.0, lambda r: speckle(r, (0.78, 0.78, 0.78), 0.04, 2, 0.02)),
     ("ceiling", "plaster_coffers", 1.5, lambda r: panels(r, (0.9, 0.88, 0.84), 3, 0.06)),
+    ("wall", "white_wall_tiles", 0.6, lambda r: tiles(r, (0.92, 0.93, 0.92), 3, 0.02, 0.7)),
 ]
+# Where each texture suits (front_render.textures.ROOM_GROUPS; "any": every room; none: feature walls
+# only), how often it is drawn there, and whether it may be a feature wall.
+SUITS: dict[str, tuple[list[str], float, bool]] = {
+    "oak_planks": (["bedroom", "living", "hall", "other"], 3, False),
+    "walnut_planks": (["bedroom", "living"], 2, False),
+    "herringbone_parquet": (["bedroom", "living", "hall"], 2, False),
+    "white_ceramic_tiles": (["kitchen", "bathroom"], 3, False),
+    "grey_stone_tiles": (["kitchen", "bathroom", "hall", "other"], 2, False),
+    "beige_carpet": (["bedroom"], 2, False),
+    "polished_concrete": (["living", "kitchen", "hall", "other"], 1, False),
+    "terracotta_tiles": (["kitchen", "other"], 1, False),
+    "marble": (["living", "hall", "bathroom"], 1, False),
+    "white_plaster": (["any"], 4, False),
+    "warm_beige_paint": (["any"], 3, False),
+    "sage_paint": (["bedroom", "living", "hall"], 1, False),
+    "blue_grey_paint": (["bedroom", "living", "bathroom"], 1, False),
+    "striped_wallpaper": (["bedroom", "living"], 1, True),
+    "dotted_wallpaper": (["bedroom"], 1, False),
+    "red_brick": ([], 1, True),
+    "white_brick": (["kitchen"], 1, True),
+    "oak_wall_panels": ([], 1, True),
+    "white_wall_tiles": (["kitchen", "bathroom"], 3, False),
+    "white_paint": (["any"], 4, False),
+    "warm_white_paint": (["any"], 2, False),
+    "grey_paint": (["kitchen", "bathroom", "hall", "other"], 1, False),
+    "stucco": (["bedroom", "living"], 1, False),
+    "plaster_coffers": (["living"], 1, False),
+    "square_panels": (["kitchen", "bathroom", "hall", "other"], 1, False),
+    "acoustic_tiles": (["hall", "other"], 1, False),
+    "wood_slats": (["living"], 1, False),
+}
 
 
 def main() -> None:
@@ -152,7 +184,9 @@ def main() -> None:
         img = np.clip(build(rng), 0, 1)
         (ROOT / cls).mkdir(exist_ok=True)
         Image.fromarray((img * 255).round().astype(np.uint8)).save(ROOT / cls / f"{name}.png", optimize=True)
-        manifest.append({"name": name, "class": cls, "file": f"{cls}/{name}.png", "tile_m": tile, "licence": "CC0-1.0",
+        rooms, weight, feature = SUITS[name]
+        manifest.append({"name": name, "class": cls, "file": f"{cls}/{name}.png", "tile_m": tile, "rooms": rooms,
+                         "weight": weight, "feature": feature, "licence": "CC0-1.0",
                          "source": "textures/generate.py (front-render)"})
     (ROOT / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
 
