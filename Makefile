@@ -11,7 +11,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup render test test-pure bench quality exposure lint sample
+.PHONY: setup render test test-pure bench quality exposure sheets lint sample
 
 setup: $(STAMP)
 
@@ -49,6 +49,11 @@ bench: setup $(BENCH_DATA)/.done
 
 exposure: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/exposure.py --data $(BENCH_DATA) $(ARGS)
+
+sheets: setup $(BENCH_DATA)/.done  # contact sheets a person looks at: every view, RGB beside its labels
+	for mode in camera natural mixed; do \
+		$(BIN)/python bench/contact_sheet.py bench/results/sheet_$$mode.png --data $(BENCH_DATA) --lighting $$mode || exit 1; \
+	done
 
 quality: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/quality.py --data $(BENCH_DATA) $(ARGS)

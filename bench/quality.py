@@ -1,10 +1,11 @@
 """Quality for time on real-sized textured rooms: PSNR of the beauty render against an undenoised
 high-sample reference, and seconds per view, over samples, bounces, light tree, path guiding, the
-denoiser's prefilter and quality, and adaptive sampling. The default (RenderConfig) is the fastest
-setting with >= 38 dB mean and >= 35 dB on the worst view.
+denoiser's prefilter and quality, adaptive sampling and (natural light) window portals. The default
+(RenderConfig) is the fastest setting with >= 38 dB mean and >= 35 dB on the worst view; every row
+also gives its time per view over the camera light's default on the same views.
 
     make quality                     # dense sample houses (make bench makes them), 320x240, 1 view each
-    make quality ARGS="--lighting natural --resolution 160x120"   # picks config.NATURAL_SAMPLES
+    make quality ARGS="--lighting natural"   # picks config.NATURAL_SAMPLES (320x240, like the camera study)
 """
 
 from __future__ import annotations
@@ -44,9 +45,10 @@ SETTINGS = {  # every row names its samples: the default moved from 16 to 12 spp
 }
 # natural/mixed lighting: lamps, sky and sun through openings converge slower than a camera light, and
 # Cycles' light tree over the lamps' many emitting triangles costs more than it saves (first study:
-# 32 spp 3.24 s/view with it, 2.15 s without, and 0.35 dB better)
-SETTINGS_NATURAL = {f"{n} spp": {"samples": n, "light_tree": True} for n in (16, 32, 64)} | {
-    f"{n} spp, no light tree": {"samples": n, "light_tree": False} for n in (16, 32, 64, 128)}
+# 32 spp 3.24 s/view with it, 2.15 s without, and 0.35 dB better). Second study: rows with a portal in
+# every window (RenderConfig.portals), which guides paths to the sky through it.
+SETTINGS_NATURAL = {f"{n} spp": {"samples": n} for n in (12, 16, 20, 24, 32)} | {
+    f"{n} spp, portals": {"samples": n, "portals": True} for n in (16, 24)}
 REFERENCE = {"samples": 1024, "denoise": False, "max_bounces": 12, "diffuse_bounces": 8}
 # 1024 undenoised samples leave daylight through a window grainy (every candidate from 32 to 64 spp
 # scored 33-34 dB against it: the reference's own noise): the natural reference is denoised
@@ -93,11 +95,14 @@ def main() -> None:
         base = dict(width=w, height=h, views_per_house=a.views, lighting=a.lighting)
         reference = REFERENCE if a.lighting == "camera" else REFERENCE_NATURAL
         ref, ref_s = render_set(a.data, tmp / "ref", houses, RenderConfig(**base, **reference))
+        # the cost rule's unit: the camera light's default render of the same views
+        _, camera_s = render_set(a.data, tmp / "camera", houses, RenderConfig(**(base | {"lighting": "camera"})))
         rows, strips = [], [np.concatenate([ref[k] for k in sorted(ref)], axis=1)]
         for i, (label, extra) in enumerate(settings.items()):
             imgs, s = render_set(a.data, tmp / f"s{i}", houses, RenderConfig(**base, **extra))
             p = [psnr(imgs[k], ref[k]) for k in ref]
             rows.append({"label": label, "settings": extra, "s_per_view": round(s, 2),
+                         "vs_camera_default": round(s / camera_s, 3),
                          "psnr_mean": round(float(np.mean(p)), 2), "psnr_min": round(float(np.min(p)), 2)})
             strips.append(np.concatenate([imgs[k] for k in sorted(ref)], axis=1))
             print(json.dumps(rows[-1]), flush=True)
@@ -110,6 +115,7 @@ def main() -> None:
             "command": f"make quality ARGS='--resolution {a.resolution} --views {a.views} --lighting {a.lighting}'"
                        f" (data: {a.data})", "lighting": a.lighting,
             "resolution": a.resolution, "reference": reference | {"s_per_view": round(ref_s, 1)},
+            "camera_default_s_per_view": round(camera_s, 2),
             "views": len(ref), "rule": f"fastest with mean >= {MIN_MEAN} dB and worst >= {MIN_WORST} dB",
             "fastest_passing": pick, "rows": rows, "image": str(a.out.with_suffix(".jpg"))}, indent=1))
         print(f"reference: {ref_s:.1f} s/view; fastest passing: {pick}; wrote {a.out}")

@@ -83,6 +83,7 @@ def setup_scene(cfg: RenderConfig, warnings: list[str]):
     cy.denoising_quality = cfg.denoise_quality
     cy.use_light_tree = cfg.light_tree
     cy.use_guiding = cfg.path_guiding
+    cy.sample_clamp_indirect = cfg.clamp_indirect
     sc.render.use_persistent_data = True
     sc.render.resolution_x, sc.render.resolution_y = cfg.width, cfg.height
     sc.render.resolution_percentage = 100

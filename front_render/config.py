@@ -11,7 +11,7 @@ from .errors import UsageError
 MIN_SIDE, MAX_SIDE = 8, 8192
 LIGHTING = ("camera", "natural", "mixed")
 EXPOSURES = ("auto", "fixed")
-CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 32
+CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 16
 # Settings that change how a run is executed but not one pixel or annotation of its output.
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
 # Settings a lighting mode never reads (the worker's Passes.beauty and jobspec's lamps): changing one
@@ -51,10 +51,13 @@ class RenderConfig:
     # (bench/results/quality.json): the fastest setting with >= 38 dB mean and >= 35 dB worst view is
     # 12 spp + OIDN with 8/6 bounces (38.3 / 36.8 dB, 2.80 s/view at 320x240); 8 spp falls to 37.8 dB,
     # 4/3 bounces to 34.1 dB on the worst view; 16 spp buys 0.5 dB for 14 % more time.
-    # --lighting natural/mixed is noisier (lamps, daylight through openings): the same rule on its own
-    # study (bench/results/quality_natural.json, 200x150 against a denoised 1024-spp reference) picks
-    # 32 spp without the light tree (38.0 / 36.0 dB, 2.12 s/view); with the light tree 32 spp falls to
-    # 37.2 dB and costs 3.13 s (its tree over the lamps' emitting triangles does not pay); 64 spp: 39.6 dB.
+    # --lighting natural/mixed, the same rule on its own study against a denoised 1024-spp reference
+    # (bench/results/quality_natural.json, 320x240 like the camera study): 16 spp without the light tree
+    # (38.75 / 38.38 dB, 1.34x the camera default's time per view); 12 spp: 37.85 dB. At 200x150 the error
+    # is the anti-aliasing of bright window and lamp edges, and 32 spp were needed (38.8 / 38.0 dB). The
+    # light tree over the lamps' emitting triangles does not pay (16 spp: 36.5 dB for 1.4x the time at
+    # 200x150), nor do path guiding (36.1 dB, 1.4x), 4/3 bounces (35.6 dB) or a lower indirect clamp
+    # (3: 35.8 dB), nor portals (below).
     samples: int | None = setting(None, f"beauty samples per pixel (default: {CAMERA_SAMPLES} with the camera "
                                   f"light, {NATURAL_SAMPLES} with natural or mixed lighting)", minimum=1)
     adaptive_threshold: float = setting(0.0, "Cycles adaptive-sampling noise threshold, 0 = off (saves nothing "
@@ -67,8 +70,12 @@ class RenderConfig:
     light_tree: bool | None = setting(None, "Cycles' light tree for light sampling (default: on with the camera "
                                       "light, off with natural or mixed lighting)", flag=True)
     path_guiding: bool = setting(False, "use path guiding (CPU only)")
-    portals: bool = setting(True, "natural, mixed: a Cycles light portal in every window, so paths find the sky "
-                            "through it instead of by chance")
+    clamp_indirect: float = setting(10.0, "Cycles' clamp of indirect light per sample (0 = off; 10 is Cycles' own "
+                                    "default)", minimum=0)
+    # Portals change nothing measurable on the benchmark houses (16 spp: 38.75 dB with and without, for 5 %
+    # more time): the sun, the strongest light through a window, is a lamp Cycles samples directly.
+    portals: bool = setting(False, "natural, mixed: a Cycles light portal in every window, so paths find the "
+                            "sky through it instead of by chance (for houses lit mostly by a bright sky)")
     max_bounces: int = setting(8, "total light bounces", minimum=0)
     diffuse_bounces: int = setting(6, "diffuse bounces", minimum=0)
     glossy_bounces: int = setting(1, "glossy bounces", minimum=0)

@@ -31,7 +31,7 @@ from .objio import read_vertices
 from .paths import Layout, stem
 from .raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec
 
-SHARD_VERSION = 3
+SHARD_VERSION = 4  # 4: window labels seen through openings, camera-mode exposure records
 
 
 def _depth(z: np.ndarray, far: float) -> np.ndarray:
@@ -65,8 +65,9 @@ def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, ra
     ids = read_passes(raw.root / view.files[1])
     index = ids["IndexOB"]
     rgb, exposure = dataset_srgb(beauty["Combined"], meta.config.lighting, meta.config.exposure)
-    lighting = {**(dataclasses.asdict(view.lighting) if view.lighting else {"mode": "camera"}), **exposure} \
-        if exposure else {}  # an exposed view records its exposure
+    lighting = {}
+    if exposure:  # an exposed view records its exposure (and, natural or mixed, its sun and sky)
+        lighting = {**(dataclasses.asdict(view.lighting) if view.lighting else {"mode": "camera"}), **exposure}
     save_jpeg(rgb, ds.path("images", split, s))
     depth = _depth(ids["Depth"], view.far)
     save_depth(depth, ds.path("depth", split, s), ds.path("depth_mm", split, s))

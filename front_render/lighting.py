@@ -1,7 +1,7 @@
 """Natural and mixed lighting, decided here so the worker only executes: per-view daylight drawn from the
 view's seed, and each lamp's emission from its class's power and its surface.
 
-The camera mode (the seed's) has no parameters per view and keeps its files byte for byte.
+The camera mode (the seed's) sets no light per view: its one point light rides on the camera.
 """
 
 from __future__ import annotations

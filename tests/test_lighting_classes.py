@@ -86,11 +86,12 @@ def test_exposure_puts_the_log_average_at_middle_grey_and_clips_little():
 @pytest.fixture(scope="module")
 @renders
 def natural_extended(sample_data, tmp_path_factory):
-    """The sample houses under natural lighting with doors and windows as classes: one real Cycles build."""
+    """The sample houses under natural lighting with doors and windows as classes and window portals: one
+    real Cycles build."""
     out = tmp_path_factory.mktemp("natural")
     rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
                "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "96x72",
-               "--samples", "4", "--lighting", "natural", "--classes", "extended", "--keep-empty"])
+               "--samples", "4", "--lighting", "natural", "--classes", "extended", "--portals", "--keep-empty"])
     assert rc == 0
     return Layout(out)
 
@@ -115,6 +116,10 @@ def test_natural_build_is_valid_exposed_and_records_its_light(natural_extended):
         assert 40 < rgb.mean() < 200, im["file_name"]
         assert (rgb == 255).any(-1).mean() < 0.01, im["file_name"]  # fewer than 1 % of pixels clip (the JPEG)
     assert len(suns) == len(_images(ds))  # the sun moves from view to view
+    for house in {im["house_uid"] for _, im in _images(ds)}:  # a portal per window (each room has one)
+        job = json.loads(ds.raw(house).job.read_text())
+        windows = [op for op in job["openings"] if op["category_id"] == categories.WINDOW]
+        assert windows and len(job["portals"]) == len(windows)
     assert main(["preview", str(ds.root), "--max", "1"]) == 0
     assert "natural light, sun" in (ds.root / "preview" / "index.html").read_text()
 
