@@ -8,7 +8,7 @@ from front_render import categories, openings
 from front_render.front3d import load_house
 from front_render.scene import StuffMesh
 
-FIXTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "front3d" / "sample_house_v2.json"
+FIXTURE = Path(__file__).resolve().parent / "fixtures" / "front3d" / "sample_house_v2.json"  # the real house
 
 
 def _boxmesh(uid, mtype, lo, hi, yaw_deg=0.0):
