@@ -132,11 +132,12 @@ def room_side(op: OpeningSpec, floors: list[np.ndarray], step: float = 0.3) -> i
     sides = []
     for sign, t in ((1, op.hi[2] + step), (-1, op.lo[2] - step)):
         p = o + np.array([mid[0], mid[1], t]) @ A
-        sides.append(sign if any(_over(p, f) for f in floors) else 0)
+        sides.append(sign if any(over_floor(p, f) for f in floors) else 0)
     return sides[0] + sides[1] if 0 in sides else 0
 
 
-def _over(p: np.ndarray, tris: np.ndarray) -> bool:
+def over_floor(p: np.ndarray, tris: np.ndarray) -> bool:
+    """Whether world point `p` lies over (or under) any of the (T, 3, 3) triangles, seen from above."""
     a, b, c = tris[:, 0][:, [0, 2]], tris[:, 1][:, [0, 2]], tris[:, 2][:, [0, 2]]
     d = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -25,7 +25,7 @@ from PIL import Image
 from . import categories
 from .fingerprint import file_digest
 from .jsonio import read_json
-from .openings import FLAT_M
+from .openings import FLAT_M, over_floor
 from .scene import Scene, StuffMesh
 
 log = logging.getLogger(__name__)
@@ -173,26 +173,17 @@ class RoomFinder:
     STEP_M = 0.05
 
     def __init__(self, scene: Scene):
-        floors = [(m.room, m.vertices[m.faces][:, :, [0, 2]]) for m in scene.stuff if m.mesh_type == "Floor" and m.room]
+        floors = [(m.room, m.vertices[m.faces]) for m in scene.stuff if m.mesh_type == "Floor" and m.room]
         self.rooms = [r for r, _ in floors]
         self.tris = [t for _, t in floors]
 
     def _containing(self, p: np.ndarray) -> list[str]:
-        out = []
-        for room, t in zip(self.rooms, self.tris, strict=True):
-            a, b, c = t[:, 0], t[:, 1], t[:, 2]
-            d = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                w1 = ((p[0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (p[1] - a[:, 1])) / d
-                w2 = ((b[:, 0] - a[:, 0]) * (p[1] - a[:, 1]) - (p[0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / d
-            if np.any((w1 >= 0) & (w2 >= 0) & (w1 + w2 <= 1)):
-                out.append(room)
-        return out
+        return [room for room, t in zip(self.rooms, self.tris, strict=True) if over_floor(p, t)]
 
     def _nearest(self, p: np.ndarray) -> str | None:
         if not self.rooms:
             return None
-        dist = [float(np.min(np.linalg.norm(t.reshape(-1, 2) - p, axis=1))) for t in self.tris]
+        dist = [float(np.min(np.linalg.norm(t[:, :, [0, 2]].reshape(-1, 2) - p[[0, 2]], axis=1))) for t in self.tris]
         return self.rooms[int(np.argmin(dist))]
 
     def room_of(self, m: StuffMesh) -> str | None:
@@ -200,16 +191,17 @@ class RoomFinder:
             return m.room
         tri = m.vertices[m.faces]
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # area-weighted
-        centre = (tri.mean(1) * np.linalg.norm(n, axis=1, keepdims=True)).sum(0) / max(np.linalg.norm(n, axis=1).sum(), 1e-12)
-        nh = n.sum(0)[[0, 2]]
-        if np.linalg.norm(nh) > 0.5 * np.linalg.norm(n, axis=1).sum():  # it faces one way: that side's room
+        area = np.linalg.norm(n, axis=1)
+        centre = (tri.mean(1) * area[:, None]).sum(0) / max(area.sum(), 1e-12)
+        nh = n.sum(0) * [1, 0, 1]
+        if np.linalg.norm(nh) > 0.5 * area.sum():  # it faces one way: that side's room
             step = nh / np.linalg.norm(nh) * self.STEP_M
-            for p in (centre[[0, 2]] + step, centre[[0, 2]] - step):
+            for p in (centre + step, centre - step):
                 if found := self._containing(p):
                     return m.room if m.room in found else found[0]
-        elif found := self._containing(centre[[0, 2]]):  # floors, ceilings, pillars: where they stand
+        elif found := self._containing(centre):  # floors, ceilings, pillars: where they stand
             return m.room if m.room in found else found[0]
-        return m.room or self._nearest(centre[[0, 2]])
+        return m.room or self._nearest(centre)
 
 
 def world_uvs(mesh: StuffMesh, tile_m: float) -> np.ndarray:
