@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import bench_data
+
 from front_render.camera_sampler import SamplerConfig, sample_views
 from front_render.cameras import CameraFile
 from front_render.config import RenderConfig, parse_resolution
@@ -31,7 +33,6 @@ from front_render.front3d import load_house, load_model_info
 from front_render.jobs import JobWriter
 from front_render.paths import Layout
 from front_render.post import run_post
-from front_render.render import Execution, render_houses
 from front_render.report import stage_seconds
 from front_render.splits import SplitOptions
 from front_render.textures import TextureLibrary
@@ -40,10 +41,8 @@ from front_render.validate import validate
 
 def run(data: Path, out: Path, cfg: RenderConfig) -> dict:
     t = time.perf_counter()
-    res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, cameras=data / "camera_data.json",
-                        execution=Execution(progress=False), texture_lib=TextureLibrary())
+    res = bench_data.render(data, out, cfg)
     wall = time.perf_counter() - t
-    assert all(r.status == "ok" for r in res), res
     views = sum(r.views for r in res)
     return {"wall": wall, "worker_wall": sum(r.seconds for r in res), "views": views, **stage_seconds(res),
             "peak_rss_mb": max(r.peak_rss_mb for r in res)}

@@ -16,6 +16,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import bench_data
 import numpy as np
 from PIL import Image
 
@@ -23,8 +24,6 @@ from front_render.config import EXPOSURES, RenderConfig, parse_resolution
 from front_render.exrio import read_passes
 from front_render.image_files import dataset_srgb
 from front_render.paths import Layout
-from front_render.render import Execution, render_houses
-from front_render.textures import TextureLibrary
 
 BAND = (90.0, 130.0)  # mean sRGB brightness a view should have; natural light's views: 103-113
 
@@ -47,9 +46,7 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="fr-exposure-"))
     try:
         cfg = RenderConfig(width=w, height=h, samples=a.samples)
-        res = render_houses(a.data / "3D-FRONT", a.data / "3D-FUTURE-model", tmp, cfg,
-                            cameras=a.data / "camera_data.json", execution=Execution(progress=False),
-                            texture_lib=TextureLibrary())
+        res = bench_data.render(a.data, tmp, cfg)
         per_mode: dict[str, list] = {m: [] for m in EXPOSURES}
         for r in res:
             raw = Layout(tmp).raw(r.house)

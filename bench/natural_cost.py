@@ -15,18 +15,15 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import bench_data
+
 from front_render.config import RenderConfig, parse_resolution
 from front_render.paths import Layout
-from front_render.render import Execution, render_houses
-from front_render.textures import TextureLibrary
 
 
 def per_house(data: Path, out: Path, cfg: RenderConfig) -> dict[str, dict]:
-    res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, cameras=data / "camera_data.json",
-                        execution=Execution(progress=False), texture_lib=TextureLibrary())
     rows = {}
-    for r in res:
-        assert r.status == "ok", r
+    for r in bench_data.render(data, out, cfg):
         meta = json.loads(Layout(out).raw(r.house).meta.read_text())
         t, n = meta["timing_s"], len(meta["views"])
         rows[r.house] = {"views": n, "beauty_s_per_view": round(t["beauty"] / n, 3),

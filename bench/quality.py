@@ -17,6 +17,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import bench_data
 import numpy as np
 from PIL import Image
 
@@ -24,8 +25,6 @@ from front_render.config import LIGHTING, RenderConfig, parse_resolution
 from front_render.exrio import read_passes
 from front_render.image_files import dataset_srgb
 from front_render.paths import Layout
-from front_render.render import Execution, render_houses
-from front_render.textures import TextureLibrary
 
 # label -> the settings that differ from RenderConfig's defaults
 SETTINGS = {  # every row names its samples: the default moved from 16 to 12 spp after this study
@@ -57,11 +56,8 @@ MIN_MEAN, MIN_WORST = 38.0, 35.0
 
 
 def render_set(data: Path, out: Path, houses: list[str], cfg: RenderConfig) -> tuple[dict, float]:
-    res = render_houses(data / "3D-FRONT", data / "3D-FUTURE-model", out, cfg, houses=houses,
-                        cameras=data / "camera_data.json", execution=Execution(progress=False), texture_lib=TextureLibrary())
     imgs, secs, n = {}, 0.0, 0
-    for r in res:
-        assert r.status == "ok", r
+    for r in bench_data.render(data, out, cfg, houses=houses):
         raw = Layout(out).raw(r.house)
         meta = json.loads(raw.meta.read_text())
         secs += meta["timing_s"]["beauty"]
