@@ -17,7 +17,7 @@ from . import categories, openings
 from .conventions import FRONT_TO_BLENDER
 from .objio import read_mesh
 from .raw_contract import InstanceSpec, Job, ViewSpec
-from .raycast import RayScene, bvh_silhouette, camera_directions, depth_image
+from .raycast import RayScene, bvh_silhouette, depth_image, pixel_rays
 
 
 class HouseRays:
@@ -45,11 +45,9 @@ class HouseRays:
         first surface (planar `depth`, 0 = none) lies behind the window's room-side face."""
         if self.classes != "extended" or not self.windows:
             return np.zeros((height, width), bool)
-        d_cam = camera_directions(tuple(np.asarray(view.K, dtype=np.float64).ravel().tolist()), width, height)
-        c2w = np.linalg.inv(np.array(view.world_to_camera))
-        dirs = d_cam.reshape(-1, 3) @ c2w[:3, :3].T  # planar depth is the parameter of these rays
+        origins, dirs = pixel_rays(np.array(view.K), np.array(view.world_to_camera), width, height)
         t_hit = np.where(depth.ravel() > 0, depth.ravel(), np.inf)
-        return openings.seen_through_windows(self.windows, c2w[:3, 3], dirs, t_hit).reshape(height, width)
+        return openings.seen_through_windows(self.windows, origins, dirs, t_hit).reshape(height, width)
 
     def amodal_mask(self, inst: InstanceSpec, view: ViewSpec, width: int, height: int,
                    visible: np.ndarray | None = None) -> np.ndarray:

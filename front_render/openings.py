@@ -37,10 +37,6 @@ def entry(op: OpeningSpec, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     return np.where((t_out >= t_in) & (t_in > 0), t_in, np.inf)
 
 
-def is_part(mesh_type: str) -> bool:
-    return mesh_type in PARTS
-
-
 def _groups(parts: list[StuffMesh]) -> list[list[StuffMesh]]:
     """Union of pieces whose boxes, grown by GROUP_GAP_M / 2, overlap."""
     lo = np.array([m.vertices.min(0) for m in parts]) - GROUP_GAP_M / 2
@@ -83,7 +79,7 @@ def _box(meshes: list[StuffMesh], floor_y: float) -> tuple[np.ndarray, np.ndarra
 
 def find(stuff: list[StuffMesh]) -> list[OpeningSpec]:
     """Every opening of a house, in a stable order (by its first piece in the JSON)."""
-    parts = [m for m in stuff if is_part(m.mesh_type) and len(m.faces)]
+    parts = [m for m in stuff if m.mesh_type in PARTS and len(m.faces)]
     if not parts:
         return []
     floors = [m.vertices[:, 1].min() for m in stuff if m.mesh_type == "Floor"]

@@ -49,6 +49,12 @@ def _to_world(d_cam: np.ndarray, world_to_camera: np.ndarray, near: float) -> tu
     return c2w[:3, 3] + near * dirs, dirs
 
 
+def pixel_rays(K: np.ndarray, world_to_camera: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """World origins and directions of the rays through every pixel centre, row-major; a hit at t lies
+    at planar depth t."""
+    return _to_world(camera_directions(_key(K), width, height).reshape(-1, 3), world_to_camera, 0.0)
+
+
 def depth_image(scene: RayScene, K: np.ndarray, world_to_camera: np.ndarray, width: int, height: int,
                 near: float, far: float, box: tuple[int, int, int, int] | None = None,
                 only: np.ndarray | None = None) -> np.ndarray:
