@@ -328,7 +328,10 @@ def cmd_evaluate(a) -> int:
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
-    res = evaluate(a.out, load_predictions(a.predictions), a.split, a.future)
+    if a.predictions is None and a.panoptic is None and a.layout_depth is None:
+        raise UsageError("give PREDICTIONS (detections), --panoptic or --layout-depth")
+    res = evaluate(a.out, None if a.predictions is None else load_predictions(a.predictions), a.split, a.future,
+                   a.panoptic, a.layout_depth, a.against, a.mesh_z)
     print(json.dumps(res, indent=1))
     return 0
 
@@ -366,7 +369,7 @@ def cmd_export(a) -> int:
         future = Layout(a.out).future_root(a.future)
         if future is None:
             raise UsageError(f"{a.out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
-        paths = export_meshrcnn(a.out, future)
+        paths = export_meshrcnn(a.out, future, a.masks)
     else:
         paths = export_cocoa(a.out)
     for p in paths:
@@ -387,9 +390,16 @@ def _reader_commands(sub) -> None:
                    help="minimum pose re-projection IoU at the pixel centres (default %(default)s)")
     p.add_argument("--workers", type=_int_at_least(1), default=1, help="processes for the pose check")
     p.set_defaults(fn=cmd_validate)
-    p = sub.add_parser("evaluate", help="box, mask and mesh AP of predictions over every visible thing of a split")
+    p = sub.add_parser("evaluate", help="the seed's metrics on a split: AP box/mask/mesh @0.5 (Mesh R-CNN's "
+                       "protocol, every visible thing), COCO AP, PQ/SQ/RQ, layout depth errors")
     p.add_argument("out", type=Path)
-    p.add_argument("predictions", type=Path, help="JSON list of detections (see front_render/evaluate.py)")
+    p.add_argument("predictions", type=Path, nargs="?", help="JSON list of detections (see front_render/evaluate.py)")
+    p.add_argument("--panoptic", type=Path, help="COCO panoptic results JSON; its PNGs in the folder of its name")
+    p.add_argument("--layout-depth", type=Path, help="folder of predicted layout depth: <stem>.npy|.exr|.png (mm)")
+    p.add_argument("--against", default="instances", choices=("instances", "amodal"),
+                   help="ground truth boxes and masks: modal (instances) or amodal (default %(default)s)")
+    p.add_argument("--mesh-z", default="gt", choices=("gt", "predicted"),
+                   help="AP^mesh depth: Mesh R-CNN's ground-truth z-centre (default) or the predicted one")
     p.add_argument("--split", default="test", choices=("train", "test"))
     p.add_argument("--future", type=Path, help="3D-FUTURE root (default: the one the build recorded)")
     p.set_defaults(fn=cmd_evaluate)
@@ -405,6 +415,9 @@ def _reader_commands(sub) -> None:
     p.set_defaults(fn=cmd_export_3d)
     p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style) or cocoa (de-occlusion)")
     p.add_argument("--format", choices=("meshrcnn", "cocoa"), required=True)
+    p.add_argument("--masks", choices=("amodal", "modal"), default="amodal",
+                   help="meshrcnn: boxes and masks the heads train on (default %(default)s: shape targets "
+                        "are not cut by occluders)")
     p.add_argument("out", type=Path)
     p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export)

@@ -24,11 +24,12 @@ def normalisation(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(2 * np.linalg.norm(vertices - c, axis=1).max())
 
 
-def write_model(raw: Path, folder: Path, voxels: int = 32) -> None:
-    """models/<jid>/model.obj (normalised) and voxel.mat in the frame Mesh R-CNN's read_voxel expects."""
-    import trimesh
+VOXELS = 128  # Pix3D's voxel.mat resolution; 32 leaves a voxel target's silhouette a cell off the mask
 
-    if (folder / "voxel.mat").exists() and (folder / "model.obj").exists():
+
+def write_model(raw: Path, folder: Path, voxels: int = VOXELS) -> None:
+    """models/<jid>/model.obj (normalised) and voxel.mat in the frame Mesh R-CNN's read_voxel expects."""
+    if (folder / "model.obj").exists() and _voxel_side(folder / "voxel.mat") == voxels:
         return
     v, t = objio.read_mesh(raw)
     c, s = normalisation(v)
@@ -37,64 +38,114 @@ def write_model(raw: Path, folder: Path, voxels: int = 32) -> None:
         with open(tmp, "w") as f:
             f.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vn)
             f.writelines(f"f {a + 1} {b + 1} {cc + 1}\n" for a, b, cc in t)
-    mesh = trimesh.Trimesh(vn, t, process=False)
-    pitch = float((vn.max(0) - vn.min(0)).max()) / (voxels - 1)
-    grid = mesh.voxelized(pitch).fill().matrix.astype(np.uint8)  # G[i, j, k] at increasing x, y, z
+    grid = voxelize(vn, t, voxels)
     with atomic_path(folder / "voxel.mat") as tmp:
         sio.savemat(tmp, {"voxel": np.rot90(grid, k=1, axes=(1, 2))})
+
+
+def voxelize(v: np.ndarray, t: np.ndarray, voxels: int) -> np.ndarray:
+    """Solid occupancy G[i, j, k] at increasing x, y, z, `voxels` cells along the longest axis (cell
+    centres at min + index · pitch): the surface, sampled on a barycentric lattice finer than half a cell,
+    with its enclosed holes filled. 128³ takes well under a second where trimesh's subdivision took
+    tens of seconds on a 15k-triangle model."""
+    lo = v.min(0)
+    pitch = float((v.max(0) - lo).max()) / (voxels - 1)
+    tri = v[t]
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
+    steps = np.maximum(1, np.ceil(2 * longest / pitch)).astype(int)
+    idx = [np.round((tri[:, 0] - lo) / pitch).astype(int)]
+    for n in np.unique(steps):
+        sel = tri[steps == n]
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = i + j <= n
+        w1, w2 = i[keep] / n, j[keep] / n
+        pts = sel[:, None, 0] + w1[None, :, None] * (sel[:, None, 1] - sel[:, None, 0]) \
+            + w2[None, :, None] * (sel[:, None, 2] - sel[:, None, 0])
+        idx.append(np.round((pts.reshape(-1, 3) - lo) / pitch).astype(int))
+    cells = np.concatenate(idx)
+    grid = np.zeros(cells.max(0) + 1, bool)
+    grid[tuple(cells.T)] = True
+    return ndimage.binary_fill_holes(grid).astype(np.uint8)
+
+
+def _voxel_side(path: Path) -> int | None:
+    """The longest side of a cached voxel.mat (a cache of another resolution is rebuilt)."""
+    if not path.exists():
+        return None
+    try:
+        return int(max(sio.loadmat(path)["voxel"].shape))
+    except (ValueError, KeyError, OSError):
+        return None
 
 
 def meshrcnn_pose(object_to_camera: np.ndarray, centre: np.ndarray, scale: float,
                   f: float) -> tuple[np.ndarray, np.ndarray]:
     """rot_mat, trans_mat mapping normalised-model vertices to the Pix3D camera: cam = R v + t.
 
-    Mesh R-CNN projects with u = W/2 - f X/Z (its mapper overwrites the principal point), while our
-    pixel centres sit at integers (cx = (W-1)/2). Adding Z/(2f) to X and Y in the Pix3D frame moves its
-    projection by exactly half a pixel onto ours; `rot_mat` is a general linear map there, so the fold
-    costs nothing and its masks land on the same pixels as ours."""
+    Mesh R-CNN's ROI targets (`box2D_to_cuboid3D`) read a box corner u as X = (W - 1 - u - W/2) Z / f in
+    a +X left, +Y up camera, while our pixel corners sit at u = f X_cv / Z + W/2 (centres at integers,
+    cx = (W-1)/2). Subtracting Z/f from X and Y in the Pix3D frame moves its reading by exactly one
+    pixel onto ours; `rot_mat` is a general linear map there, so the fold costs nothing and its voxel
+    and mesh targets land on our masks. It is exact at the exported resolution without flips (the
+    adapter's config trains at that size and turns flipping off)."""
     denorm = np.eye(4)
     denorm[:3, :3] *= scale
     denorm[:3, 3] = centre
     m = object_to_camera @ denorm
-    half_pixel = np.array([[1.0, 0.0, 0.5 / f], [0.0, 1.0, 0.5 / f], [0.0, 0.0, 1.0]])
-    A = half_pixel @ CV_TO_P3D
+    A = one_pixel(f) @ CV_TO_P3D
     return A @ m[:3, :3], A @ m[:3, 3]
 
 
-def _meshrcnn_annotation(ds: Layout, split: str, a: dict, im: dict, future: Path) -> dict:
+def one_pixel(f: float) -> np.ndarray:
+    """The Pix3D-frame shear that moves Mesh R-CNN's box reading by one pixel in x and y."""
+    return np.array([[1.0, 0.0, -1.0 / f], [0.0, 1.0, -1.0 / f], [0.0, 0.0, 1.0]])
+
+
+def _meshrcnn_annotation(ds: Layout, split: str, a: dict, im: dict, future: Path, masks_from: str) -> dict:
+    """`a` is the amodal record (it carries the visible mask too); boxes and mask PNG follow `masks_from`."""
     stem = Path(im["file_name"]).stem
     raw = Path(future) / a["model"]
     write_model(raw, ds.root / "models" / a["jid"])
     c, s = normalisation(objio.read_vertices(raw))
     f = float(im["K"][0][0])
     R, t = meshrcnn_pose(np.array(a["object_to_camera"]), c, s, f)
-    mask_rel = f"masks/{split}/{stem}_{a['id']:07d}.png"
-    save_gray(masks.decode(a["segmentation"]).astype(np.uint8) * 255, ds.root / mask_rel)
+    mask = masks.decode(a["segmentation"] if masks_from == "amodal" else a["visible_mask"])
+    mask_rel = f"masks/{split}/{stem}_{a['id']:07d}_{masks_from}.png"
+    save_gray(mask.astype(np.uint8) * 255, ds.root / mask_rel)
     return {"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": a["iscrowd"],
-            "area": a["area"], "bbox": a["bbox"], "segmentation": mask_rel,
+            "area": int(mask.sum()), "bbox": masks.bbox(mask), "segmentation": mask_rel,
             "model": f"models/{a['jid']}/model.obj", "voxel": f"models/{a['jid']}/voxel.mat",
             "K": [f, im["width"] / 2, im["height"] / 2], "rot_mat": R.tolist(), "trans_mat": t.tolist(),
-            "instance_id": a["id"], "jid": a["jid"], "boundary": a["boundary"], "valid_3d": a["valid_3d"]}
+            "instance_id": a["id"], "jid": a["jid"], "boundary": a["boundary"], "valid_3d": a["valid_3d"],
+            "usable": records.usable_for_shape(a)}
 
 
 MESHRCNN_FILES = {"train": "meshrcnn_{split}.json", "all": "meshrcnn_{split}_all.json",
                   "eval1": "meshrcnn_{split}_eval1.json"}
+MESHRCNN_MASKS = ("amodal", "modal")
 
 
-def export_meshrcnn(out: Path, future: Path) -> list[Path]:
-    """Per split: `meshrcnn_<split>.json` with only shape-usable things (centred and valid_3d: what the
-    shape losses may see), `_all.json` with every thing (for 2D), and `_eval1.json` with one image entry
-    per usable thing, since Mesh R-CNN's Pix3D evaluator asserts one annotation per image."""
+def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list[Path]:
+    """Per split: `meshrcnn_<split>_all.json` with every visible thing and its `usable` flag (the seed's
+    indicator: what the adapter's shape losses see), `meshrcnn_<split>.json` with only the usable ones
+    (for Mesh R-CNN's stock trainer), and `_eval1.json` with one image entry per usable thing, since
+    Mesh R-CNN's Pix3D evaluator asserts one annotation per image. Boxes and masks are amodal by default
+    (the seed trains on amodal masks, and Mesh R-CNN crops its shape targets to the box it is given)."""
+    if masks_from not in MESHRCNN_MASKS:
+        raise ValueError(f"masks_from must be one of {MESHRCNN_MASKS}")
     ds = Layout(Path(out))
     cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
+    info = {"masks": masks_from, "camera": "Pix3D (+X left, +Y up); K = [f, W/2, H/2]; exact for "
+            "box2D_to_cuboid3D at this resolution, no flips", "voxels": VOXELS}
     written = []
     for split in SPLITS:
-        src = ds.load("instances", split)
+        src = ds.load("amodal", split)
         images = {im["id"]: im for im in src["images"]}
-        anns = [_meshrcnn_annotation(ds, split, a, images[a["image_id"]], future) for a in src["annotations"]]
-        usable = [a for a in anns if records.usable_for_shape(a)]
+        anns = [_meshrcnn_annotation(ds, split, a, images[a["image_id"]], future, masks_from)
+                for a in src["annotations"]]
+        usable = [a for a in anns if a["usable"]]
         imgs = [{"id": im["id"], "file_name": f"images/{split}/{im['file_name']}", "width": im["width"],
-                 "height": im["height"]} for im in src["images"]]
+                 "height": im["height"], "focal": im["K"][0][0]} for im in src["images"]]
         by_id = {im["id"]: im for im in imgs}
         eval_imgs, eval_anns = [], []
         for k, a in enumerate(usable, start=1):  # new image ids, same file: one annotation each
@@ -103,7 +154,7 @@ def export_meshrcnn(out: Path, future: Path) -> list[Path]:
         for kind, (im_list, ann_list) in {"train": (imgs, usable), "all": (imgs, anns),
                                           "eval1": (eval_imgs, eval_anns)}.items():
             p = ds.root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
-            write_json(p, {"images": im_list, "annotations": ann_list, "categories": cats})
+            write_json(p, {"info": info, "images": im_list, "annotations": ann_list, "categories": cats})
             written.append(p)
     return written
 

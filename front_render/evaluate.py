@@ -1,70 +1,160 @@
-"""Multi-object evaluation of 2D and 3D predictions on one split: COCO box and mask AP (pycocotools'
-own COCOeval), and a mesh AP in the spirit of Mesh R-CNN's, over every visible thing instead of one
-annotation per image.
+"""`front-render evaluate`: the seed's metrics on one split, over every visible thing.
 
-Predictions are a JSON list, one entry per detected thing: `image_id`, `category_id`, `score`, `bbox`
-(xywh), `segmentation` (compressed RLE), and for the 3D metric `object_to_camera` (4×4, model → OpenCV
-camera) with `model` (an OBJ path, absolute or relative to the 3D-FUTURE root). A detection is a mesh
-true positive when it matches an unmatched ground-truth thing of its class in its image with mask
-IoU >= 0.5 and its placed mesh reaches F1 >= 0.5 against the ground truth's placed model (points
-sampled on both surfaces, threshold 5 % of the ground-truth box diagonal). Ground-truth things that
-are not usable for shape (boundary, shared model, iscrowd) are neither hits nor misses in mesh AP.
-Perfect predictions score 1.0 on every metric.
+- Detections (a JSON list, one entry per detected thing: `image_id`, `category_id`, `score`, `bbox` xywh,
+  `segmentation` as compressed or uncompressed RLE or polygons, and for the 3D metric
+  `object_to_camera` (4×4, model → OpenCV camera) with `model`, an OBJ path absolute or relative to the
+  3D-FUTURE root): AP^box, AP^mask and AP^mesh at 0.5 with Mesh R-CNN's protocol (`seed_metrics`,
+  `shape_metrics`), and COCO's AP@[.5:.95] for box and mask (pycocotools' COCOeval) beside them.
+- Panoptic predictions (COCO panoptic results JSON and its PNG folder): PQ, SQ, RQ (`panoptic_quality`).
+- Layout depth predictions (a folder of `<stem>.npy|.exr|.png`): AbsRel, RMSE, δ < 1.25 (`depth_metrics`).
+
+Ground truth is the instances file, or with `against="amodal"` the amodal one (for models trained on
+amodal boxes and masks, as the Mesh R-CNN adapter is by default).
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
-from functools import lru_cache
+import math
 from pathlib import Path
 
 import numpy as np
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
-from scipy.spatial import cKDTree
 
-from . import objio, records
-from .conventions import transform_points
+from . import categories, depth_metrics, exrio, records, seed_metrics, shape_metrics
 from .errors import InputError
-from .jsonio import read_json
+from .jsonio import read_json, read_object
+from .panoptic_quality import PQStat, read_ids
 from .paths import Layout
 
-MASK_IOU, F1_MIN, TAU, SAMPLES = 0.5, 0.5, 0.05, 2000
 
-
-def evaluate(out: Path, predictions: list[dict], split: str = "test", future: Path | None = None) -> dict:
-    """{"box_ap", "mask_ap", "mesh_ap", "mesh_ap_per_category", "detections", "things"}."""
+def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", future: Path | None = None,
+             panoptic: Path | None = None, layout_depth: Path | None = None, against: str = "instances",
+             mesh_z: str = "gt", gt_file: Path | None = None) -> dict:
+    """`gt_file` replaces the split's instances (or amodal) file by another file of the same records (a
+    subset, or one thing per image as Mesh R-CNN's evaluator wants)."""
     ds = Layout(Path(out))
     ds.require()
-    gt_path = ds.annotations("instances", split)
-    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
-        gt = COCO(str(gt_path))
-    bad = next((i for i, p in enumerate(predictions) if p["image_id"] not in gt.imgs), None)
-    if bad is not None:
-        raise InputError("predictions", f"$[{bad}].image_id", f"image {predictions[bad]['image_id']} is not in the "
-                         f"{split} split of {out}; predictions of another split? (--split)")
-    with contextlib.redirect_stdout(io.StringIO()):
-        box, mask = (_coco_ap(gt, predictions, kind) for kind in ("bbox", "segm"))
-    root = ds.future_root(future)
-    per_cat = _mesh_ap(gt, predictions, root)
-    return {"box_ap": box, "mask_ap": mask, "mesh_ap": float(np.mean(list(per_cat.values()))) if per_cat else None,
-            "mesh_ap_per_category": per_cat, "detections": len(predictions), "things": len(gt.getAnnIds())}
+    res: dict = {"split": split, "against": against}
+    if predictions is not None:
+        gt_path = Path(gt_file) if gt_file else ds.annotations(against, split)
+        res |= _detection_metrics(gt_path, predictions, ds.future_root(future), mesh_z)
+    if panoptic is not None:
+        res["panoptic"] = panoptic_metrics(ds, panoptic, split)
+    if layout_depth is not None:
+        res["layout_depth"] = depth_errors(ds, Path(layout_depth), split)
+    return res
 
 
 def load_predictions(path: Path) -> list[dict]:
     preds = read_json(path)
     if not isinstance(preds, list) or not all(isinstance(p, dict) for p in preds):
         raise InputError(path, "$", "expected a list of detections (objects)")
-    for i, p in enumerate(preds):
-        missing = [k for k in ("image_id", "category_id", "score", "bbox", "segmentation") if k not in p]
-        if missing:
-            raise InputError(path, f"$[{i}].{missing[0]}", "missing")
     return preds
 
 
-def _coco_ap(gt: COCO, predictions: list[dict], kind: str) -> float | None:
+def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None, mesh_z: str) -> dict:
+    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
+        gt = COCO(str(gt_path))
+    dets = [_detection(k, p, gt.imgs) for k, p in enumerate(predictions)]
+    truths = [seed_metrics.Truth(a["id"], a["image_id"], a["category_id"], _xyxy(a["bbox"]), a["segmentation"],
+                                 records.usable_for_shape(a), bool(a.get("iscrowd", 0))) for a in gt.dataset["annotations"]]
+    anns = gt.anns
+
+    def mesh_f1(d: seed_metrics.Detection, t: seed_metrics.Truth) -> float:
+        p = predictions[d.index]
+        if "object_to_camera" not in p or "model" not in p or root is None:
+            return 0.0  # no 3D prediction, or no ground-truth models to compare with
+        pv, pt = shape_metrics.placed(_model_path(p["model"], root), np.array(p["object_to_camera"], float))
+        gv, gtf = shape_metrics.placed(root / anns[t.id]["model"], np.array(anns[t.id]["object_to_camera"], float))
+        return shape_metrics.f1(pv, pt, gv, gtf, mesh_z)
+
+    ap = seed_metrics.ap50(truths, dets, mesh_f1)
+    coco_preds = [dict(p, segmentation=d.rle) for p, d in zip(predictions, dets, strict=True)]
+    with contextlib.redirect_stdout(io.StringIO()):
+        coco = {kind: _coco_ap(gt, coco_preds, kind) for kind in ("bbox", "segm")}
+    name = {c.id: c.name for c in categories.CATEGORIES}
+    per_cat = {name[c]: {f"{k}_ap50": ap[k][c] for k in ap if c in ap[k]} for c in ap["box"]}
+    return {"box_ap50": seed_metrics.mean(ap["box"]), "mask_ap50": seed_metrics.mean(ap["mask"]),
+            "mesh_ap50": seed_metrics.mean(ap["mesh"]), "box_ap": coco["bbox"], "mask_ap": coco["segm"],
+            "per_category": per_cat, "detections": len(predictions), "things": len(truths),
+            "usable_things": sum(t.usable for t in truths)}
+
+
+def _detection(k: int, p: dict, images: dict) -> seed_metrics.Detection:
+    """One prediction, checked field by field (errors name the entry and the field)."""
+    where = f"$[{k}]"
+    for key in ("image_id", "category_id", "score", "bbox", "segmentation"):
+        if key not in p:
+            raise InputError("predictions", f"{where}.{key}", "missing")
+    if not isinstance(p["image_id"], int) or p["image_id"] not in images:
+        raise InputError("predictions", f"{where}.image_id", f"image {p['image_id']!r} is not in this split; "
+                         "predictions of another split? (--split)")
+    if not isinstance(p["category_id"], int) or p["category_id"] not in categories.THING_IDS:
+        raise InputError("predictions", f"{where}.category_id", f"{p['category_id']!r} is not a thing class id (1-34)")
+    if not _finite_number(p["score"]):
+        raise InputError("predictions", f"{where}.score", f"{p['score']!r} is not a finite number")
+    box = p["bbox"]
+    if not (isinstance(box, list) and len(box) == 4 and all(map(_finite_number, box)) and box[2] >= 0 <= box[3]):
+        raise InputError("predictions", f"{where}.bbox", f"{box!r} is not [x, y, w, h] of finite numbers, w, h >= 0")
+    im = images[p["image_id"]]
+    rle = to_rle(p["segmentation"], im["height"], im["width"], f"{where}.segmentation")
+    if "object_to_camera" in p:
+        m = p["object_to_camera"]
+        if not (isinstance(m, list) and len(m) == 4 and all(isinstance(r, list) and len(r) == 4
+                                                            and all(map(_finite_number, r)) for r in m)):
+            raise InputError("predictions", f"{where}.object_to_camera", "not a 4x4 matrix of finite numbers")
+        if not isinstance(p.get("model"), str):
+            raise InputError("predictions", f"{where}.model", "object_to_camera needs a model (an OBJ path)")
+    return seed_metrics.Detection(k, p["image_id"], p["category_id"], float(p["score"]), _xyxy(box), rle)
+
+
+def to_rle(seg, height: int, width: int, where: str = "segmentation") -> dict:
+    """Compressed RLE of a COCO segmentation: compressed or uncompressed RLE, or polygons."""
+    if isinstance(seg, list):
+        if not seg or not all(isinstance(poly, list) and len(poly) >= 6 and len(poly) % 2 == 0
+                              and all(map(_finite_number, poly)) for poly in seg):
+            raise InputError("predictions", where, "polygons must be lists of x, y pairs (at least 3 points)")
+        return _str_counts(mask_utils.merge(mask_utils.frPyObjects(seg, height, width)))
+    if not isinstance(seg, dict) or "counts" not in seg or "size" not in seg:
+        raise InputError("predictions", where, "expected an RLE {size, counts} or a list of polygons")
+    if list(seg["size"]) != [height, width]:
+        raise InputError("predictions", f"{where}.size", f"{seg['size']!r} is not the image's [{height}, {width}]")
+    counts = seg["counts"]
+    if isinstance(counts, list):
+        if not all(isinstance(c, int) and c >= 0 for c in counts) or sum(counts) != height * width:
+            raise InputError("predictions", f"{where}.counts", f"uncompressed counts must be non-negative ints "
+                             f"summing to {height * width}")
+        return _str_counts(mask_utils.frPyObjects(seg, height, width))
+    if not isinstance(counts, str):
+        raise InputError("predictions", f"{where}.counts", "expected a string (compressed) or a list of ints")
+    return {"size": [height, width], "counts": counts}
+
+
+def _str_counts(rle: dict) -> dict:
+    c = rle["counts"]
+    return {"size": list(rle["size"]), "counts": c.decode("ascii") if isinstance(c, bytes) else c}
+
+
+def _finite_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _xyxy(b) -> tuple[float, float, float, float]:
+    return float(b[0]), float(b[1]), float(b[0] + b[2]), float(b[1] + b[3])
+
+
+def _model_path(model: str, root: Path) -> Path:
+    p = Path(model) if Path(model).is_absolute() else root / model
+    if not p.is_file():
+        raise InputError("predictions", "model", f"{p} is not a file")
+    return p
+
+
+def _coco_ap(gt: COCO, predictions: list[dict], kind: str) -> float:
     if not predictions:
         return 0.0
     ev = COCOeval(gt, gt.loadRes([dict(p) for p in predictions]), kind)
@@ -74,71 +164,43 @@ def _coco_ap(gt: COCO, predictions: list[dict], kind: str) -> float | None:
     return float(ev.stats[0])
 
 
-def _mesh_ap(gt: COCO, predictions: list[dict], root: Path | None) -> dict[str, float]:
-    out = {}
-    for cat in gt.getCatIds():
-        gts = gt.loadAnns(gt.getAnnIds(catIds=[cat]))
-        usable = sum(records.usable_for_shape(a) for a in gts)
-        if not usable:
-            continue
-        dets = sorted((p for p in predictions if p["category_id"] == cat), key=lambda p: -p["score"])
-        hits = []
-        taken: set[int] = set()
-        for p in dets:
-            a = _match(p, [g for g in gts if g["image_id"] == p["image_id"] and g["id"] not in taken])
-            if a is None:
-                hits.append(False)
-                continue
-            taken.add(a["id"])
-            if records.usable_for_shape(a):
-                hits.append(_f1(p, a, root) >= F1_MIN)
-        out[gt.cats[cat]["name"]] = _ap(hits, usable)
-    return out
+def panoptic_metrics(ds: Layout, pred_json: Path, split: str, pred_folder: Path | None = None) -> dict:
+    """PQ / SQ / RQ of COCO panoptic results (`pred_folder` defaults to the JSON's path without .json)."""
+    pred = read_object(pred_json)
+    folder = pred_folder or pred_json.with_suffix("")
+    gt = ds.load("panoptic", split)
+    by_image = {a["image_id"]: a for a in pred.get("annotations", [])}
+    known = {c.id for c in categories.CATEGORIES}
+    stat = PQStat()
+    for entry in gt["annotations"]:
+        p = by_image.get(entry["image_id"])
+        if p is None:
+            raise InputError(pred_json, "annotations", f"no prediction for image {entry['image_id']}")
+        png = folder / p["file_name"]
+        if not png.is_file():
+            raise InputError(pred_json, f"image {entry['image_id']}.file_name", f"{png} is not a file")
+        pred_ids = read_ids(png)
+        segs = p.get("segments_info", [])
+        listed = {s["id"] for s in segs}
+        stray = set(np.unique(pred_ids).tolist()) - listed - {0}
+        if stray:
+            raise InputError(png, "segments_info", f"segment ids {sorted(stray)[:5]} are in the PNG but not listed")
+        bad = [s["category_id"] for s in segs if s.get("category_id") not in known]
+        if bad:
+            raise InputError(pred_json, f"image {entry['image_id']}.segments_info", f"unknown category {bad[0]!r}")
+        gt_ids = read_ids(ds.root / "panoptic" / split / entry["file_name"])
+        if gt_ids.shape != pred_ids.shape:
+            raise InputError(png, "size", f"{pred_ids.shape} is not the ground truth's {gt_ids.shape}")
+        stat.add_image(gt_ids, entry["segments_info"], pred_ids, segs)
+    return stat.summary({c.id: c.isthing for c in categories.CATEGORIES})
 
 
-def _match(p: dict, candidates: list[dict]) -> dict | None:
-    if not candidates:
-        return None
-    ious = mask_utils.iou([p["segmentation"]], [g["segmentation"] for g in candidates], [0] * len(candidates))[0]
-    k = int(np.argmax(ious))
-    return candidates[k] if ious[k] >= MASK_IOU else None
-
-
-def _f1(p: dict, a: dict, root: Path | None) -> float:
-    if "object_to_camera" not in p or "model" not in p or root is None:
-        return 0.0  # no 3D prediction, or no ground-truth models to compare with
-    model = Path(p["model"]) if Path(p["model"]).is_absolute() else Path(root) / p["model"]
-    pred = transform_points(np.array(p["object_to_camera"], float), _samples(str(model)))
-    ref_model = _samples(str(Path(root) / a["model"]))
-    ref = transform_points(np.array(a["object_to_camera"], float), ref_model)
-    tau = TAU * float(np.linalg.norm(ref.max(0) - ref.min(0)))
-    precision = float(np.mean(cKDTree(ref).query(pred)[0] <= tau))
-    recall = float(np.mean(cKDTree(pred).query(ref)[0] <= tau))
-    return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
-
-
-@lru_cache(maxsize=256)
-def _samples(obj: str) -> np.ndarray:
-    """Points on the model's surface, area-weighted and seeded: the same model gives the same points."""
-    v, t = objio.read_mesh(Path(obj))
-    tri = v[t]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    rng = np.random.default_rng(0)
-    k = rng.choice(len(tri), SAMPLES, p=area / area.sum())
-    a, b = rng.random(SAMPLES), rng.random(SAMPLES)
-    flip = a + b > 1
-    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
-    return tri[k, 0] + a[:, None] * (tri[k, 1] - tri[k, 0]) + b[:, None] * (tri[k, 2] - tri[k, 0])
-
-
-def _ap(hits: list[bool], positives: int) -> float:
-    """COCO's 101-point interpolated average precision of a ranked list of hits."""
-    if not hits:
-        return 0.0
-    tp = np.cumsum(hits)
-    precision = tp / np.arange(1, len(hits) + 1)
-    recall = tp / positives
-    precision = np.maximum.accumulate(precision[::-1])[::-1]
-    points = np.linspace(0, 1, 101)
-    idx = np.searchsorted(recall, points, side="left")
-    return float(np.mean([precision[i] if i < len(precision) else 0.0 for i in idx]))
+def depth_errors(ds: Layout, folder: Path, split: str) -> dict:
+    per_image = []
+    for im in ds.load("instances", split)["images"]:
+        gt = exrio.read_depth(ds.root / im["layout_depth_file"])
+        pred = depth_metrics.read_prediction(folder, Path(im["file_name"]).stem, (gt.shape[0], gt.shape[1]))
+        e = depth_metrics.image_errors(pred, gt)
+        if e is not None:
+            per_image.append(e)
+    return depth_metrics.summarise(per_image)

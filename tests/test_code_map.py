@@ -18,8 +18,9 @@ LAYERS = {
     "load": {"front3d", "cameras", "textures", "house_inputs"},
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report"},
     "post": {"post", "splits", "convert", "merge", "instance3d", "house_rays"},
-    "consume": {"dataset", "validate", "evaluate", "stats", "preview", "consumer_exports", "glb_export",
-                "integrations"},
+    "consume": {"dataset", "validate", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
+                "depth_metrics", "stats", "preview", "consumer_exports", "glb_export", "integrations",
+                "meshrcnn_adapter"},
 }
 ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},
            "render": {"core", "load", "render"}, "post": {"core", "load", "post"}, "consume": {"core", "consume"}}

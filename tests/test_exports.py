@@ -14,8 +14,10 @@ from front_render.cli import main
 from front_render.consumer_exports import export_cocoa, export_meshrcnn, outer_polygon
 from front_render.dataset import FrontPanoptic3D
 from front_render.glb_export import backproject, export_3d
+from front_render.records import usable_for_shape
 
 from . import raster
+from .test_seed_metrics import uncompressed
 
 
 @pytest.fixture(scope="module")
@@ -40,19 +42,21 @@ def test_meshrcnn_round_trip_lands_on_masks(exported):
             assert np.abs(v).max() <= 0.5 + 1e-6  # (v - c) / (2 r_max)
             f, px, py = a["K"]
             assert (px, py) == (im["width"] / 2, im["height"] / 2)
-            # Mesh R-CNN: cam = R v + t in a +X left, +Y up camera; u = px - f X/Z, v = py - f Y/Z with
-            # (px, py) = (W/2, H/2) and u, v read as pixel indices (box2D_to_cuboid3D: X = (W-1-u-px) z/f)
+            # Mesh R-CNN's ROI targets (box2D_to_cuboid3D) read a box corner u as X = (W-1-u-px) z/f in a +X
+            # left, +Y up camera: a point projects to the corner coordinate px - 1 - f X/Z, i.e. to the pixel
+            # whose centre is px - 1.5 - f X/Z. The one-pixel fold puts that on our mask exactly.
             m = np.eye(4)
             m[:3, :3], m[:3, 3] = a["rot_mat"], a["trans_mat"]
-            K = np.array([[-f, 0, px], [0, -f, py], [0, 0, 1]])
+            K = np.array([[-f, 0, px - 1.5], [0, -f, py - 1.5], [0, 0, 1]])
             sil = raster.silhouette(v, t, m, K, im["width"], im["height"])
             full = masks.decode(amodal[a["id"]]["segmentation"])
-            assert (sil & full).sum() / (sil | full).sum() == 1.0  # the half-pixel fold makes it exact
+            assert (sil & full).sum() / (sil | full).sum() == 1.0
             from PIL import Image
 
             png = np.array(Image.open(root / a["segmentation"]))
             assert set(np.unique(png)) <= {0, 255}
-            np.testing.assert_array_equal(png == 255, masks.decode(amodal[a["id"]]["visible_mask"]))
+            np.testing.assert_array_equal(png == 255, full)  # amodal boxes and masks by default
+            assert a["bbox"] == amodal[a["id"]]["bbox"] and a["usable"] == usable_for_shape(amodal[a["id"]])
             vox = np.rot90(sio.loadmat(root / a["voxel"])["voxel"], k=3, axes=(1, 2))  # as read_voxel does
             ext = v.max(0) - v.min(0)
             occ = np.argwhere(vox)
@@ -187,19 +191,74 @@ def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_erro
     root = built_dataset.root
     perfect = _perfect(root, "test")
     res = evaluate(root, perfect, "test")
-    assert res["box_ap"] == res["mask_ap"] == res["mesh_ap"] == 1.0 and res["things"] == len(perfect) > 1
+    assert res["box_ap50"] == res["mask_ap50"] == res["mesh_ap50"] == res["box_ap"] == res["mask_ap"] == 1.0
+    assert res["things"] == len(perfect) > 1 and 0 < res["usable_things"] <= res["things"]
     moved = json.loads(json.dumps(perfect))
     for p in moved:  # every placed mesh 0.5 m to the side: 2D stays perfect, 3D fails
         p["object_to_camera"][0][3] += 0.5
     res = evaluate(root, moved, "test")
-    assert res["mask_ap"] == 1.0 and res["mesh_ap"] < 0.2
+    assert res["mask_ap50"] == 1.0 and res["mesh_ap50"] < 0.2
     half = perfect[::2]
     res = evaluate(root, half, "test")
-    assert res["box_ap"] < 1.0 and res["mesh_ap"] < 1.0
+    assert res["box_ap50"] < 1.0 and res["mesh_ap50"] < 1.0
+    # the same detections with uncompressed RLE and polygon masks: the same scores
+    plain = [p | {"segmentation": {"size": p["segmentation"]["size"], "counts": uncompressed(
+        masks.decode(p["segmentation"]))}} for p in perfect]
+    assert evaluate(root, plain, "test")["mask_ap50"] == 1.0
+    polys = [p | {"segmentation": [_box_polygon(p["bbox"])]} for p in perfect]
+    res = evaluate(root, polys, "test")
+    assert res["box_ap50"] == 1.0 and 0 < res["mask_ap50"] <= 1.0
     (tmp_path / "p.json").write_text(json.dumps(perfect))
     assert main(["evaluate", str(root), str(tmp_path / "p.json")]) == 0
-    assert json.loads(capsys.readouterr().out)["mesh_ap"] == 1.0
+    assert json.loads(capsys.readouterr().out)["mesh_ap50"] == 1.0
     # a user's mistake: the train split's predictions scored against test
     (tmp_path / "train.json").write_text(json.dumps(_perfect(root, "train")))
     assert main(["evaluate", str(root), str(tmp_path / "train.json")]) == 2
     assert "predictions of another split" in caplog.text and "$[0].image_id" in caplog.text
+
+
+def _box_polygon(b):
+    x, y, w, h = b
+    return [x, y, x + w, y, x + w, y + h, x, y + h]
+
+
+@pytest.mark.render
+def test_evaluate_scores_panoptic_and_layout_depth_predictions(built_dataset, tmp_path):
+    import shutil
+
+    from front_render import exrio
+    from front_render.evaluate import evaluate
+
+    root = built_dataset.root
+    pan = json.loads((root / "annotations" / "panoptic_test.json").read_text())
+    shutil.copytree(root / "panoptic" / "test", tmp_path / "pred")
+    (tmp_path / "pred.json").write_text(json.dumps({"annotations": pan["annotations"]}))
+    inst = json.loads((root / "annotations" / "instances_test.json").read_text())
+    for im in inst["images"]:
+        gt = exrio.read_depth(root / im["layout_depth_file"])
+        np.save(tmp_path / f"{im['file_name'][:-4]}.npy", gt)
+    res = evaluate(root, None, "test", panoptic=tmp_path / "pred.json", layout_depth=tmp_path)
+    assert res["panoptic"]["all"]["pq"] == pytest.approx(1.0) and res["panoptic"]["things"]["n"] > 0
+    assert res["layout_depth"]["abs_rel"] == 0 and res["layout_depth"]["delta1"] == 1.0
+    assert res["layout_depth"]["images"] == len(inst["images"])
+    for im in inst["images"]:  # 30 % too far everywhere: no pixel within 1.25
+        np.save(tmp_path / f"{im['file_name'][:-4]}.npy", 1.3 * exrio.read_depth(root / im["layout_depth_file"]))
+    d = evaluate(root, None, "test", layout_depth=tmp_path)["layout_depth"]
+    assert d["delta1"] == 0.0 and d["abs_rel"] == pytest.approx(0.3, rel=1e-5)
+    first = pan["annotations"][0]  # one segment relabelled: PQ falls below 1
+    first["segments_info"][0]["category_id"] = 1 if first["segments_info"][0]["category_id"] != 1 else 2
+    (tmp_path / "pred.json").write_text(json.dumps({"annotations": pan["annotations"]}))
+    assert evaluate(root, None, "test", panoptic=tmp_path / "pred.json")["panoptic"]["all"]["pq"] < 1.0
+
+
+def test_voxelize_is_solid_and_keeps_the_models_extent():
+    from front_render.consumer_exports import voxelize
+
+    box = trimesh.creation.box(extents=(2.0, 1.0, 0.5))
+    g = voxelize(box.vertices, box.faces, 33)  # pitch 2/32: 33 x 17 x 9 cell centres span the box
+    assert g.shape == (33, 17, 9) and g.all()
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    g = voxelize(ball.vertices, ball.faces, 65).astype(bool)
+    pitch = 2 / 64
+    assert abs(g.sum() * pitch**3 / ball.volume - 1) < 0.1  # solid, not a shell
+    assert not g[0, 0, 0] and g[32, 32, 32]

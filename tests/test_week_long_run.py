@@ -387,15 +387,16 @@ time.sleep(60)
 """
 
 _RACE = """
-import sys, time
+import sys
 from front_render.lock import OutLock, LockedError
-time.sleep(float(sys.argv[2]) - time.time())
+print("ready", flush=True)
+sys.stdin.readline()  # the barrier: both start their takeover at the parent's word
 try:
     OutLock(sys.argv[1]).acquire()
     print("won", flush=True)
-    time.sleep(0.3)
 except LockedError:
     print("lost", flush=True)
+sys.stdin.readline()  # the winner holds the lock until the parent has both answers
 """
 
 
@@ -411,10 +412,15 @@ def test_two_writers_that_find_one_stale_lock_never_both_take_it(tmp_path):
         out = tmp_path / f"t{trial}"
         out.mkdir()
         _stale_lock(out)
-        at = str(time.time() + 0.4)
-        procs = [subprocess.Popen([sys.executable, "-c", _RACE, str(out), at], stdout=subprocess.PIPE, text=True)
-                 for _ in range(2)]
-        results = sorted(p.communicate(timeout=30)[0].strip() for p in procs)
+        procs = [subprocess.Popen([sys.executable, "-c", _RACE, str(out)], stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, text=True) for _ in range(2)]
+        assert [p.stdout.readline().strip() for p in procs] == ["ready", "ready"]
+        for p in procs:  # no clock: the two are released one write apart
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        results = sorted(p.stdout.readline().strip() for p in procs)
+        for p in procs:
+            p.communicate("done\n", timeout=60)
         assert results == ["lost", "won"], (trial, results)
 
 

@@ -1,0 +1,243 @@
+"""The seed's experiment with the real stack: Mesh R-CNN (built from source with detectron2 and pytorch3d)
+trains through the adapter on every image of the tiny build, its own target code lands on our masks, and
+`evaluate` equals its Pix3DEvaluator on one thing per image. Skipped, with the install route, where the
+stack is not installed (CI: it has no wheels)."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from front_render import masks, meshrcnn_adapter
+from front_render.consumer_exports import export_meshrcnn, meshrcnn_pose
+
+REASON = meshrcnn_adapter.available()
+pytestmark = [pytest.mark.render, pytest.mark.skipif(REASON is not None, reason=f"Mesh R-CNN stack: {REASON}")]
+
+
+@pytest.fixture(scope="module")
+def exported(built_dataset, sample_data):
+    export_meshrcnn(built_dataset.root, sample_data / "3D-FUTURE-model")
+    return built_dataset.root
+
+
+def _export(root, split, kind="all"):
+    return json.loads((root / "annotations" / f"meshrcnn_{split}{'' if kind == 'train' else '_' + kind}.json").read_text())
+
+
+def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_ones_only(exported, tmp_path):
+    from detectron2.engine import HookBase
+
+    meshrcnn_adapter.register(exported, prefix="t_front")
+    d = _export(exported, "train")
+    w, h = d["images"][0]["width"], d["images"][0]["height"]
+    visible = {}  # image id -> its non-crowd things
+    for a in d["annotations"]:
+        if not a["iscrowd"]:
+            visible.setdefault(a["image_id"], set()).add(a["id"])
+    usable = {a["id"] for a in d["annotations"] if a["usable"]}
+    assert usable and {a["id"] for a in d["annotations"]} - usable  # both kinds are there to tell apart
+    cfg = meshrcnn_adapter.config("t_front_train", size=(w, h), iterations=6, output_dir=tmp_path)
+    trainer = meshrcnn_adapter.trainer(cfg)
+    steps = []
+    batch = []
+    trainer.model.register_forward_pre_hook(lambda m, args: batch.append([x["image_id"] for x in args[0]]))
+
+    class Record(HookBase):
+        def after_step(self):
+            steps.append((batch[-1], dict(self.trainer.model.roi_heads.seen),
+                          {k: v.latest() for k, v in self.trainer.storage.histories().items() if k.startswith("loss")}))
+
+    trainer.register_hooks([Record()])
+    trainer.train()
+    assert len(steps) == 6
+    shape_seen = set()
+    for images, seen, losses in steps:
+        things = set().union(*(visible.get(i, set()) for i in images))
+        assert seen["targets"] == things  # the 2D heads are given every visible thing of the batch
+        assert seen["usable_targets"] == things & usable
+        assert seen["shape"] == seen["foreground"] & usable  # shape losses: the usable ones, exactly
+        assert seen["foreground"] == things  # every thing has a foreground proposal (its own box)
+        assert all(math.isfinite(v) for v in losses.values()), losses
+        assert {"loss_mask", "loss_voxel", "loss_chamfer", "loss_z_reg", "loss_cls"} <= set(losses)
+        shape_seen |= seen["shape"]
+    assert shape_seen and shape_seen <= usable
+
+
+def _targets(exported, split="train"):
+    """Per usable thing of a split, from Mesh R-CNN's own code on its exported box: the mask target (its
+    batch_crop_masks_within_box) at 28 and 24, the voxel target at 24 (batch_crop_voxels_within_box), the
+    mesh target (batch_crop_meshes_within_box), our full-image mask and the box."""
+    from meshrcnn.structures.mask import batch_crop_masks_within_box
+    from meshrcnn.structures.mesh import MeshInstances, batch_crop_meshes_within_box
+    from meshrcnn.structures.voxel import VoxelInstances, batch_crop_voxels_within_box
+
+    name = f"t_front_{split}"
+    meshrcnn_adapter.register(exported, prefix="t_front")
+    im = _export(exported, split)["images"][0]
+    mapper = meshrcnn_adapter.mapper(meshrcnn_adapter.config(name, size=(im["width"], im["height"])), True, (name,))
+    out = []
+    for rec in meshrcnn_adapter.load(exported / "annotations" / f"meshrcnn_{split}_all.json", exported):
+        inst = mapper(rec)["instances"]
+        for k in range(len(inst)):
+            if not inst.gt_usable[k]:
+                continue
+            box, K, m = inst.gt_boxes.tensor[k:k + 1], inst.gt_K[k:k + 1], inst.gt_masks[k:k + 1]
+            mesh = batch_crop_meshes_within_box(MeshInstances([inst.gt_meshes.data[k]]), box, K)
+            out.append({"mask28": batch_crop_masks_within_box(m, box, 28)[0].numpy() > 0.5,
+                        "mask24": batch_crop_masks_within_box(m, box, 24)[0].numpy() > 0.5,
+                        "voxel": batch_crop_voxels_within_box(VoxelInstances([inst.gt_voxels.data[k]]), box, K,
+                                                              24)[0].numpy() > 0,
+                        "verts": mesh.verts_list()[0].numpy(), "faces": mesh.faces_list()[0].numpy(),
+                        "full": m[0].numpy() > 0.5, "box": box[0].tolist()})
+    assert out
+    return out
+
+
+def _silhouette(verts, faces, m):
+    """Bins of an m×m ROI whose centre a triangle of the ROI-normalised mesh covers ([-1, 1]², image axes)."""
+    c = (np.arange(m) + 0.5) / m * 2 - 1
+    ys, xs = np.meshgrid(c, c, indexing="ij")
+    p = verts[:, :2]
+    out = np.zeros((m, m), bool)
+    for a, b, cc in faces:
+        t = p[[a, b, cc]]
+        d = (t[1, 0] - t[0, 0]) * (t[2, 1] - t[0, 1]) - (t[2, 0] - t[0, 0]) * (t[1, 1] - t[0, 1])
+        if abs(d) < 1e-12:
+            continue
+        w1 = ((xs - t[0, 0]) * (t[2, 1] - t[0, 1]) - (t[2, 0] - t[0, 0]) * (ys - t[0, 1])) / d
+        w2 = ((t[1, 0] - t[0, 0]) * (ys - t[0, 1]) - (xs - t[0, 0]) * (t[1, 1] - t[0, 1])) / d
+        out |= (w1 >= 0) & (w2 >= 0) & (w1 + w2 <= 1)
+    return out
+
+
+def _sample(full, us, vs):
+    """Our mask at continuous image points (pixel i covers [i, i + 1])."""
+    h, w = full.shape
+    ui, vi = np.floor(us).astype(int), np.floor(vs).astype(int)
+    ok = (ui >= 0) & (ui < w)
+    okv = (vi >= 0) & (vi < h)
+    out = np.zeros((len(vs), len(us)), bool)
+    out[np.ix_(okv, ok)] = full[np.ix_(vi[okv], ui[ok])]
+    return out
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+def landing(targets) -> dict[str, list[float]]:
+    """IoU of each shape target with our mask where Mesh R-CNN's code puts it: ROI bins (mesh), and the
+    voxel cells as its verts2voxel defines them (cell k of V spans k..k+1 of V-1 steps across the box, the
+    grid flipped to image axes) — and, beside them, with its own mask targets at the same sizes."""
+    out: dict[str, list[float]] = {"mesh": [], "voxel": [], "mesh_vs_mask_target": [], "voxel_vs_mask_target": []}
+    for t in targets:
+        x1, y1, x2, y2 = t["box"]
+        bins = (np.arange(28) + 0.5) / 28
+        mesh = _silhouette(t["verts"], t["faces"], 28)
+        out["mesh"].append(_iou(mesh, _sample(t["full"], x1 + bins * (x2 - x1), y1 + bins * (y2 - y1))))
+        out["mesh_vs_mask_target"].append(_iou(mesh, t["mask28"]))
+        idx = 23 - np.arange(24)  # column c holds verts2voxel index 23 - c (its flip), likewise rows
+        cells = (idx + 0.5) / 23
+        vox = t["voxel"].any(0)
+        out["voxel"].append(_iou(vox, _sample(t["full"], x2 - cells * (x2 - x1), y2 - cells * (y2 - y1))))
+        out["voxel_vs_mask_target"].append(_iou(vox, t["mask24"]))
+    return out
+
+
+def test_mesh_rcnn_own_targets_land_on_our_masks(exported):
+    res = landing(_targets(exported))
+    for k, v in res.items():
+        print(f"{k}: IoU mean {np.mean(v):.4f} min {np.min(v):.4f} over {len(v)} usable things")
+    assert np.mean(res["mesh"]) >= 0.98 and np.mean(res["voxel"]) >= 0.98
+
+
+def _one_per_image(root, split):
+    """Our records, one usable thing per image, numbered as the export's eval1 file."""
+    amodal = json.loads((root / "annotations" / f"amodal_{split}.json").read_text())
+    ev = _export(root, split, "eval1")
+    by_id = {a["id"]: a for a in amodal["annotations"]}
+    src_images = {im["id"]: im for im in amodal["images"]}
+    imgs, anns = [], []
+    for im in ev["images"]:
+        (a,) = [x for x in ev["annotations"] if x["image_id"] == im["id"]]
+        imgs.append(src_images[im["source_image_id"]] | {"id": im["id"]})
+        anns.append(by_id[a["id"]] | {"image_id": im["id"]})
+    return {"images": imgs, "annotations": anns, "categories": amodal["categories"]}, ev
+
+
+def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_path, monkeypatch):
+    import torch
+    from detectron2.structures import Boxes, Instances
+    from meshrcnn.evaluation import pix3d_evaluation
+    from meshrcnn.utils import shape as shape_utils
+
+    from front_render import objio
+    from front_render.categories import THING_IDS
+    from front_render.evaluate import evaluate
+
+    split = "train"  # the bigger split: more things, more cases
+    ours_gt, ev = _one_per_image(exported, split)
+    (tmp_path / "gt.json").write_text(json.dumps(ours_gt))
+    future = Path(json.loads((exported / "dataset_info.json").read_text())["config"]["future_root"])
+    rng = np.random.default_rng(0)
+    contiguous = {c: k for k, c in enumerate(THING_IDS)}
+    preds, pix3d_inputs = [], []
+    for n, (im, a) in enumerate(zip(ours_gt["images"], ours_gt["annotations"], strict=True)):
+        x, y, w, h = a["bbox"]
+        case = n % 5  # 0 perfect, 1 box off (IoU ~0.4), 2 mesh moved by 30 %, 3 wrong class, 4 perfect + a second
+        dets = []
+        box = [x, y, w, h] if case != 1 else [x + 0.45 * w, y, w, h]
+        o2c = np.array(a["object_to_camera"], float)
+        if case == 2:  # 30 % of the longest edge to the side: F1@0.3 far below 0.5
+            o2c[0, 3] += 0.3 * float(np.ptp(a["bbox3d"], axis=0).max())
+        cat = a["category_id"] if case != 3 else THING_IDS[(THING_IDS.index(a["category_id"]) + 1) % len(THING_IDS)]
+        seg = a["segmentation"] if case != 1 else masks.encode(np.roll(masks.decode(a["segmentation"]), int(0.45 * w), 1))
+        dets.append({"image_id": im["id"], "category_id": cat, "score": float(0.5 + 0.4 * rng.random()),
+                     "bbox": box, "segmentation": seg, "object_to_camera": o2c.tolist(), "model": a["model"]})
+        if case == 4:
+            dets.append(dets[0] | {"score": dets[0]["score"] / 2})
+        preds += dets
+        pix3d_inputs.append((im, dets))
+    ours = evaluate(exported, preds, split, gt_file=tmp_path / "gt.json", against="amodal")
+
+    # the same detections as Mesh R-CNN's model outputs: meshes in the unit box of their predicted box
+    meta = f"t_front_{split}_eval1"
+    meshrcnn_adapter.register(exported, prefix="t_front")
+    cfg = meshrcnn_adapter.config(meta, size=(ours_gt["images"][0]["width"], ours_gt["images"][0]["height"]))
+    monkeypatch.setattr(pix3d_evaluation.vis_utils, "print_instances_class_histogram", lambda *a, **k: None)
+    evaluator = pix3d_evaluation.Pix3DEvaluator(meta, cfg, False)
+    evaluator.reset()
+    for im, dets in pix3d_inputs:
+        inst = Instances((im["height"], im["width"]))
+        boxes = torch.tensor([[d["bbox"][0], d["bbox"][1], d["bbox"][0] + d["bbox"][2], d["bbox"][1] + d["bbox"][3]]
+                              for d in dets], dtype=torch.float32)
+        inst.pred_boxes = Boxes(boxes)
+        inst.scores = torch.tensor([d["score"] for d in dets])
+        inst.pred_classes = torch.tensor([contiguous[d["category_id"]] for d in dets])
+        inst.pred_masks = torch.tensor(np.stack([masks.decode(d["segmentation"]) for d in dets]))
+        f = float(im["K"][0][0])
+        meshes, dz = [], []
+        for d, b in zip(dets, boxes, strict=True):
+            v, t = objio.read_mesh(future / d["model"])
+            R, tt = meshrcnn_pose(np.array(d["object_to_camera"]), np.zeros(3), 1.0, f)
+            p3d = torch.tensor(v @ R.T + tt, dtype=torch.float32)
+            zr = torch.stack([p3d[:, 2].min(), p3d[:, 2].max()])
+            K = torch.tensor([[f, im["width"] / 2, im["height"] / 2]])
+            cub = shape_utils.box2D_to_cuboid3D(zr.view(1, 2), K, b.view(1, 4), torch.tensor([[im["width"], im["height"]]]))
+            txz, tyz = shape_utils.cuboid3D_to_unitbox3D(cub)
+            pxz = txz(p3d[:, [0, 2]].view(1, -1, 2))[0]
+            pyz = tyz(p3d[:, [1, 2]].view(1, -1, 2))[0]
+            unit = torch.stack([-pxz[:, 0], -pyz[:, 0], pxz[:, 1]], dim=1)
+            meshes.append((unit, torch.tensor(t, dtype=torch.int64)))
+            tc = float(zr.mean())
+            dz.append([f * float(zr[1] - zr[0]) / tc / float(b[3] - b[1])])
+        inst.pred_meshes = meshes
+        inst.pred_dz = torch.tensor(dz)
+        evaluator.process([{"image_id": im["id"]}], [{"instances": inst}])
+    theirs = evaluator.evaluate()["shape"]
+    for k in ("box", "mask", "mesh"):
+        assert ours[f"{k}_ap50"] == pytest.approx(float(theirs[f"{k}_ap@0.5"]), abs=1e-3), (k, ours, theirs)
+    assert 0.2 < ours["box_ap50"] < 1 and 0.2 < ours["mesh_ap50"] < 1  # imperfect, not degenerate
