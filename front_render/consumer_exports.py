@@ -24,7 +24,7 @@ def normalisation(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(2 * np.linalg.norm(vertices - c, axis=1).max())
 
 
-VOXELS = 128  # Pix3D's voxel.mat resolution; 32 leaves a voxel target's silhouette a cell off the mask
+VOXELS = 128  # Pix3D's own voxel.mat resolution (at 64 the voxel targets already sit less well: 0.968)
 
 
 def write_model(raw: Path, folder: Path, voxels: int = VOXELS) -> None:
@@ -46,8 +46,8 @@ def write_model(raw: Path, folder: Path, voxels: int = VOXELS) -> None:
 def voxelize(v: np.ndarray, t: np.ndarray, voxels: int) -> np.ndarray:
     """Solid occupancy G[i, j, k] at increasing x, y, z, `voxels` cells along the longest axis (cell
     centres at min + index · pitch): the surface, sampled on a barycentric lattice finer than half a cell,
-    with its enclosed holes filled. 128³ takes well under a second where trimesh's subdivision took
-    tens of seconds on a 15k-triangle model."""
+    with its enclosed holes filled. 10-30x faster than trimesh's voxelized().fill() at 128³ on the sample
+    models (0.4-1.7 s against 5.6-16 s, measured on a loaded 2-core machine)."""
     lo = v.min(0)
     pitch = float((v.max(0) - lo).max()) / (voxels - 1)
     tri = v[t]

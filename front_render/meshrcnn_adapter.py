@@ -20,11 +20,11 @@ pytorch3d and Mesh R-CNN are imported only when these are called (README: "Mesh 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from . import categories
 from .consumer_exports import MESHRCNN_FILES
+from .jsonio import read_object
 from .paths import SPLITS
 
 INSTALL_HINT = ("detectron2, pytorch3d and Mesh R-CNN are installed from their sources: see README, "
@@ -48,7 +48,7 @@ def load(json_file: Path, root: Path) -> list[dict]:
     crowd (sliver) things are left out here, as Mesh R-CNN's mapper would drop them."""
     from detectron2.structures import BoxMode
 
-    d = json.loads(Path(json_file).read_text())
+    d = read_object(Path(json_file))
     contiguous = {c: k for k, c in enumerate(categories.THING_IDS)}
     per_image: dict[int, list[dict]] = {im["id"]: [] for im in d["images"]}
     for a in d["annotations"]:
@@ -188,6 +188,7 @@ def _register_heads() -> None:
         return
     import torch
     from detectron2.modeling.roi_heads.roi_heads import select_foreground_proposals
+    from detectron2.structures import Instances
     from meshrcnn.modeling.roi_heads.roi_heads import MeshRCNNROIHeads
     from meshrcnn.structures import MeshInstances, VoxelInstances
 
@@ -205,7 +206,7 @@ def _register_heads() -> None:
 
         def _usable(self, proposals):
             fg, _ = select_foreground_proposals(proposals, self.num_classes)
-            kept = [p[p.gt_usable] for p in fg]
+            kept = [_select(p, p.gt_usable) for p in fg]
             self.seen["foreground"] = {int(i) for p in fg for i in p.gt_ann_ids}
             self.seen["shape"] = {int(i) for p in kept for i in p.gt_ann_ids}
             return kept
@@ -223,6 +224,19 @@ def _register_heads() -> None:
                 zero = sum(p.sum() for p in self.parameters()) * 0.0
                 return {k: zero for k in ("loss_voxel", "loss_chamfer", "loss_normals", "loss_edge")}
             return super()._forward_shape(features, instances)
+
+    def _select(p, keep):
+        """p[keep], also when nothing is kept (Mesh R-CNN's shape lists cannot be empty: left out then,
+        as its losses skip images without proposals)."""
+        idx = keep.nonzero().flatten().tolist()
+        out = Instances(p.image_size)
+        for k, v in p.get_fields().items():
+            if isinstance(v, (VoxelInstances, MeshInstances)):
+                if idx:
+                    out.set(k, type(v)([v.data[i] for i in idx]))
+            else:
+                out.set(k, v[keep])
+        return out
 
     def _padded(p):
         if len(p) == 0:

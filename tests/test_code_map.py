@@ -20,7 +20,7 @@ LAYERS = {
     "post": {"post", "splits", "convert", "merge", "instance3d", "house_rays"},
     "consume": {"dataset", "validate", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "preview", "consumer_exports", "glb_export", "integrations",
-                "meshrcnn_adapter"},
+                "meshrcnn_adapter", "meshrcnn_targets"},
 }
 ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},
            "render": {"core", "load", "render"}, "post": {"core", "load", "post"}, "consume": {"core", "consume"}}

@@ -5,6 +5,7 @@ stack is not installed (CI: it has no wheels)."""
 
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -27,22 +28,17 @@ def _export(root, split, kind="all"):
     return json.loads((root / "annotations" / f"meshrcnn_{split}{'' if kind == 'train' else '_' + kind}.json").read_text())
 
 
-def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_ones_only(exported, tmp_path):
+def _train(root, prefix, iterations, out):
+    """Mesh R-CNN's trainer through the adapter; per step the batch's image ids, the ROI heads' counts
+    and the losses."""
     from detectron2.engine import HookBase
 
-    meshrcnn_adapter.register(exported, prefix="t_front")
-    d = _export(exported, "train")
-    w, h = d["images"][0]["width"], d["images"][0]["height"]
-    visible = {}  # image id -> its non-crowd things
-    for a in d["annotations"]:
-        if not a["iscrowd"]:
-            visible.setdefault(a["image_id"], set()).add(a["id"])
-    usable = {a["id"] for a in d["annotations"] if a["usable"]}
-    assert usable and {a["id"] for a in d["annotations"]} - usable  # both kinds are there to tell apart
-    cfg = meshrcnn_adapter.config("t_front_train", size=(w, h), iterations=6, output_dir=tmp_path)
+    meshrcnn_adapter.register(root, prefix=prefix)
+    im = _export(root, "train")["images"][0]
+    cfg = meshrcnn_adapter.config(f"{prefix}_train", size=(im["width"], im["height"]), iterations=iterations,
+                                  output_dir=out)
     trainer = meshrcnn_adapter.trainer(cfg)
-    steps = []
-    batch = []
+    steps, batch = [], []
     trainer.model.register_forward_pre_hook(lambda m, args: batch.append([x["image_id"] for x in args[0]]))
 
     class Record(HookBase):
@@ -52,9 +48,25 @@ def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_one
 
     trainer.register_hooks([Record()])
     trainer.train()
-    assert len(steps) == 6
+    assert len(steps) == iterations
+    return steps
+
+
+def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_ones_only(exported, tmp_path):
+    root = tmp_path / "ds"  # a copy whose even images have no usable thing: empty shape sets per image occur
+    shutil.copytree(exported, root, ignore=shutil.ignore_patterns("raw", "shards", "preview"))
+    d = _export(root, "train")
+    for a in d["annotations"]:
+        a["usable"] = a["usable"] and a["image_id"] % 2 == 1
+    (root / "annotations" / "meshrcnn_train_all.json").write_text(json.dumps(d))
+    visible = {}  # image id -> its non-crowd things
+    for a in d["annotations"]:
+        if not a["iscrowd"]:
+            visible.setdefault(a["image_id"], set()).add(a["id"])
+    usable = {a["id"] for a in d["annotations"] if a["usable"]}
+    assert usable and {a["id"] for a in d["annotations"]} - usable  # both kinds are there to tell apart
     shape_seen = set()
-    for images, seen, losses in steps:
+    for images, seen, losses in _train(root, "t_front", 8, tmp_path / "run"):
         things = set().union(*(visible.get(i, set()) for i in images))
         assert seen["targets"] == things  # the 2D heads are given every visible thing of the batch
         assert seen["usable_targets"] == things & usable
@@ -64,94 +76,23 @@ def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_one
         assert {"loss_mask", "loss_voxel", "loss_chamfer", "loss_z_reg", "loss_cls"} <= set(losses)
         shape_seen |= seen["shape"]
     assert shape_seen and shape_seen <= usable
-
-
-def _targets(exported, split="train"):
-    """Per usable thing of a split, from Mesh R-CNN's own code on its exported box: the mask target (its
-    batch_crop_masks_within_box) at 28 and 24, the voxel target at 24 (batch_crop_voxels_within_box), the
-    mesh target (batch_crop_meshes_within_box), our full-image mask and the box."""
-    from meshrcnn.structures.mask import batch_crop_masks_within_box
-    from meshrcnn.structures.mesh import MeshInstances, batch_crop_meshes_within_box
-    from meshrcnn.structures.voxel import VoxelInstances, batch_crop_voxels_within_box
-
-    name = f"t_front_{split}"
-    meshrcnn_adapter.register(exported, prefix="t_front")
-    im = _export(exported, split)["images"][0]
-    mapper = meshrcnn_adapter.mapper(meshrcnn_adapter.config(name, size=(im["width"], im["height"])), True, (name,))
-    out = []
-    for rec in meshrcnn_adapter.load(exported / "annotations" / f"meshrcnn_{split}_all.json", exported):
-        inst = mapper(rec)["instances"]
-        for k in range(len(inst)):
-            if not inst.gt_usable[k]:
-                continue
-            box, K, m = inst.gt_boxes.tensor[k:k + 1], inst.gt_K[k:k + 1], inst.gt_masks[k:k + 1]
-            mesh = batch_crop_meshes_within_box(MeshInstances([inst.gt_meshes.data[k]]), box, K)
-            out.append({"mask28": batch_crop_masks_within_box(m, box, 28)[0].numpy() > 0.5,
-                        "mask24": batch_crop_masks_within_box(m, box, 24)[0].numpy() > 0.5,
-                        "voxel": batch_crop_voxels_within_box(VoxelInstances([inst.gt_voxels.data[k]]), box, K,
-                                                              24)[0].numpy() > 0,
-                        "verts": mesh.verts_list()[0].numpy(), "faces": mesh.faces_list()[0].numpy(),
-                        "full": m[0].numpy() > 0.5, "box": box[0].tolist()})
-    assert out
-    return out
-
-
-def _silhouette(verts, faces, m):
-    """Bins of an m×m ROI whose centre a triangle of the ROI-normalised mesh covers ([-1, 1]², image axes)."""
-    c = (np.arange(m) + 0.5) / m * 2 - 1
-    ys, xs = np.meshgrid(c, c, indexing="ij")
-    p = verts[:, :2]
-    out = np.zeros((m, m), bool)
-    for a, b, cc in faces:
-        t = p[[a, b, cc]]
-        d = (t[1, 0] - t[0, 0]) * (t[2, 1] - t[0, 1]) - (t[2, 0] - t[0, 0]) * (t[1, 1] - t[0, 1])
-        if abs(d) < 1e-12:
-            continue
-        w1 = ((xs - t[0, 0]) * (t[2, 1] - t[0, 1]) - (t[2, 0] - t[0, 0]) * (ys - t[0, 1])) / d
-        w2 = ((t[1, 0] - t[0, 0]) * (ys - t[0, 1]) - (xs - t[0, 0]) * (t[1, 1] - t[0, 1])) / d
-        out |= (w1 >= 0) & (w2 >= 0) & (w1 + w2 <= 1)
-    return out
-
-
-def _sample(full, us, vs):
-    """Our mask at continuous image points (pixel i covers [i, i + 1])."""
-    h, w = full.shape
-    ui, vi = np.floor(us).astype(int), np.floor(vs).astype(int)
-    ok = (ui >= 0) & (ui < w)
-    okv = (vi >= 0) & (vi < h)
-    out = np.zeros((len(vs), len(us)), bool)
-    out[np.ix_(okv, ok)] = full[np.ix_(vi[okv], ui[ok])]
-    return out
-
-
-def _iou(a, b):
-    return (a & b).sum() / max((a | b).sum(), 1)
-
-
-def landing(targets) -> dict[str, list[float]]:
-    """IoU of each shape target with our mask where Mesh R-CNN's code puts it: ROI bins (mesh), and the
-    voxel cells as its verts2voxel defines them (cell k of V spans k..k+1 of V-1 steps across the box, the
-    grid flipped to image axes) — and, beside them, with its own mask targets at the same sizes."""
-    out: dict[str, list[float]] = {"mesh": [], "voxel": [], "mesh_vs_mask_target": [], "voxel_vs_mask_target": []}
-    for t in targets:
-        x1, y1, x2, y2 = t["box"]
-        bins = (np.arange(28) + 0.5) / 28
-        mesh = _silhouette(t["verts"], t["faces"], 28)
-        out["mesh"].append(_iou(mesh, _sample(t["full"], x1 + bins * (x2 - x1), y1 + bins * (y2 - y1))))
-        out["mesh_vs_mask_target"].append(_iou(mesh, t["mask28"]))
-        idx = 23 - np.arange(24)  # column c holds verts2voxel index 23 - c (its flip), likewise rows
-        cells = (idx + 0.5) / 23
-        vox = t["voxel"].any(0)
-        out["voxel"].append(_iou(vox, _sample(t["full"], x2 - cells * (x2 - x1), y2 - cells * (y2 - y1))))
-        out["voxel_vs_mask_target"].append(_iou(vox, t["mask24"]))
-    return out
+    for a in d["annotations"]:  # nothing usable at all: the shape losses are zero, the 2D ones train
+        a["usable"] = False
+    (root / "annotations" / "meshrcnn_train_all.json").write_text(json.dumps(d))
+    for _, seen, losses in _train(root, "t_none", 2, tmp_path / "none"):
+        assert seen["shape"] == set() and seen["targets"]
+        assert losses["loss_voxel"] == losses["loss_chamfer"] == 0.0 and losses["loss_cls"] > 0
 
 
 def test_mesh_rcnn_own_targets_land_on_our_masks(exported):
-    res = landing(_targets(exported))
+    from front_render.meshrcnn_targets import target_ious
+
+    res = target_ious(exported, "train", prefix="t_targets")
     for k, v in res.items():
         print(f"{k}: IoU mean {np.mean(v):.4f} min {np.min(v):.4f} over {len(v)} usable things")
-    assert np.mean(res["mesh"]) >= 0.98 and np.mean(res["voxel"]) >= 0.98
+    assert len(res["mesh"]) == sum(a["usable"] for a in _export(exported, "train")["annotations"])
+    assert np.mean(res["mesh"]) >= 0.98 and np.min(res["mesh"]) >= 0.95  # measured: 1.0000, 1.0000
+    assert np.mean(res["voxel_vs_mesh"]) >= 0.98  # the voxel target sits where the mesh target is (0.990)
 
 
 def _one_per_image(root, split):
@@ -240,4 +181,5 @@ def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_pa
     theirs = evaluator.evaluate()["shape"]
     for k in ("box", "mask", "mesh"):
         assert ours[f"{k}_ap50"] == pytest.approx(float(theirs[f"{k}_ap@0.5"]), abs=1e-3), (k, ours, theirs)
+    print({k: (ours[f"{k}_ap50"], float(theirs[f"{k}_ap@0.5"])) for k in ("box", "mask", "mesh")})
     assert 0.2 < ours["box_ap50"] < 1 and 0.2 < ours["mesh_ap50"] < 1  # imperfect, not degenerate

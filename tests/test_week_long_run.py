@@ -464,8 +464,9 @@ def test_ctrl_c_during_post_exits_130_in_one_line_and_leaves_no_temporary_file(r
     command = str(Path(sys.executable).parent / "front-render")  # the installed command, as a user runs it
     p = subprocess.Popen([command, "post", str(out), "--post-workers", "2"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, start_new_session=True)
-    if when == "while Python imports":
-        time.sleep(0.05)
+    if when == "while Python imports":  # past the interpreter's own start-up: numpy is being mapped in
+        while p.poll() is None and "numpy" not in Path(f"/proc/{p.pid}/maps").read_text():
+            time.sleep(0.002)
     elif when == "while pool workers start":
         while not (out / LOCK_NAME).exists() and p.poll() is None:
             time.sleep(0.002)
