@@ -68,7 +68,7 @@ def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None
         p = predictions[d.index]
         if "object_to_camera" not in p or "model" not in p or root is None:
             return 0.0  # no 3D prediction, or no ground-truth models to compare with
-        pv, pt = shape_metrics.placed(_model_path(p["model"], root), np.array(p["object_to_camera"], float))
+        pv, pt = shape_metrics.placed(_model_path(p["model"], root, d.index), np.array(p["object_to_camera"], float))
         gv, gtf = shape_metrics.placed(root / anns[t.id]["model"], np.array(anns[t.id]["object_to_camera"], float))
         return shape_metrics.f1(pv, pt, gv, gtf, mesh_z)
 
@@ -147,10 +147,10 @@ def _xyxy(b) -> tuple[float, float, float, float]:
     return float(b[0]), float(b[1]), float(b[0] + b[2]), float(b[1] + b[3])
 
 
-def _model_path(model: str, root: Path) -> Path:
+def _model_path(model: str, root: Path, k: int) -> Path:
     p = Path(model) if Path(model).is_absolute() else root / model
     if not p.is_file():
-        raise InputError("predictions", "model", f"{p} is not a file")
+        raise InputError("predictions", f"$[{k}].model", f"{p} is not a file")
     return p
 
 

@@ -186,11 +186,8 @@ def _register_heads() -> None:
 
     if ROI_HEADS in ROI_HEADS_REGISTRY:
         return
-    import torch
     from detectron2.modeling.roi_heads.roi_heads import select_foreground_proposals
-    from detectron2.structures import Instances
     from meshrcnn.modeling.roi_heads.roi_heads import MeshRCNNROIHeads
-    from meshrcnn.structures import MeshInstances, VoxelInstances
 
     class FrontMeshRCNNROIHeads(MeshRCNNROIHeads):
         """`seen` counts, per training step, the annotation ids of the targets (2D heads) and of the
@@ -224,28 +221,6 @@ def _register_heads() -> None:
                 zero = sum(p.sum() for p in self.parameters()) * 0.0
                 return {k: zero for k in ("loss_voxel", "loss_chamfer", "loss_normals", "loss_edge")}
             return super()._forward_shape(features, instances)
-
-    def _select(p, keep):
-        """p[keep], also when nothing is kept (Mesh R-CNN's shape lists cannot be empty: left out then,
-        as its losses skip images without proposals)."""
-        idx = keep.nonzero().flatten().tolist()
-        out = Instances(p.image_size)
-        for k, v in p.get_fields().items():
-            if isinstance(v, (VoxelInstances, MeshInstances)):
-                if idx:
-                    out.set(k, type(v)([v.data[i] for i in idx]))
-            else:
-                out.set(k, v[keep])
-        return out
-
-    def _padded(p):
-        if len(p) == 0:
-            return p
-        n = max(len(v) for v in p.gt_voxels)
-        p.gt_voxels = VoxelInstances([torch.cat([v, v[:1].expand(n - len(v), 3)]) for v in p.gt_voxels])
-        n = max(len(v) for v, _ in p.gt_meshes)
-        p.gt_meshes = MeshInstances([(torch.cat([v, v[:1].expand(n - len(v), 3)]), f) for v, f in p.gt_meshes])
-        return p
 
     ROI_HEADS_REGISTRY.register(FrontMeshRCNNROIHeads)
 
@@ -300,3 +275,34 @@ def predict(cfg, model, dataset: str, folder: str | Path) -> list[dict]:
                     det |= {"object_to_camera": np.eye(4).tolist(), "model": str(obj.resolve())}
                 out.append(det)
     return out
+
+
+def _select(p, keep):
+    """p[keep], also when nothing is kept (Mesh R-CNN's shape lists cannot be empty: left out then,
+    as its losses skip images without proposals)."""
+    from detectron2.structures import Instances
+    from meshrcnn.structures import MeshInstances, VoxelInstances
+
+    idx = keep.nonzero().flatten().tolist()
+    out = Instances(p.image_size)
+    for k, v in p.get_fields().items():
+        if isinstance(v, (VoxelInstances, MeshInstances)):
+            if idx:
+                out.set(k, type(v)([v.data[i] for i in idx]))
+        else:
+            out.set(k, v[keep])
+    return out
+
+def _padded(p):
+    """Ground-truth voxels and meshes of one image's proposals at one size (Mesh R-CNN stacks them):
+    a repeated first point, an unreferenced copy of the first vertex — no target changes."""
+    import torch
+    from meshrcnn.structures import MeshInstances, VoxelInstances
+
+    if len(p) == 0:
+        return p
+    n = max(len(v) for v in p.gt_voxels)
+    p.gt_voxels = VoxelInstances([torch.cat([v, v[:1].expand(n - len(v), 3)]) for v in p.gt_voxels])
+    n = max(len(v) for v, _ in p.gt_meshes)
+    p.gt_meshes = MeshInstances([(torch.cat([v, v[:1].expand(n - len(v), 3)]), f) for v, f in p.gt_meshes])
+    return p
