@@ -330,13 +330,8 @@ def cmd_evaluate(a) -> int:
     _warn_if_being_written(a.out)
     if a.predictions is None and a.panoptic is None and a.layout_depth is None:
         raise UsageError("give PREDICTIONS (detections), --panoptic or --layout-depth")
-    try:
-        res = evaluate(a.out, None if a.predictions is None else load_predictions(a.predictions), a.split,
-                       a.future, a.panoptic, a.layout_depth, a.against, a.mesh_z)
-    except InputError as e:
-        if e.file != "predictions" or a.predictions is None:
-            raise
-        raise InputError(a.predictions, e.field, e.problem) from None  # name the user's file
+    res = evaluate(a.out, None if a.predictions is None else load_predictions(a.predictions), a.split, a.future,
+                   a.panoptic, a.layout_depth, a.against, a.mesh_z, source=a.predictions or "predictions")
     print(json.dumps(res, indent=1))
     return 0
 

@@ -33,15 +33,16 @@ from .paths import Layout
 
 def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", future: Path | None = None,
              panoptic: Path | None = None, layout_depth: Path | None = None, against: str = "instances",
-             mesh_z: str = "gt", gt_file: Path | None = None) -> dict:
+             mesh_z: str = "gt", gt_file: Path | None = None, source: str | Path = "predictions") -> dict:
     """`gt_file` replaces the split's instances (or amodal) file by another file of the same records (a
-    subset, or one thing per image as Mesh R-CNN's evaluator wants)."""
+    subset, or one thing per image as Mesh R-CNN's evaluator wants); `source` names the detections in
+    errors (their file)."""
     ds = Layout(Path(out))
     ds.require()
     res: dict = {"split": split, "against": against}
     if predictions is not None:
         gt_path = Path(gt_file) if gt_file else ds.annotations(against, split)
-        res |= _detection_metrics(gt_path, predictions, ds.future_root(future), mesh_z)
+        res |= _detection_metrics(gt_path, predictions, ds.future_root(future), mesh_z, source)
     if panoptic is not None:
         res["panoptic"] = panoptic_metrics(ds, panoptic, split)
     if layout_depth is not None:
@@ -56,10 +57,11 @@ def load_predictions(path: Path) -> list[dict]:
     return preds
 
 
-def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None, mesh_z: str) -> dict:
+def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None, mesh_z: str,
+                       source: str | Path) -> dict:
     with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
         gt = COCO(str(gt_path))
-    dets = [_detection(k, p, gt.imgs) for k, p in enumerate(predictions)]
+    dets = [_detection(k, p, gt.imgs, source) for k, p in enumerate(predictions)]
     truths = [seed_metrics.Truth(a["id"], a["image_id"], a["category_id"], _xyxy(a["bbox"]), a["segmentation"],
                                  records.usable_for_shape(a), bool(a.get("iscrowd", 0))) for a in gt.dataset["annotations"]]
     anns = gt.anns
@@ -68,7 +70,7 @@ def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None
         p = predictions[d.index]
         if "object_to_camera" not in p or "model" not in p or root is None:
             return 0.0  # no 3D prediction, or no ground-truth models to compare with
-        pv, pt = shape_metrics.placed(_model_path(p["model"], root, d.index), np.array(p["object_to_camera"], float))
+        pv, pt = shape_metrics.placed(_model_path(p["model"], root, f"$[{d.index}].model", source), np.array(p["object_to_camera"], float))
         gv, gtf = shape_metrics.placed(root / anns[t.id]["model"], np.array(anns[t.id]["object_to_camera"], float))
         return shape_metrics.f1(pv, pt, gv, gtf, mesh_z)
 
@@ -84,53 +86,53 @@ def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None
             "usable_things": sum(t.usable for t in truths)}
 
 
-def _detection(k: int, p: dict, images: dict) -> seed_metrics.Detection:
+def _detection(k: int, p: dict, images: dict, source: str | Path) -> seed_metrics.Detection:
     """One prediction, checked field by field (errors name the entry and the field)."""
     where = f"$[{k}]"
     for key in ("image_id", "category_id", "score", "bbox", "segmentation"):
         if key not in p:
-            raise InputError("predictions", f"{where}.{key}", "missing")
+            raise InputError(source, f"{where}.{key}", "missing")
     if not isinstance(p["image_id"], int) or p["image_id"] not in images:
-        raise InputError("predictions", f"{where}.image_id", f"image {p['image_id']!r} is not in this split; "
+        raise InputError(source, f"{where}.image_id", f"image {p['image_id']!r} is not in this split; "
                          "predictions of another split? (--split)")
     if not isinstance(p["category_id"], int) or p["category_id"] not in categories.THING_IDS:
-        raise InputError("predictions", f"{where}.category_id", f"{p['category_id']!r} is not a thing class id (1-34)")
+        raise InputError(source, f"{where}.category_id", f"{p['category_id']!r} is not a thing class id (1-34)")
     if not _finite_number(p["score"]):
-        raise InputError("predictions", f"{where}.score", f"{p['score']!r} is not a finite number")
+        raise InputError(source, f"{where}.score", f"{p['score']!r} is not a finite number")
     box = p["bbox"]
     if not (isinstance(box, list) and len(box) == 4 and all(map(_finite_number, box)) and box[2] >= 0 <= box[3]):
-        raise InputError("predictions", f"{where}.bbox", f"{box!r} is not [x, y, w, h] of finite numbers, w, h >= 0")
+        raise InputError(source, f"{where}.bbox", f"{box!r} is not [x, y, w, h] of finite numbers, w, h >= 0")
     im = images[p["image_id"]]
-    rle = to_rle(p["segmentation"], im["height"], im["width"], f"{where}.segmentation")
+    rle = to_rle(p["segmentation"], im["height"], im["width"], f"{where}.segmentation", source)
     if "object_to_camera" in p:
         m = p["object_to_camera"]
         if not (isinstance(m, list) and len(m) == 4 and all(isinstance(r, list) and len(r) == 4
                                                             and all(map(_finite_number, r)) for r in m)):
-            raise InputError("predictions", f"{where}.object_to_camera", "not a 4x4 matrix of finite numbers")
+            raise InputError(source, f"{where}.object_to_camera", "not a 4x4 matrix of finite numbers")
         if not isinstance(p.get("model"), str):
-            raise InputError("predictions", f"{where}.model", "object_to_camera needs a model (an OBJ path)")
+            raise InputError(source, f"{where}.model", "object_to_camera needs a model (an OBJ path)")
     return seed_metrics.Detection(k, p["image_id"], p["category_id"], float(p["score"]), _xyxy(box), rle)
 
 
-def to_rle(seg, height: int, width: int, where: str = "segmentation") -> dict:
+def to_rle(seg, height: int, width: int, where: str = "segmentation", source: str | Path = "predictions") -> dict:
     """Compressed RLE of a COCO segmentation: compressed or uncompressed RLE, or polygons."""
     if isinstance(seg, list):
         if not seg or not all(isinstance(poly, list) and len(poly) >= 6 and len(poly) % 2 == 0
                               and all(map(_finite_number, poly)) for poly in seg):
-            raise InputError("predictions", where, "polygons must be lists of x, y pairs (at least 3 points)")
+            raise InputError(source, where, "polygons must be lists of x, y pairs (at least 3 points)")
         return _str_counts(mask_utils.merge(mask_utils.frPyObjects(seg, height, width)))
     if not isinstance(seg, dict) or "counts" not in seg or "size" not in seg:
-        raise InputError("predictions", where, "expected an RLE {size, counts} or a list of polygons")
+        raise InputError(source, where, "expected an RLE {size, counts} or a list of polygons")
     if list(seg["size"]) != [height, width]:
-        raise InputError("predictions", f"{where}.size", f"{seg['size']!r} is not the image's [{height}, {width}]")
+        raise InputError(source, f"{where}.size", f"{seg['size']!r} is not the image's [{height}, {width}]")
     counts = seg["counts"]
     if isinstance(counts, list):
         if not all(isinstance(c, int) and c >= 0 for c in counts) or sum(counts) != height * width:
-            raise InputError("predictions", f"{where}.counts", f"uncompressed counts must be non-negative ints "
+            raise InputError(source, f"{where}.counts", f"uncompressed counts must be non-negative ints "
                              f"summing to {height * width}")
         return _str_counts(mask_utils.frPyObjects(seg, height, width))
     if not isinstance(counts, str):
-        raise InputError("predictions", f"{where}.counts", "expected a string (compressed) or a list of ints")
+        raise InputError(source, f"{where}.counts", "expected a string (compressed) or a list of ints")
     return {"size": [height, width], "counts": counts}
 
 
@@ -147,10 +149,10 @@ def _xyxy(b) -> tuple[float, float, float, float]:
     return float(b[0]), float(b[1]), float(b[0] + b[2]), float(b[1] + b[3])
 
 
-def _model_path(model: str, root: Path, k: int) -> Path:
+def _model_path(model: str, root: Path, where: str, source: str | Path) -> Path:
     p = Path(model) if Path(model).is_absolute() else root / model
     if not p.is_file():
-        raise InputError("predictions", f"$[{k}].model", f"{p} is not a file")
+        raise InputError(source, where, f"{p} is not a file")
     return p
 
 
