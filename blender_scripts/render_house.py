@@ -1,7 +1,8 @@
 """Runs under bpy: executes job specs written by front_render.jobspec.
 
 Thin on purpose: every decision (pass indices, matrices, seeds, lights) is in the job.
-Writes raw/<house>/beauty_<k>.exr and ids_<k>.exr (the id pass), meta.json, then DONE last.
+Writes raw/<house>/beauty_<k>.exr and ids_<k>.exr (the id pass), meta.json, then RENDERED last (the parent
+checks them and certifies the house as DONE).
 Usage: python render_house.py JOB.json        one house
        python render_house.py --list-gpus     the GPUs Cycles would use (GPUS:name,name)
        python render_house.py --serve FD      house after house: "JOB<TAB>LOG" lines on stdin, one

@@ -45,7 +45,8 @@ def main() -> None:
         raise SystemExit(reason)
     cfg, trainer = train(a.root, a.iterations, a.output, a.lr)
     if a.predictions:
-        preds = meshrcnn_adapter.predict(cfg, trainer.model, "front3d_meshrcnn_test", a.output / "meshes")
+        meshes = a.predictions.parent / f"{a.predictions.stem}_meshes"  # beside it: evaluate reads meshes there
+        preds = meshrcnn_adapter.predict(cfg, trainer.model, "front3d_meshrcnn_test", meshes)
         a.predictions.write_text(json.dumps(preds))
         log.info("%d detections of the test split in %s", len(preds), a.predictions)
 

@@ -105,6 +105,8 @@ def _post_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--splits-subset", action="store_true",
                    help="with --splits: houses of OUT that are not listed are left out (their files removed)")
     p.add_argument("--keep-empty", action="store_true", help="keep images without a usable thing")
+    p.add_argument("--allow-empty-split", action="store_true",
+                   help="a split whose houses give no image is published without an error (default: exit 1)")
     p.add_argument("--min-visible-px", type=_int_at_least(0), default=0, metavar="N",
                    help="things with fewer visible pixels are marked iscrowd 1 (ignored) and not usable for shape "
                    "(default 0: none)")
@@ -235,7 +237,7 @@ def _post_options(a):
     if a.min_visible_fraction > 1:
         raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
-                        a.min_visible_px, a.min_visible_fraction)
+                        a.min_visible_px, a.min_visible_fraction, a.allow_empty_split)
 
 
 def _post_failed(s) -> bool:
@@ -331,7 +333,8 @@ def cmd_evaluate(a) -> int:
     if a.predictions is None and a.panoptic is None and a.layout_depth is None:
         raise UsageError("give PREDICTIONS (detections), --panoptic or --layout-depth")
     res = evaluate(a.out, None if a.predictions is None else load_predictions(a.predictions), a.split, a.future,
-                   a.panoptic, a.layout_depth, a.against, a.mesh_z, source=a.predictions or "predictions")
+                   a.panoptic, a.layout_depth, a.against, a.mesh_z, source=a.predictions or "predictions",
+                   models=a.models)
     print(json.dumps(res, indent=1))
     return 0
 
@@ -402,6 +405,8 @@ def _reader_commands(sub) -> None:
                    help="AP^mesh depth: Mesh R-CNN's ground-truth z-centre (default) or the predicted one")
     p.add_argument("--split", default="test", choices=("train", "test"))
     p.add_argument("--future", type=Path, help="3D-FUTURE root (default: the one the build recorded)")
+    p.add_argument("--models", type=Path, help="folder of the predicted meshes, when it is neither under the "
+                   "3D-FUTURE root nor beside PREDICTIONS (no other path is read)")
     p.set_defaults(fn=cmd_evaluate)
     p = sub.add_parser("stats", help="dataset statistics per split")
     p.add_argument("out", type=Path)

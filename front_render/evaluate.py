@@ -24,25 +24,31 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from . import categories, depth_metrics, exrio, records, seed_metrics, shape_metrics
+from . import categories, depth_metrics, exrio, masks, records, seed_metrics, shape_metrics
 from .errors import InputError
 from .jsonio import read_json, read_object
 from .panoptic_quality import PQStat, read_ids
 from .paths import Layout
+from .records import check_document
 
 
 def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", future: Path | None = None,
              panoptic: Path | None = None, layout_depth: Path | None = None, against: str = "instances",
-             mesh_z: str = "gt", gt_file: Path | None = None, source: str | Path = "predictions") -> dict:
+             mesh_z: str = "gt", gt_file: Path | None = None, source: str | Path = "predictions",
+             models: Path | None = None) -> dict:
     """`gt_file` replaces the split's instances (or amodal) file by another file of the same records (a
     subset, or one thing per image as Mesh R-CNN's evaluator wants); `source` names the detections in
-    errors (their file)."""
+    errors (their file). Predicted meshes (`model`) must lie under the 3D-FUTURE root, the folder of
+    `source`, or `models`."""
     ds = Layout(Path(out))
     ds.require()
     res: dict = {"split": split, "against": against}
     if predictions is not None:
         gt_path = Path(gt_file) if gt_file else ds.annotations(against, split)
-        res |= _detection_metrics(gt_path, predictions, ds.future_root(future), mesh_z, source)
+        gt = check_document(gt_path, read_object(gt_path), against)
+        root = ds.future_root(future)
+        roots = [r for r in (root, Path(source).parent if isinstance(source, Path) else None, models) if r]
+        res |= _detection_metrics(gt, predictions, root, roots, mesh_z, source)
     if panoptic is not None:
         res["panoptic"] = panoptic_metrics(ds, panoptic, split)
     if layout_depth is not None:
@@ -57,20 +63,24 @@ def load_predictions(path: Path) -> list[dict]:
     return preds
 
 
-def _detection_metrics(gt_path: Path, predictions: list[dict], root: Path | None, mesh_z: str,
+def _detection_metrics(gt_doc: dict, predictions: list[dict], root: Path | None, roots: list[Path], mesh_z: str,
                        source: str | Path) -> dict:
+    gt = COCO()
+    gt.dataset = gt_doc
     with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
-        gt = COCO(str(gt_path))
+        gt.createIndex()
     dets = [_detection(k, p, gt.imgs, source) for k, p in enumerate(predictions)]
+    models = {k: _model_path(p["model"], roots, f"$[{k}].model", source) for k, p in enumerate(predictions)
+              if "object_to_camera" in p and root is not None}
     truths = [seed_metrics.Truth(a["id"], a["image_id"], a["category_id"], _xyxy(a["bbox"]), a["segmentation"],
                                  records.usable_for_shape(a), bool(a.get("iscrowd", 0))) for a in gt.dataset["annotations"]]
     anns = gt.anns
 
     def mesh_f1(d: seed_metrics.Detection, t: seed_metrics.Truth) -> float:
         p = predictions[d.index]
-        if "object_to_camera" not in p or "model" not in p or root is None:
+        if d.index not in models or root is None:
             return 0.0  # no 3D prediction, or no ground-truth models to compare with
-        pv, pt = shape_metrics.placed(_model_path(p["model"], root, f"$[{d.index}].model", source), np.array(p["object_to_camera"], float))
+        pv, pt = shape_metrics.placed(models[d.index], np.array(p["object_to_camera"], float))
         gv, gtf = shape_metrics.placed(root / anns[t.id]["model"], np.array(anns[t.id]["object_to_camera"], float))
         return shape_metrics.f1(pv, pt, gv, gtf, mesh_z)
 
@@ -133,6 +143,8 @@ def to_rle(seg, height: int, width: int, where: str = "segmentation", source: st
         return _str_counts(mask_utils.frPyObjects(seg, height, width))
     if not isinstance(counts, str):
         raise InputError(source, f"{where}.counts", "expected a string (compressed) or a list of ints")
+    if why := masks.rle_problem(counts, height, width):
+        raise InputError(source, f"{where}.counts", f"not a compressed RLE of a {height}x{width} mask: {why}")
     return {"size": [height, width], "counts": counts}
 
 
@@ -149,10 +161,20 @@ def _xyxy(b) -> tuple[float, float, float, float]:
     return float(b[0]), float(b[1]), float(b[0] + b[2]), float(b[1] + b[3])
 
 
-def _model_path(model: str, root: Path, where: str, source: str | Path) -> Path:
-    p = Path(model) if Path(model).is_absolute() else root / model
+MAX_MODEL_BYTES = 256 << 20  # a predicted mesh bigger than any 3D-FUTURE model is refused unread
+
+
+def _model_path(model: str, roots: list[Path], where: str, source: str | Path) -> Path:
+    """A predicted mesh: a regular file under one of `roots` (the 3D-FUTURE root, the predictions' folder,
+    --models), never anything else the process could read (/etc/passwd, /dev/zero)."""
+    p = (Path(model) if Path(model).is_absolute() else roots[0] / model).resolve()
+    if not any(p.is_relative_to(r.resolve()) for r in roots):
+        raise InputError(source, where, f"{model!r} is outside the 3D-FUTURE root and the predictions' folders "
+                         f"({', '.join(map(str, roots))}); --models names another")
     if not p.is_file():
         raise InputError(source, where, f"{p} is not a file")
+    if p.stat().st_size > MAX_MODEL_BYTES:
+        raise InputError(source, where, f"{p} has {p.stat().st_size} bytes, more than {MAX_MODEL_BYTES}")
     return p
 
 

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .jobspec import INPUTS
+from .lock import ensure_held
 from .paths import Layout
 from .workers import SERVE_HOUSES, HouseResult, NotStarted, OneHouse, ServedHouse, Server, ServerGone
 
@@ -37,6 +37,7 @@ def run_local(run: Run, workers: int) -> None:
             if ahead is None and run.queue:
                 ahead = run.next_job()
             time.sleep(0.05)  # a finished house is seen within 50 ms
+            ensure_held(run.ds.root)  # a lost lock stops the run at once (the finally kills the workers)
             for slot, h in list(running.items()):
                 if n := h.new_views():
                     run.bar.update(n)
@@ -49,7 +50,7 @@ def run_local(run: Run, workers: int) -> None:
                     restarts[h.house] += 1
                     log.warning("house %s: its Blender process died before it began the house (%s); giving it "
                                 "to a fresh one", h.house, res.reason)
-                    run.ds.reset_raw(h.house, keep=("job.json", INPUTS))
+                    run.ds.reset_raw(h.house, keep=("job.json", run.inputs))
                     running[slot] = _start(run, servers, slot, h.house, h.job, fresh_only=True)
                 else:
                     run.finished(res)
@@ -89,11 +90,11 @@ def _start(run: Run, servers: list, slot: int, house: str, job: Path,
     return NotStarted(house, f"no Blender process could take the house ({why})")
 
 
-def ray_render_house(house: str, job: str, root: str, threads: int, timeout: float) -> dict:
+def ray_render_house(house: str, job: str, root: str, threads: int, timeout: float, inputs: str) -> dict:
     """One Ray task: one house in a fresh Blender process on whichever node runs the task. A retried task
     (after the loss of its node) starts the house from scratch."""
     ds = Layout(Path(root))
-    ds.reset_raw(house, keep=("job.json", INPUTS))
+    ds.reset_raw(house, keep=("job.json", inputs))
     return dataclasses.asdict(OneHouse(house, Path(job), ds, threads, timeout).wait())
 
 
@@ -109,9 +110,10 @@ def run_ray(run: Run, address: str | None) -> None:
     futures = {}
     while nxt := run.next_job():
         h, job = nxt
-        futures[task.remote(h, str(job), str(run.ds.root), run.threads, run.cfg.timeout_s)] = h
+        futures[task.remote(h, str(job), str(run.ds.root), run.threads, run.cfg.timeout_s, run.inputs)] = h
     while futures:
-        done, _ = ray.wait(list(futures), num_returns=1)
+        done, _ = ray.wait(list(futures), num_returns=1, timeout=1.0)
+        ensure_held(run.ds.root)
         for f in done:
             h = futures.pop(f)
             try:

@@ -22,6 +22,7 @@ from .scene import Instance, Room, Scene, StuffMesh, Warnings
 
 log = logging.getLogger(__name__)
 
+MAX_HOUSE_BYTES = 512 << 20  # real 3D-FRONT houses are at most tens of MB: a bigger file is not one
 SAFE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 SCALE_RANGE = (1e-3, 20.0)
 
@@ -94,7 +95,7 @@ def load_house(house_json: Path, future_root: Path, model_info: dict | None = No
                expect_uid: str | None = None) -> Scene:
     """`expect_uid`: the id the house is rendered under (its file name); `$.uid` must equal it."""
     house_json = Path(house_json)
-    data = read_json(house_json)
+    data = read_json(house_json, max_bytes=MAX_HOUSE_BYTES)
     r = _Reader(house_json)
     if not isinstance(data, dict):
         raise InputError(house_json, "$", f"expected an object, got {type(data).__name__}")

@@ -3,26 +3,29 @@
 A house's fingerprint must change when any byte that shapes its output changes (an edited model, a
 replaced texture, a relabelled model_info entry) and must not change when the same files are moved to
 another place. So every input is named by a content digest, never by its path. Hashing a real house
-(tens of models, a few hundred MB) costs about a second, so digests are cached by path, size and
-modification time in OUT: a rerun over thousands of houses hashes only what changed.
+(tens of models, a few hundred MB) costs about a second, so digests are cached in OUT by path, size,
+modification time and inode change time: a rerun over thousands of houses hashes only what changed.
+The change time matters: `cp -p`, `touch -r` or an archive re-extracted over the files keep size and
+mtime, but no user call can set a ctime, which moves on every write, rename or chmod.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 from .atomic import write_json
 from .errors import InputError
 from .fingerprint import file_digest
-from .front3d import SAFE_ID, safe_id
+from .front3d import MAX_HOUSE_BYTES, SAFE_ID, safe_id
 from .jsonio import read_json
 from .raw_contract import bytes_digest
 
 log = logging.getLogger(__name__)
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: entries carry the inode change time
 MODEL_FILES = ("raw_model.obj", "texture.png")  # what the loader and the worker read of a model
 HOUSE_KEYS = ("uid", "mesh", "furniture", "scene")  # a JSON object with all of them is a house (maybe a bad one)
 
@@ -59,7 +62,7 @@ class InputDigests:
         except OSError:
             return None, None
         e = self.entries.get(str(path))
-        if e is not None and e.get("size") == st.st_size and e.get("mtime_ns") == st.st_mtime_ns:
+        if e is not None and e.get("stat") == _stamp(st):
             return e, st
         return None, st
 
@@ -73,7 +76,7 @@ class InputDigests:
             return "absent"
         d = file_digest(path)
         self.hashed_bytes += st.st_size
-        self.entries[str(path)] = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "digest": d}
+        self.entries[str(path)] = {"stat": _stamp(st), "digest": d}
         return d
 
     def house(self, path: Path) -> HouseFile:
@@ -81,12 +84,20 @@ class InputDigests:
         NotAHouse: valid JSON that is no house."""
         path = Path(path)
         e, st = self._entry(path)
+        if st is None and path.is_symlink():
+            raise NotAHouse(f"{path}: a symbolic link to nothing; skipped")
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            raise NotAHouse(f"{path}: not a regular file (a folder?); skipped")
+        if st is not None and st.st_size == 0:
+            raise NotAHouse(f"{path}: an empty file; skipped")
         if e is None or "house" not in e:
             if st is None:
                 raise InputError(path, "$", "file not found")
+            if st.st_size > MAX_HOUSE_BYTES:
+                raise InputError(path, "$", f"{st.st_size} bytes, more than a house file may have ({MAX_HOUSE_BYTES})")
             raw = path.read_bytes()
             self.hashed_bytes += len(raw)
-            e = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "digest": bytes_digest(raw),
+            e = {"stat": _stamp(st), "digest": bytes_digest(raw),
                  "house": _house_summary(read_json(path, raw))}
             self.entries[str(path)] = e
         summary = e["house"]
@@ -106,6 +117,10 @@ class InputDigests:
     def save(self) -> None:
         if self.cache_path is not None:
             write_json(self.cache_path, {"version": CACHE_VERSION, "files": self.entries})
+
+
+def _stamp(st: os.stat_result) -> list[int]:
+    return [st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
 
 
 def _house_summary(data) -> dict:

@@ -3,6 +3,7 @@ camera file's, or sampled), assign stuff textures, build the Job (jobspec) with 
 
 from __future__ import annotations
 
+import secrets
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +51,7 @@ class JobWriter:
     ds: Layout
     texture_lib: TextureLibrary | None = None
     sampling: CameraSampling | None = None
+    inputs: str = field(default_factory=lambda: f"inputs-{secrets.token_hex(4)}")  # this run's own folder
 
     def write(self, house: str, views: list[View], identity: HouseIdentity | None = None) -> Path:
         """raw/<house>/job.json (the folder emptied first). Raises InputError on bad input."""
@@ -60,7 +62,7 @@ class JobWriter:
         views = self._views(scene, views)
         raw = self.ds.reset_raw(house)  # a partial or outdated run: start this house from scratch
         materials = self.texture_lib.assign(scene, self.cfg.seed) if self.texture_lib is not None else None
-        job = build_job(scene, views, self.cfg, raw.root, materials)
+        job = build_job(scene, views, self.cfg, raw.root, materials, self.inputs)
         job.settings_fingerprint, job.fingerprint, job.inputs = (identity.settings_fingerprint, identity.fingerprint,
                                                                  dict(identity.inputs))
         job.future_root = str(self.future.resolve())

@@ -21,7 +21,8 @@ from .raw_contract import InstanceSpec, Job, ModelSpec, PortalSpec, StuffSpec, V
 from .scene import Instance, Scene
 from .textures import image_problem
 
-INPUTS = "inputs"  # raw/<house>/inputs/: sanitised model copies the worker imports, then deletes
+INPUTS = "inputs"  # raw/<house>/inputs/: sanitised model copies the worker imports, then deletes (a
+# run names its own, JobWriter.inputs, so two writers never delete each other's)
 
 
 def view_seed(seed: int, house: str, view_index: int) -> int:
@@ -34,7 +35,7 @@ class ModelRefused(Exception):
     """A 3D-FUTURE model the job will not import (unreadable, too large): its instances are skipped."""
 
 
-def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelSpec, str | None]:
+def model_spec(inst: Instance, cfg: RenderConfig, inputs: Path) -> tuple[ModelSpec, str | None]:
     """(what the worker imports for one 3D-FUTURE model, what is wrong with its texture); ModelRefused
     says why a model is not imported. The OBJ is imported from a copy without `mtllib` when it has one,
     so Blender reads nothing outside the model folder."""
@@ -45,10 +46,14 @@ def model_spec(inst: Instance, cfg: RenderConfig, out_dir: Path) -> tuple[ModelS
     faces = count_faces(data)
     if faces > cfg.max_model_faces:
         raise ModelRefused(f"has {faces} faces, more than the limit of {cfg.max_model_faces} (--max-model-faces)")
+    try:
+        read_vertices(inst.raw_model)
+    except ValueError as e:  # non-finite or absurd coordinates would be published as its 3D box
+        raise ModelRefused(f"has bad geometry ({str(e).removeprefix(f'{inst.raw_model}: ')})") from None
     obj = inst.raw_model
     clean = without_mtllib(data)
     if clean is not None:
-        obj = out_dir / INPUTS / f"{inst.jid}.obj"
+        obj = inputs / f"{inst.jid}.obj"
         obj.parent.mkdir(parents=True, exist_ok=True)
         obj.write_bytes(clean)
     problem = image_problem(inst.texture, cfg.max_texture_pixels)
@@ -74,7 +79,7 @@ def _stuff_specs(scene: Scene, stuff_materials: dict, classes: str) -> list[Stuf
     return out
 
 
-def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: list[str]):
+def _instance_specs(scene: Scene, cfg: RenderConfig, inputs: Path, warnings: list[str]):
     """Models to import once each, and the instances placing them."""
     models: dict[str, ModelSpec] = {}
     refused: dict[str, str] = {}
@@ -83,7 +88,7 @@ def _instance_specs(scene: Scene, cfg: RenderConfig, out_dir: Path, warnings: li
         is_thing = pass_index <= len(scene.things)
         if inst.jid not in models and inst.jid not in refused:
             try:
-                models[inst.jid], problem = model_spec(inst, cfg, out_dir)
+                models[inst.jid], problem = model_spec(inst, cfg, inputs)
             except ModelRefused as e:
                 refused[inst.jid] = str(e)
             else:
@@ -142,10 +147,11 @@ def _view_spec(v: View, cfg: RenderConfig, house: str, raw: RawHouse) -> ViewSpe
 
 
 def build_job(scene: Scene, views: list[View], cfg: RenderConfig, out_dir: Path,
-              stuff_materials: dict | None = None) -> Job:
-    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "loop_uvs": (3T, 2)}."""
+              stuff_materials: dict | None = None, inputs: str = INPUTS) -> Job:
+    """The job spec. `stuff_materials` maps a stuff mesh uid to {"texture": path, "loop_uvs": (3T, 2)};
+    `inputs` names the folder of out_dir the model copies go to."""
     warnings: list[str] = []
-    models, instances = _instance_specs(scene, cfg, Path(out_dir), warnings)
+    models, instances = _instance_specs(scene, cfg, Path(out_dir) / inputs, warnings)
     raw = RawHouse(Path(out_dir))
     return Job(scene.uid, str(out_dir), cfg, _stuff_specs(scene, stuff_materials or {}, cfg.classes), models,
                instances, [_view_spec(v, cfg, scene.uid, raw) for v in views], raw.files(), scene.openings,

@@ -6,6 +6,12 @@ must fail at once, naming the first. The lock is an `flock` on OUT/.front-render
 taking over after a crash is atomic and needs no guess about whether a pid is alive. The file also
 says who holds it, for humans and for the error message. A writer unlinks the file while it still
 holds the lock; a contender that locked the unlinked inode notices and tries again.
+
+A lock file someone deleted (a scratch cleaner, a habit from pid files) would let a second writer in
+beside the first; so before every step that publishes (a house's DONE, the annotation set, between
+houses) a writer checks that the file at the path is still the one it locked (`ensure_held`), and
+stops with one line when it is not. The file is opened with O_NOFOLLOW: a symlink is refused, never
+written through.
 """
 
 from __future__ import annotations
@@ -31,6 +37,25 @@ _HELD: dict[str, int] = {}  # lock file -> nesting depth in this process (build 
 
 class LockedError(FrontRenderError, RuntimeError):
     """OUT is being written by another process."""
+
+
+class LockLostError(FrontRenderError, RuntimeError):
+    """The lock file this writer holds was removed or replaced: another writer may be in OUT."""
+
+
+_FDS: dict[str, tuple[int, Path]] = {}  # lock key -> (the locked fd, the lock path) while held
+
+
+def ensure_held(root: Path) -> None:
+    """Raise LockLostError when this process locked OUT and the lock file at the path is no longer the
+    one it locked. A no-op where this process holds no lock on OUT (library calls that took none)."""
+    for fd, path in _FDS.values():
+        if path.parent == Path(root) or path.parent.resolve() == Path(root).resolve():
+            if not _same_file(fd, path):
+                raise LockLostError(f"{path}: the lock file this writer holds was removed or replaced while it "
+                                    "ran, so another writer may be in this OUT; stopped before publishing "
+                                    "anything more (rerun when no other front-render writes here)")
+            return
 
 
 def _describe(holder: dict | None) -> str:
@@ -75,7 +100,13 @@ class OutLock:
             _HELD[self.key] += 1
             return
         for _ in range(20):
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+            except OSError as e:
+                if e.errno != errno.ELOOP:
+                    raise
+                raise LockedError(f"{self.path}: is a symbolic link; front-render never writes through one "
+                                  "(remove it, then run again)") from None
             try:
                 taken = self._take(fd)
             except LockedError:
@@ -102,7 +133,7 @@ class OutLock:
             log.warning("%s: this filesystem does not support locks (%s); nothing stops a second writer "
                         "into this OUT", self.path, e.strerror)
             self.fd, _HELD[self.key] = fd, 1
-            return True
+            return True  # no flock: nothing to re-check either
         if not _same_file(fd, self.path):  # locked a file its last holder had just unlinked
             return False
         if old := _read(fd):
@@ -114,6 +145,7 @@ class OutLock:
         os.pwrite(fd, json.dumps(me).encode(), 0)
         self.fd = fd
         _HELD[self.key] = 1
+        _FDS[self.key] = (fd, self.path)
         return True
 
     def _drop(self, fd: int) -> None:
@@ -126,6 +158,7 @@ class OutLock:
         os.close(fd)
         self.fd = None
         _HELD.pop(self.key, None)
+        _FDS.pop(self.key, None)
 
     def release(self, interrupted: bool = False) -> None:
         depth = _HELD.get(self.key, 0)
@@ -133,10 +166,12 @@ class OutLock:
             _HELD[self.key] = depth - 1
             return
         _HELD.pop(self.key, None)
-        if interrupted:
+        _FDS.pop(self.key, None)
+        ours = self.fd is None or _same_file(self.fd, self.path)  # a lost lock: OUT may be another writer's
+        if interrupted and ours:
             sweep_temporaries(self.root)
         if self.fd is not None:
-            if _same_file(self.fd, self.path):
+            if ours:
                 self.path.unlink(missing_ok=True)
             os.close(self.fd)
             self.fd = None
@@ -153,7 +188,7 @@ def active_writer(out: Path) -> str | None:
     """Who is writing OUT right now (for readers: what they read may change under them), or None."""
     path = Path(out) / LOCK_NAME
     try:
-        fd = os.open(path, os.O_RDONLY)
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
     except OSError:
         return None
     try:

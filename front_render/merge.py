@@ -10,6 +10,7 @@ from . import __version__, categories, records
 from .atomic import write_json
 from .conventions import CONVENTIONS
 from .paths import SPLITS, Layout
+from .publish import publish
 from .splits import SplitOptions
 
 
@@ -52,13 +53,15 @@ def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int
 
 def merge(ds: Layout, shards: list[dict], opt: SplitOptions, config: dict | None = None,
           settings_fp: str | None = None) -> dict:
-    """Global decisions and ids; writes annotations/*, splits.json, dataset_info.json."""
+    """Global decisions and ids; publishes annotations/*, splits.json, dataset_info.json as one set, then
+    removes the per-view files of the images it dropped."""
     shards = sorted(shards, key=lambda s: (SPLITS.index(s["split"]), s["house"]))
     jids = {split: {i["jid"] for s in shards if s["split"] == split for im in s["images"] for i in im["instances"]}
             for split in SPLITS}
     shared = sorted(jids["train"] & jids["test"])
     files: dict[str, dict[str, list]] = {sp: {"images": [], "instances": [], "amodal": [], "panoptic": []} for sp in SPLITS}
     img_id = ann_id = 0
+    dropped: list[tuple[str, str]] = []
     counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0, "ignored": 0} for sp in SPLITS}
     for shard in shards:
         sp = shard["split"]
@@ -69,7 +72,7 @@ def merge(ds: Layout, shards: list[dict], opt: SplitOptions, config: dict | None
             usable = [i for i in im["instances"] if records.usable_for_shape(i)]
             if not usable and not opt.keep_empty:
                 counts[sp]["dropped"] += 1
-                ds.remove_view_files(sp, im["stem"])
+                dropped.append((sp, im["stem"]))
                 continue
             img_id += 1
             for kind, entry in _image_entries(ds, sp, im, img_id, ann_id + 1).items():
@@ -80,7 +83,9 @@ def merge(ds: Layout, shards: list[dict], opt: SplitOptions, config: dict | None
             counts[sp]["usable_for_shape"] += len(usable)
             counts[sp]["ignored"] += sum(i["iscrowd"] for i in im["instances"])
     houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
-    _write(ds, files, houses, shared, counts, opt, config, settings_fp)
+    publish(ds, lambda version: _write(version, files, houses, shared, counts, opt, config, settings_fp))
+    for sp, stem in dropped:  # only now: until the switch the old set may still show them
+        ds.remove_view_files(sp, stem)
     return {"counts": counts, "shared_models": shared, "houses": houses}
 
 
@@ -99,6 +104,7 @@ def _write(ds: Layout, files, houses, shared, counts, opt: SplitOptions, config,
         "config": config or {}, "post": {"train_houses": opt.train_houses, "test_houses": opt.test_houses,
                                          "splits_file": str(opt.splits_file) if opt.splits_file else None,
                                          "keep_empty": opt.keep_empty, "splits_subset": opt.subset,
+                                         "allow_empty_split": opt.allow_empty_split,
                                          "min_visible_px": opt.min_visible_px,
                                          "min_visible_fraction": opt.min_visible_fraction,
                                          "ignored": "things below either minimum: iscrowd 1 in instances, amodal "

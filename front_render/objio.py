@@ -24,6 +24,7 @@ def without_mtllib(data: bytes) -> bytes | None:
     return out if n else None
 
 
+MAX_COORD = 1000.0  # metres: |x|, |y| or |z| beyond it refuses the model
 _V_LINE = re.compile(rb"^v[ \t]+([^\n]*)", re.M)
 _F_LINE = re.compile(rb"^f[ \t]+([^\n]*)", re.M)
 _INDEX = re.compile(rb"(-?\d+)(?:/[^ \t\r]*)?")
@@ -47,6 +48,8 @@ def read_vertices(path: Path) -> np.ndarray:
     if v is None:  # some lines carry more (w, or vertex colours), or a line is malformed
         try:
             v = np.array([r.split(None, 3)[:3] for r in rows], dtype=np.float64)
+            if v.ndim != 2 or v.shape[1] != 3:
+                raise ValueError(f"{path}: a vertex with fewer than 3 coordinates")
         except ValueError:
             _bad_vertex_line(path)
             raise
@@ -55,6 +58,8 @@ def read_vertices(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: no vertices")
     if not np.all(np.isfinite(v)):
         raise ValueError(f"{path}: non-finite vertex")
+    if (far := np.abs(v).max()) > MAX_COORD:  # a furniture model is metres across: this is damage
+        raise ValueError(f"{path}: a vertex at {far:.3g} m from the model origin (more than {MAX_COORD:g} m)")
     return v
 
 

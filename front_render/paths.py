@@ -11,6 +11,7 @@ from pathlib import Path
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
 from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
+from .records import check_document
 
 SPLITS = ("train", "test")
 
@@ -38,6 +39,11 @@ class RawHouse:
         return self.root / "DONE"
 
     @property
+    def rendered(self) -> Path:
+        """What the worker wrote, by its own account (certify.py turns it into DONE)."""
+        return self.root / "RENDERED"
+
+    @property
     def job(self) -> Path:
         return self.root / "job.json"
 
@@ -53,7 +59,7 @@ class RawHouse:
 
     def files(self) -> RawFiles:
         """The house-level names, for the job (the worker writes exactly these)."""
-        return RawFiles(meta=self.meta.name, done=self.done.name, job=self.job.name)
+        return RawFiles(meta=self.meta.name, done=self.rendered.name, job=self.job.name)
 
     def view_files(self, k: int) -> list[str]:
         """Names of the raw files one view produces: the beauty render (RGB) and the id pass (depth and
@@ -170,6 +176,12 @@ class Layout:
         return self.root / "camera_data.json"
 
     @property
+    def published_root(self) -> Path:
+        """Versions of the annotation set (publish.py); annotations/, splits.json and dataset_info.json
+        are links into its current one."""
+        return self.root / ".published"
+
+    @property
     def shards_root(self) -> Path:
         return self.root / "shards"
 
@@ -186,7 +198,9 @@ class Layout:
         return self.root / "annotations" / "panoptic_categories.json"
 
     def load(self, kind: str, split: str) -> dict:
-        return read_object(self.annotations(kind, split))
+        """An annotation file, its records checked (records.check_document): every reader's way in."""
+        path = self.annotations(kind, split)
+        return check_document(path, read_object(path), kind)
 
     # per-view files; `rel` gives the path relative to the dataset root as stored in the JSON
     def rel(self, kind: str, split: str, s: str) -> str:

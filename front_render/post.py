@@ -19,7 +19,7 @@ from .config import output_settings
 from .convert import process_house
 from .errors import FrontRenderError, InputError, SettingsChangedError
 from .jsonio import read_json
-from .lock import OutLock
+from .lock import OutLock, ensure_held
 from .merge import merge
 from .paths import Layout, NotADatasetError
 from .pools import spawn_pool
@@ -116,16 +116,37 @@ def _post_locked(ds: Layout, opt: SplitOptions, progress: bool) -> dict:
     jobs = [(str(ds.root), h, splits[h], config["future_root"]) for h in ready]
     for house, shard in tqdm(_shards(jobs, opt.workers), total=len(jobs), desc="post", unit="house",
                              disable=not progress):
+        ensure_held(ds.root)
         if isinstance(shard, HousePostError):  # one bad house never stops the dataset
             log.error("post %s: %s", house, shard)
             failures.record(ds.failures, house, "post", str(shard))
-            failed.append({"house": house, "reason": f"post failed: {shard}"})
+            failed.append({"house": house, "reason": f"post failed: {shard}; `render --retry-failed` (or build) "
+                           "renders it again"})
         else:
             shards.append(shard)
+    if done_post := {h for h in (s["house"] for s in shards) if earlier.get(h, {}).get("stage") == "post"}:
+        failures.forget(ds.failures, done_post)  # post reads them now: no longer failures
+    ensure_held(ds.root)
     summary = merge(ds, shards, opt, config, settings_fp)
     summary["failed"] = failed
-    summary["errors"] = []
-    if not any(c["images"] for c in summary["counts"].values()):
-        summary["errors"].append("the dataset has no image: no view shows a centred thing with a valid model "
-                                 "(are the 3D-FUTURE models there? --keep-empty keeps such views)")
+    summary["errors"] = _empty_splits(summary, splits, failed, opt)
     return summary
+
+
+def _empty_splits(summary: dict, splits: dict[str, str], failed: list[dict], opt: SplitOptions) -> list[str]:
+    """A split that was given houses and holds no image is a failure (it hides lost renders), unless
+    --allow-empty-split; a dataset without any image always is."""
+    counts = summary["counts"]
+    if not any(c["images"] for c in counts.values()):
+        return ["the dataset has no image: no view shows a centred thing with a valid model (are the 3D-FUTURE "
+                "models there? --keep-empty keeps such views)"]
+    out = []
+    for sp, c in counts.items():
+        houses = sorted(h for h, s in splits.items() if s == sp)
+        if c["images"] or not houses or opt.allow_empty_split:
+            continue
+        lost = [f["house"] for f in failed if splits.get(f["house"]) == sp]
+        out.append(f"split {sp} has no image: its {len(houses)} houses ({', '.join(houses[:3])}) gave {c['dropped']} "
+                   f"views without a usable thing and {len(lost)} failed houses; --allow-empty-split publishes it "
+                   "anyway")
+    return out

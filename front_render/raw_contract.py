@@ -121,7 +121,7 @@ class RawFiles:
     """The house-level file names the worker writes (from paths.RawHouse)."""
 
     meta: str
-    done: str
+    done: str  # RENDERED: the worker's last file; the run holding the lock certifies it as DONE
     job: str  # post reads the stuff triangles from it: the ones Blender rendered
 
 

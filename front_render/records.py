@@ -9,10 +9,13 @@ JSON keys follow the field order; an optional field that is None is left out.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from dataclasses import dataclass, field
 from typing import Any
+
+from .errors import InputError
 
 
 def doc(text: str, default: Any = dataclasses.MISSING):
@@ -147,21 +150,47 @@ def from_json(cls, d: dict):
 
 
 def problems(cls, d) -> list[str]:
-    """What makes `d` not a `cls` record: missing fields and fields of the wrong JSON type."""
+    """What makes `d` not a `cls` record: missing fields and fields of the wrong JSON type (in the
+    records a list field holds, too)."""
     if not isinstance(d, dict):
         return [f"expected an object, got {type(d).__name__}"]
     out = []
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
+    for f, hint in _fields(cls):
         if f.name not in d:
             if not _optional(f):
                 out.append(f"field {f.name!r} missing")
             continue
-        kinds = _json_kinds(hints[f.name])
+        kinds = _json_kinds(hint)
         v = d[f.name]
         if not isinstance(v, kinds) or (bool not in kinds and isinstance(v, bool)):
             out.append(f"field {f.name!r} is {type(v).__name__}, not {'/'.join(k.__name__ for k in kinds)}")
+        elif dataclasses.is_dataclass(item := _list_item(hint)) and isinstance(v, list):
+            out += [f"{f.name}[{i}]: {p}" for i, x in enumerate(v) for p in problems(item, x)[:1]]
     return out
+
+
+ANNOTATION_RECORDS = {"instances": ThingAnnotation, "amodal": AmodalAnnotation, "panoptic": PanopticEntry}
+
+
+def check_document(path, doc: dict, kind: str) -> dict:
+    """An annotation file (instances | amodal | panoptic) as readers need it: `images`, `annotations` and
+    `categories` lists whose records have every field with its JSON type. InputError names the file,
+    the record and the field; readers then never meet a KeyError."""
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(doc.get(key), list):
+            raise InputError(path, f"$.{key}", "missing" if key not in doc else f"is {type(doc[key]).__name__}, "
+                             "not a list")
+    for key, cls in (("images", ImageEntry), ("annotations", ANNOTATION_RECORDS[kind])):
+        for i, rec in enumerate(doc[key]):
+            if bad := problems(cls, rec):
+                raise InputError(path, f"$.{key}[{i}]", bad[0])
+    return doc
+
+
+@functools.cache
+def _fields(cls) -> list[tuple[dataclasses.Field, Any]]:
+    hints = typing.get_type_hints(cls)
+    return [(f, hints[f.name]) for f in dataclasses.fields(cls)]
 
 
 def _optional(f: dataclasses.Field) -> bool:

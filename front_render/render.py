@@ -16,13 +16,13 @@ from tqdm import tqdm
 
 from . import failures, fingerprint
 from .cameras import CameraFile, write_official
+from .certify import certify
 from .config import RenderConfig
 from .errors import InputError, UsageError
 from .executors import run_local, run_ray
 from .front3d import load_model_info
 from .jobs import CameraSampling, JobWriter
-from .jobspec import INPUTS
-from .lock import OutLock
+from .lock import OutLock, ensure_held
 from .paths import Layout
 from .resume import Plan, Planner, Resume
 from .textures import TextureLibrary
@@ -51,6 +51,9 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, ho
         raise UsageError(f"--workers: must be >= 1, got {execution.workers}")
     if not Path(future).is_dir():
         raise InputError(future, "--future", "not a directory")
+    if Path(out).resolve() == Path(front).resolve():  # its own JSON files would become houses
+        raise UsageError(f"--out {out}: is the --front folder; write the dataset to another folder (one inside "
+                         "--front is fine)")
     ds = Layout(Path(out))
     with OutLock(ds.root):
         run = Run.prepare(ds, Path(front), Path(future), cfg, CameraFile(cameras) if cameras else None,
@@ -61,6 +64,8 @@ def render_houses(front: Path, future: Path, out: Path, cfg: RenderConfig, *, ho
              else run_local(run, execution.workers))
         finally:
             run.bar.close()
+            for folder in ds.raw_root.glob(f"*/{run.inputs}"):  # a stopped run's model copies (its own only)
+                shutil.rmtree(folder, ignore_errors=True)
             if sampling is not None and sampling.views:
                 write_official(ds.cameras, sampling.views, cfg.width / cfg.height)
         return sorted(run.results, key=lambda r: r.house)
@@ -95,6 +100,11 @@ class Run:
     queue: list[str] = field(default_factory=list)
     threads: int = 1
 
+    @property
+    def inputs(self) -> str:
+        """raw/<house>/<this>/: the model copies this run's workers import (JobWriter.inputs)."""
+        return self.jobs.inputs
+
     @classmethod
     def prepare(cls, ds: Layout, front: Path, future: Path, cfg: RenderConfig, cams: CameraFile | None,
                 texture_lib: TextureLibrary | None, sampling: CameraSampling | None) -> Run:
@@ -125,6 +135,7 @@ class Run:
     def next_job(self) -> tuple[str, Path] | None:
         """The next house whose job could be written; houses that fail to load are finished on the way."""
         while self.queue:
+            ensure_held(self.ds.root)  # the next job empties a house folder: only while OUT is still ours
             h = self.queue.pop(0)
             job = self._write_job(h)
             if isinstance(job, HouseResult):
@@ -148,11 +159,13 @@ class Run:
         return job
 
     def finished(self, res: HouseResult) -> None:
+        if res.status == "ok" and (why := certify(self.ds.raw(res.house), self.ds.root)):
+            res = dataclasses.replace(res, status="failed", stage="certify", reason=why)
         if res.status == "failed":
             tail = log_tail(self.ds.raw(res.house).log) if res.stage == "render" else ""
             log.error("house %s failed (%s): %s", res.house, res.stage, res.reason)
             failures.record(self.ds.failures, res.house, res.stage, res.reason, tail)
-        shutil.rmtree(self.ds.raw(res.house).root / INPUTS, ignore_errors=True)
+        shutil.rmtree(self.ds.raw(res.house).root / self.inputs, ignore_errors=True)
         sampling = self.jobs.sampling
         if sampling is not None and res.house in sampling.reports:
             res.sampler = sampling.reports[res.house]

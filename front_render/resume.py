@@ -171,11 +171,19 @@ def decide(ds: Layout, uids: list[str], bad_names: dict[str, str], expected: dic
     """Each house: done (skipped), changed, to do (incomplete or new), or a failure not retried."""
     plan = Plan(failed=[HouseResult(n, "failed", reason=r, stage="load") for n, r in bad_names.items()])
     failed_before = {f["house"]: f for f in failures.read(ds.failures)}
-    if retry_failed:
-        failures.forget(ds.failures, set(failed_before) & set(uids))
+    # a render that did not decode (a full disk, a dying node) is no verdict on the house: always again
+    again = {h for h, f in failed_before.items() if f.get("stage") == "certify"}
+    if retry_failed or again:
+        failures.forget(ds.failures, (set(failed_before) if retry_failed else again) & set(uids))
+        failed_before = {h: f for h, f in failed_before.items() if h not in again}
     for h in uids:
         raw = ds.raw(h)
-        if raw.done.exists():
+        post_failed = failed_before.get(h, {}).get("stage") == "post"
+        if raw.done.exists() and post_failed and retry_failed:  # complete, yet post could not read it
+            log.warning("house %s: post could not read its raw output (%s); rendering it again", h,
+                        failed_before[h].get("reason", "")[:200])
+            plan.todo.append(h)
+        elif raw.done.exists():  # (one post could not read stays done: post says so, naming --retry-failed)
             why = raw.verify()
             done = raw.read_done() or {}
             if why is None and expected[h] is not None and done.get("fingerprint") == expected[h]:

@@ -24,6 +24,7 @@ class SplitOptions:
     # iscrowd 1 (ignored by COCO training and evaluation) and not usable for shape; 0 = the seed's: none
     min_visible_px: int = 0
     min_visible_fraction: float = 0.0
+    allow_empty_split: bool = False  # a split given houses that ends with no image is a failure unless asked
 
     def ignored(self, inst: dict) -> bool:
         return is_sliver(inst["area"], inst["amodal_area"], self.min_visible_px, self.min_visible_fraction)

@@ -157,6 +157,7 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
         c["categories"](pan_cats == files["panoptic"]["categories"], lambda split=split: "annotations/"
                         f"panoptic_categories.json differs from the categories of panoptic_{split}.json")
     _check_splits(splits_doc, per_split, c["splits"])
+    rep.checks["structure"](bool(img_ids) or not per_split, "the dataset has no image")
     _check_orphans(ds, per_split, c["orphans"])
     _pose_checks(pose_jobs, iou_min, workers, c["pose_reprojection"])
     return rep
@@ -351,6 +352,8 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
             m = _rle(a["segmentation"], None, im, c["rle"], f"annotation {a['id']}")
             c["thing_segments"](m is not None and np.array_equal(m, sm),
                                 lambda a=a: f"annotation {a['id']}: panoptic segment != instance mask")
+            c["thing_segments"](s.get("iscrowd") == a.get("iscrowd"), lambda a=a, s=s: f"annotation {a['id']}: "
+                                f"panoptic segment iscrowd {s.get('iscrowd')!r} != the instance's {a.get('iscrowd')!r}")
 
 
 def _stuff_matches_panoptic(ds, split, pan_png: Path, ids: np.ndarray, segments, c: Check, classes: str) -> None:

@@ -34,7 +34,7 @@ class HouseResult:
     peak_rss_mb: float = 0.0  # of the worker process: a served one reports its peak over its houses so far
     reason: str = ""
     timing: dict = field(default_factory=dict)
-    stage: str = "render"  # where a failure happened: load | render | earlier (a previous run, not retried)
+    stage: str = "render"  # where a failure happened: load | render | certify (it did not decode) | earlier
     warnings: list[str] = field(default_factory=list)  # the worker's: models skipped, textures refused
     sampler: dict = field(default_factory=dict)  # camera sampling of this house: seconds, views per room
     loader_warnings: dict = field(default_factory=dict)  # the loader's counted ones (missing models, ...)
@@ -80,8 +80,8 @@ class _House:
 
     def _result(self, reason: str, rss_mb: float) -> HouseResult:
         elapsed = time.monotonic() - self.t0
-        if not reason and not self.raw.done.exists():
-            reason = "Blender worker finished without writing DONE"
+        if not reason and not self.raw.rendered.exists():
+            reason = "Blender worker finished without writing RENDERED"
         if reason:
             return HouseResult(self.house, "failed", seconds=elapsed, peak_rss_mb=rss_mb, reason=reason)
         meta = RenderedHouse.load(self.raw.meta)

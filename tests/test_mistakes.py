@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -37,7 +38,9 @@ def box(tmp_path):
 
 
 def _files(out):
-    return {str(p.relative_to(out)): p.stat().st_size for p in out.rglob("*") if p.is_file()}
+    """Every file of OUT as a user sees it (the published set through its links)."""
+    return {str((Path(d) / n).relative_to(out)): (Path(d) / n).stat().st_size
+            for d, _, names in os.walk(out, followlinks=True) for n in names if ".published" not in Path(d).parts}
 
 
 # 1. two writers, and a DONE that does not prove its contents

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -31,12 +32,13 @@ def _args(sample_data, out, *extra):
 
 def _dataset_files(out):
     """Everything a user reads, with contents; raw renders, logs and timings excluded."""
-    skip = {"raw", "shards", "run_report.json", "failures.jsonl"}
+    skip = {"raw", "shards", "run_report.json", "failures.jsonl", ".published"}  # the set: through its links
     out_files = {}
-    for p in sorted(out.rglob("*")):
-        rel = p.relative_to(out)
-        if p.is_file() and rel.parts[0] not in skip:
-            out_files[str(rel)] = p.read_bytes()
+    for folder, _, names in os.walk(out, followlinks=True):
+        for name in names:
+            rel = (Path(folder) / name).relative_to(out)
+            if rel.parts[0] not in skip:
+                out_files[str(rel)] = (out / rel).read_bytes()
     return out_files
 
 
@@ -142,7 +144,7 @@ def test_broken_houses_fail_alone_with_clear_lines(sample_data, tmp_path):
     report = json.loads((out / "run_report.json").read_text())
     assert report["houses"] == {"ok": 3, "failed": 5, "skipped": 0, "not_a_house": 0}
     meta = json.loads((out / "raw" / first / "meta.json").read_text())
-    assert any("unreadable" in w for w in meta["warnings"]) and any("texture" in w for w in meta["warnings"])
+    assert any("malformed vertex" in w for w in meta["warnings"]) and any("texture" in w for w in meta["warnings"])
     assert main(["validate", str(out)]) == 0
     # nothing was written outside OUT
     assert not (tmp_path / "etc").exists()

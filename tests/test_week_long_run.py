@@ -42,11 +42,16 @@ def _args(cmd, front, future, cams, out, *extra):
 
 
 def _two_houses(root):
-    """box-house (cube + sofa) and box-b (the cube only), with one camera each."""
+    """box-house (cube + sofa) and box-b (a cube of its own: no model shared, so train has a usable
+    thing), with one camera each."""
     front, future, cams = scenes.box_house(root)
+    own = "cube-b000"
+    shutil.copytree(future / scenes.BOX_JID, future / own)
+    info = json.loads((future / "model_info.json").read_text())
+    (future / "model_info.json").write_text(json.dumps(info + [dict(info[0], model_id=own)]))
     house = json.loads((front / "box-house.json").read_text())
     house["uid"] = "box-b"
-    house["furniture"] = [f for f in house["furniture"] if f["jid"] == scenes.BOX_JID]
+    house["furniture"] = [dict(f, jid=own) for f in house["furniture"] if f["jid"] == scenes.BOX_JID]
     (front / "box-b.json").write_text(json.dumps(house))
     c = json.loads(cams.read_text())
     c["box-b_0.jpg"] = c["box-house_0.jpg"]
