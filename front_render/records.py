@@ -155,17 +155,16 @@ def problems(cls, d) -> list[str]:
     if not isinstance(d, dict):
         return [f"expected an object, got {type(d).__name__}"]
     out = []
-    for f, hint in _fields(cls):
-        if f.name not in d:
-            if not _optional(f):
-                out.append(f"field {f.name!r} missing")
+    for name, optional, kinds, item in _fields(cls):
+        if name not in d:
+            if not optional:
+                out.append(f"field {name!r} missing")
             continue
-        kinds = _json_kinds(hint)
-        v = d[f.name]
+        v = d[name]
         if not isinstance(v, kinds) or (bool not in kinds and isinstance(v, bool)):
-            out.append(f"field {f.name!r} is {type(v).__name__}, not {'/'.join(k.__name__ for k in kinds)}")
-        elif dataclasses.is_dataclass(item := _list_item(hint)) and isinstance(v, list):
-            out += [f"{f.name}[{i}]: {p}" for i, x in enumerate(v) for p in problems(item, x)[:1]]
+            out.append(f"field {name!r} is {type(v).__name__}, not {'/'.join(k.__name__ for k in kinds)}")
+        elif item is not None and isinstance(v, list):
+            out += [f"{name}[{i}]: {p}" for i, x in enumerate(v) for p in problems(item, x)[:1]]
     return out
 
 
@@ -188,9 +187,15 @@ def check_document(path, doc: dict, kind: str) -> dict:
 
 
 @functools.cache
-def _fields(cls) -> list[tuple[dataclasses.Field, Any]]:
+def _fields(cls) -> list[tuple[str, bool, tuple[type, ...], type | None]]:
+    """(name, optional, JSON kinds, record class of its list items or None) per field, once per class."""
     hints = typing.get_type_hints(cls)
-    return [(f, hints[f.name]) for f in dataclasses.fields(cls)]
+    out = []
+    for f in dataclasses.fields(cls):
+        item = _list_item(hints[f.name])
+        out.append((f.name, _optional(f), _json_kinds(hints[f.name]),
+                    item if isinstance(item, type) and dataclasses.is_dataclass(item) else None))
+    return out
 
 
 def _optional(f: dataclasses.Field) -> bool:
