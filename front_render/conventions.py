@@ -23,12 +23,17 @@ CONVENTIONS = {
     "placement": "world = R(q) (scale * v_raw) + pos, q = [x, y, z, w], v_raw from raw_model.obj",
     "object_to_camera": "world_to_camera @ object_to_world; maps raw_model.obj coordinates to the camera",
     "fov": "official camera fov is the vertical field of view in degrees, kept at any resolution",
-    "rgb": "Cycles linear radiance -> extended Reinhard tone curve (white 4.0) -> sRGB OETF -> JPEG q95",
+    "rgb": "Cycles linear radiance -> per-view exposure (the default, --exposure auto, and always under "
+           "natural or mixed light: log-average luminance to 0.18, then the Reinhard curve with a logarithmic "
+           "shoulder whose white clips at most 0.5 % of pixels; recorded in the image entry's `lighting`) or "
+           "the seed's fixed extended Reinhard curve (white 4.0, --exposure fixed) -> sRGB OETF -> JPEG q95",
     "depth": "planar z along the optical axis, metres, float32 EXR channel Z, 0 = no surface",
     "depth_mm": "uint16 PNG, millimetres, 0 = no surface, clipped at 65.535 m",
     "layout_depth": "planar z of wall/floor/ceiling only, same encoding as depth",
     "boundary": "any vertex of the placed model projects outside the image or lies closer than near",
-    "masks": "modal from the beauty render's object-index pass; amodal rendered alone with the same rays",
+    "masks": "modal: the id pass's object index through the pixel centres (1 sample, no filter); amodal: "
+             "the placed model's triangles ray cast in post through the same pixel centres, united with the "
+             "modal mask (modal is inside amodal by construction)",
     "rle": "COCO compressed RLE, counts as str",
 }
 
