@@ -122,12 +122,14 @@ def thing_id(label: str | None) -> int:
     return _SOURCE_TO_ID.get(_norm(label), VOID)
 
 
-# Layout mesh types -> stuff class. Checked in order: exact names first, then substrings.
+# Layout mesh types -> stuff class. Checked in order: exact names first, then substrings. What becomes
+# of every type 3D-FRONT holds, and why, is the table in docs/front3d_format.md (a test keeps them equal).
 _MESH_EXACT: dict[str, int] = {
     "Floor": FLOOR,
     "Ceiling": CEILING,
     "WallInner": WALL, "WallOuter": WALL, "WallTop": WALL, "WallBottom": WALL,
     "CustomizedFeatureWall": WALL, "ExtrusionCustomizedBackgroundWall": WALL,
+    "Baseboard": WALL,  # a 10 cm strip on the wall's foot: a person calls it wall, and it hides the wall there
 }
 _MESH_SUBSTRING: tuple[tuple[str, int], ...] = (("ceiling", CEILING),)
 # --classes extended: the opening meshes (door/window furniture is never shipped: only these exist)
@@ -135,7 +137,7 @@ _MESH_EXTENDED: dict[str, int] = {"Door": DOOR, "Window": WINDOW, "BayWindow": W
 
 
 def stuff_class(mesh_type: str, classes: str = "seed") -> int:
-    """Stuff id of a layout mesh type; holes, cabinets, baseboards... are VOID, and so are doors and
+    """Stuff id of a layout mesh type; holes, cabinets, cornices... are VOID, and so are doors and
     windows in the seed's class set."""
     if mesh_type in _MESH_EXACT:
         return _MESH_EXACT[mesh_type]

@@ -124,7 +124,7 @@ def _class_notes(classes: str) -> dict:
                                     "outdoors, depth 0 where no surface) are window; a door's pieces are door; what "
                                     "is seen through a doorway keeps its own label",
                         "void": "id 0 in the panoptic PNGs and 255 in panoptic_stuff: sky seen through a doorway "
-                                "(no surface: depth 0), and meshes of no class (baseboards, built-in cabinets, "
+                                "(no surface: depth 0), and meshes of no class (built-in cabinets, cornices, "
                                 "objects outside the 34 things)",
                         "layout_depth": "walls, floors and ceilings only, as in the seed: doors and windows are "
                                         "openings in the layout"}}

@@ -238,3 +238,23 @@ def test_obj_reader_names_what_is_wrong(tmp_path, text, msg):
     p.write_bytes(text)
     with pytest.raises(ValueError, match=msg):
         objio.read_mesh.__wrapped__(p)
+
+
+def test_every_mesh_type_becomes_what_the_docs_say():
+    """docs/front3d_format.md's table of 3D-FRONT mesh types is the code's (Baseboards are wall)."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "front3d_format.md").read_text()
+    table = text.split("<!-- mesh-types -->")[1].split("<!-- /mesh-types -->")[0]
+    names = {"wall": categories.WALL, "floor": categories.FLOOR, "ceiling": categories.CEILING, "void": categories.VOID,
+             "door": categories.DOOR, "window": categories.WINDOW}
+    seen = set()
+    for row in table.strip().splitlines()[2:]:
+        types, seed, extended = (c.strip() for c in row.strip("|").split("|")[:3])
+        for t in (x.strip().strip("`").replace('""', "") for x in types.split(",")):
+            seen.add(t)
+            assert categories.stuff_class(t, "seed") == names[seed], t
+            if " or " not in extended:  # pieces of an opening are labelled by openings.py, not by type
+                assert categories.stuff_class(t, "extended") == names[extended], t
+    assert categories.stuff_class("Baseboard") == categories.WALL
+    assert {"Baseboard", "Cornice", "Pocket", "Hole", "WallOuter", "CustomizedCeiling", ""} <= seen

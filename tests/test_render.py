@@ -228,3 +228,35 @@ def test_a_house_the_served_process_cannot_run_fails_alone(sample_data, tmp_path
     assert [r.status for r in res] == ["failed"] * 3  # every job refused, each one named, no hang
     assert all("see its log" in r.reason for r in res)
     assert all("ContractError" in Layout(tmp_path / "out").raw(r.house).log.read_text() for r in res)
+
+
+@pytest.mark.render
+def test_baseboards_are_wall_in_the_labels_and_in_layout_depth(tmp_path):
+    from PIL import Image
+
+    from front_render.cli import main
+    from front_render.exrio import read_depth
+
+    front, future, cams = scenes.box_house(tmp_path / "in")
+    house = json.loads((front / "box-house.json").read_text())
+    z = -2.99  # 1 cm in front of the back wall, 12 cm tall, right of the cube
+    house["mesh"].append(scenes._mesh("bb/0", "Baseboard", [[(1.2, 0, z), (2.8, 0, z), (2.8, 0.12, z), (1.2, 0.12, z)]]))
+    house["scene"]["room"][0]["children"].append({"ref": "bb/0", "instanceid": "mesh/bb", "pos": [0, 0, 0],
+                                                   "rot": [0, 0, 0, 1], "scale": [1, 1, 1]})
+    (front / "box-house.json").write_text(json.dumps(house))
+    out = tmp_path / "out"
+    assert main(["build", "--front", str(front), "--future", str(future), "--cameras", str(cams), "--out", str(out),
+                 "--resolution", "160x120", "--samples", "1", "--test-houses", "1"]) == 0
+    ds = Layout(out)
+    (im,) = ds.load("instances", "test")["images"]
+    K, w2c = np.array(im["K"]), np.array(im["world_to_camera"])
+    stem = im["file_name"][:-4]
+    stuff = np.asarray(Image.open(ds.path("panoptic_stuff", "test", stem)))
+    depth, layout = read_depth(ds.path("depth", "test", stem)), read_depth(ds.path("layout_depth", "test", stem))
+    for x in (1.5, 2.0, 2.5):
+        c = w2c @ [x, 0.06, z, 1.0]
+        u, v = (K @ c[:3])[:2] / c[2]
+        px = int(round(v)), int(round(u))
+        assert stuff[px] == 1, (x, stuff[px])  # wall, not void (255)
+        assert depth[px] == pytest.approx(c[2], abs=0.005)  # the baseboard's own depth, 1 cm before the wall
+        assert layout[px] == pytest.approx(depth[px], abs=1e-3)  # and layout depth sees it as wall
