@@ -1,8 +1,11 @@
-# Every target depends on setup, so a fresh clone needs nothing but `make render` / `make test`.
+# Every target depends on a setup, so a fresh clone needs nothing but `make render` / `make test`.
+# `make render` installs what rendering needs (the package and its `render` extra: no torch); the tests,
+# lint and benchmarks install everything (`setup`: dev, ray, render, train).
 PY      ?= python3.11
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
+RENDER_STAMP := $(VENV)/.installed-render
 DATA    ?= data/sample
 FRONT   ?= $(DATA)/3D-FRONT
 FUTURE  ?= $(DATA)/3D-FUTURE-model
@@ -11,23 +14,31 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup render test test-pure bench quality exposure sheets lint sample
+.PHONY: setup setup-render render test test-pure bench quality exposure sheets lint sample
 
 setup: $(STAMP)
+
+setup-render: $(RENDER_STAMP)
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[dev,ray,render,train]"
-	touch $(STAMP)
+	touch $(STAMP) $(RENDER_STAMP)
 
-$(DATA)/.done: | setup
+$(RENDER_STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e ".[render]"
+	touch $(RENDER_STAMP)
+
+$(DATA)/.done: | setup-render
 	$(BIN)/front-render sample $(DATA)
 	touch $@
 
 sample: $(DATA)/.done
 
-render: setup $(DATA)/.done
+render: setup-render $(DATA)/.done
 	$(BIN)/front-render build --front $(FRONT) --future $(FUTURE) --cameras $(CAMERAS) \
 	  --out $(OUT) $(if $(HOUSES),--houses $(HOUSES)) $(ARGS)
 	$(BIN)/front-render validate $(OUT)
