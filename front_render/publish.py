@@ -1,12 +1,13 @@
 """The annotation set is published all at once: readers see the old set or the new one, never a mix.
 
 Post writes every file of a set (annotations/*, splits.json, dataset_info.json) into a draft folder
-laid out as OUT itself is, names it by its content (`OUT/.published/v-<digest>/`), and then switches `OUT/.published/current`
-to it with one rename of a symbolic link. The paths users know are fixed links through it
-(`OUT/annotations -> .published/current/annotations`, and so on), so pycocotools and detectron2 open
-the same paths as before. A crash or a full disk before the switch leaves the old set whole (and its
-half-written successor, removed by the next post); after it, the new set. Exports written later into
-annotations/ belong to the version they were made from and vanish with it.
+laid out as OUT itself is, names it by its content (`OUT/.published/v-<digest>/`), and then switches
+`OUT/.published/current` to it with one rename of a symbolic link. The paths users know are fixed links
+through it (`OUT/annotations -> .published/current/annotations`, and so on), so pycocotools and
+detectron2 open the same paths as before. A crash or a full disk before the switch leaves the old set
+whole (and a draft the next post removes); after it, the new set. Exports written later into
+annotations/ belong to the set they were made from: a post that publishes the same set keeps them, one
+that publishes another drops them with the old version.
 """
 
 from __future__ import annotations
