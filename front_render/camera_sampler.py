@@ -23,6 +23,7 @@ import numpy as np
 
 from . import categories
 from .cameras import View
+from .config import VIEWS_PER_ROOM
 from .conventions import inside_image, intrinsics, look_at, transform_points
 from .objio import bounds, box_corners
 from .raycast import RayScene
@@ -34,7 +35,7 @@ _BOX_TRIS = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0,
 
 @dataclass
 class SamplerConfig:
-    views_per_room: int = 2
+    views_per_room: int = VIEWS_PER_ROOM
     height: tuple[float, float] = (1.1, 1.6)
     pitch_deg: tuple[float, float] = (-22.0, -6.0)
     fov_y: float = 60.0

@@ -14,12 +14,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .camera_sampler import SamplerConfig
-from .config import MAX_SIDE, RenderConfig, option_name, parse_resolution
+from .config import (
+    IOU_MIN,
+    MAX_SIDE,
+    VIEWS_PER_ROOM,
+    RenderConfig,
+    default_workers,
+    option_name,
+    parse_resolution,
+)
 from .errors import FrontRenderError, InputError, UsageError
 from .paths import Layout
-from .render import default_workers
-from .validate import IOU_MIN
 
 log = logging.getLogger("front_render")
 
@@ -92,7 +97,7 @@ def _render_args(p: argparse.ArgumentParser) -> None:
                    "(default: the bundled one)")
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
     p.add_argument("--views-per-room", type=_int_at_least(1), help="sample N cameras per room (default without --cameras: "
-                   f"{SamplerConfig.views_per_room}); the chosen views go to OUT/camera_data.json")
+                   f"{VIEWS_PER_ROOM}); the chosen views go to OUT/camera_data.json")
     p.add_argument("--camera-height", type=_height_range, default=(1.1, 1.6), metavar="LO,HI",
                    help="sampler height range in m (default 1.1,1.6)")
 
@@ -186,6 +191,7 @@ def cmd_inspect(a) -> int:
 
 
 def _render(a):
+    from .camera_sampler import SamplerConfig
     from .render import CameraSampling, Execution, Resume, render_houses
     from .textures import BUNDLED, TextureLibrary
 
@@ -199,7 +205,7 @@ def _render(a):
         raise InputError(a.textures, "--textures", "not a directory")
     cfg = _config(a)
     lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED, cfg.max_texture_pixels)
-    sc = SamplerConfig(views_per_room=a.views_per_room or SamplerConfig.views_per_room, height=a.camera_height,
+    sc = SamplerConfig(views_per_room=a.views_per_room or VIEWS_PER_ROOM, height=a.camera_height,
                        seed=a.seed)
     # without --cameras every house is sampled; with it, only when --views-per-room asks for it
     sampling = CameraSampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None

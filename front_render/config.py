@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 
 from .categories import CLASS_SETS
@@ -159,3 +160,17 @@ def parse_resolution(text: str) -> tuple[int, int]:
     except ValueError:
         raise UsageError(f"--resolution: must look like 640x480, not {text!r}") from None
     return w, h
+
+
+# Defaults the CLI shows in its help, kept here so that building the parser imports no renderer,
+# sampler or validator (numpy, Embree, pycocotools): `front-render --help` and every reader start fast.
+VIEWS_PER_ROOM = 2  # camera_sampler.SamplerConfig
+# validate: the amodal masks are the same rays against the same triangles; only Cycles' id rays at the
+# very edge (0.005 px off the centres) can add a pixel. Sample build at 320x240: min IoU 0.99986 over 123.
+IOU_MIN = 0.98
+
+
+def default_workers() -> int:
+    """One Blender process per 4 cores: Cycles scales well to 4 threads, and more processes overlap the
+    single-threaded parts (start-up, import, writing)."""
+    return max(1, (os.cpu_count() or 1) // 4)

@@ -81,12 +81,6 @@ def log_tail(path: Path, n: int = 3000) -> str:
         return ""
 
 
-def default_workers() -> int:
-    """One Blender process per 4 cores: Cycles scales well to 4 threads, and more processes overlap the
-    single-threaded parts (start-up, import, writing)."""
-    return max(1, (os.cpu_count() or 1) // 4)
-
-
 @dataclass
 class Run:
     """One render run: its planner, the job writer, the houses still to do, and the hooks the executors

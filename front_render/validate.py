@@ -14,7 +14,7 @@ import numpy as np
 from PIL import Image
 
 from . import categories, masks, objio, raycast, records
-from .config import EXPOSURES, LIGHTING
+from .config import EXPOSURES, IOU_MIN, LIGHTING
 from .errors import InputError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
@@ -121,10 +121,6 @@ def _worst(diff: np.ndarray, bad: np.ndarray, n: int = 3) -> str:
     order = np.argsort(diff[vs, us])[:n]
     return "worst: " + ", ".join(f"v={vs[i]} u={us[i]} {diff[vs[i], us[i]]:+.3f} m" for i in order)
 
-
-# The amodal masks are the same rays against the same triangles; only Cycles' id rays at the very edge
-# (0.005 px off the centres) can add a pixel. Sample build at 320x240: min IoU 0.99986 over 123.
-IOU_MIN = 0.98
 
 
 def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, workers: int = 1) -> Report:

@@ -95,3 +95,15 @@ def test_the_output_contract_doc_holds_the_records_schema():
     table = text.split("<!-- records:begin -->\n", 1)[1].split("<!-- records:end -->", 1)[0]
     assert table == markdown(), ("docs/output_contract.md is out of date; paste the output of "
                                  "python -c 'from front_render.records import markdown; print(markdown(), end=\"\")'")
+
+
+def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
+    """Building the parser (every command, `--help`) reads defaults from config only: no numpy, Embree,
+    pycocotools or OpenEXR until a command needs them."""
+    code = ("import sys, front_render.cli as c; c.build_parser(); "
+            "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('numpy', 'embreex', 'pycocotools', 'OpenEXR', 'PIL', 'scipy', 'trimesh', 'tqdm') "
+            "or m.startswith('front_render.'))))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert not [m for m in loaded if not m.startswith("front_render.")], loaded
+    assert len(loaded) <= 10, loaded
