@@ -196,8 +196,10 @@ def _render(a):
     from .textures import BUNDLED, TextureLibrary
 
     if importlib.util.find_spec("bpy") is None:
-        raise UsageError('rendering needs Blender\'s Python module: pip install "front-render[render]" '
-                         "(reading, validating and exporting a dataset work without it)")
+        where = "" if sys.version_info[:2] == (3, 11) else (
+            f" in a Python 3.11 environment (bpy 5.0.1 exists for 3.11 only; this is {sys.version.split()[0]})")
+        raise UsageError(f'rendering needs Blender\'s Python module: pip install "front-render[render]"{where} '
+                         "(reading, validating, evaluating and exporting a dataset work without it, on 3.11-3.13)")
     houses = [h for h in a.houses.split(",") if h] if a.houses else None
     if a.houses is not None and not houses:
         raise UsageError("--houses: no house uid given")
