@@ -14,7 +14,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup setup-render render test test-pure bench quality exposure sheets lint sample
+.PHONY: setup setup-render browser render test test-pure bench quality exposure sheets lint sample
 
 setup: $(STAMP)
 
@@ -43,7 +43,15 @@ render: setup-render $(DATA)/.done
 	  --out $(OUT) $(if $(HOUSES),--houses $(HOUSES)) $(ARGS)
 	$(BIN)/front-render validate $(OUT)
 
-test: setup
+# Chromium for the report's browser test (tests/test_report.py): installed where this may (root with apt-get);
+# elsewhere that test skips and names the command.
+browser:
+	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
+	  { apt-get install -y -q chromium >/dev/null 2>&1 || { apt-get update -q >/dev/null && \
+	    apt-get install -y -q chromium >/dev/null; }; }; } || \
+	  echo "no chromium here: the report's browser test will skip (apt-get install -y chromium)"
+
+test: setup browser
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 test-pure: setup  # the tier that starts no Blender (conftest enforces it): about 20 s

@@ -1,4 +1,4 @@
-"""`front-render`: sample | inspect | render | post | build | validate | evaluate | stats | preview | export |
+"""`front-render`: sample | inspect | render | post | build | validate | evaluate | stats | report | preview | export |
 export-3d."""
 
 from __future__ import annotations
@@ -309,6 +309,15 @@ def cmd_preview(a) -> int:
     return 0
 
 
+def cmd_report(a) -> int:
+    from .dataset_report import write_report
+
+    Layout(a.out).require()
+    _warn_if_being_written(a.out)
+    print(f"report: {write_report(a.out)}")
+    return 0
+
+
 def _warn_if_being_written(out: Path) -> None:
     """Readers: a live writer may change what they read under them; say so (they still read)."""
     from .lock import active_writer
@@ -394,6 +403,9 @@ def _reader_commands(sub) -> None:
     p.add_argument("out", type=Path)
     p.add_argument("--max", type=int, help="at most N images per split")
     p.set_defaults(fn=cmd_preview)
+    p = sub.add_parser("report", help="one HTML page of plots per split under OUT/report (preview links it)")
+    p.add_argument("out", type=Path)
+    p.set_defaults(fn=cmd_report)
     p = sub.add_parser("validate", help="check every file of a dataset against the contract")
     p.add_argument("out", type=Path)
     p.add_argument("--future", type=Path, help="3D-FUTURE root for the pose check (default: from dataset_info)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 from collections import defaultdict
@@ -180,6 +181,18 @@ class Layout:
         """Versions of the annotation set (publish.py); annotations/, splits.json and dataset_info.json
         are links into its current one."""
         return self.root / ".published"
+
+    def published_version(self) -> str | None:
+        """The version folder the annotation set is read from now (publish.py)."""
+        try:
+            return os.readlink(self.published_root / "current")
+        except OSError:
+            return None
+
+    @property
+    def report_root(self) -> Path:
+        """`front-render report`: index.html and its plots, of the published version report.json records."""
+        return self.root / "report"
 
     @property
     def shards_root(self) -> Path:

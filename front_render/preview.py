@@ -6,6 +6,7 @@ Sheet: RGB | depth | layout depth | panoptic colours with class names | amodal o
 from __future__ import annotations
 
 import html
+import os
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from PIL import Image, ImageDraw
 
 from . import categories, masks
 from .atomic import write_bytes
+from .dataset_report import ensure_report
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id, save_pil
 from .jsonio import read_json
@@ -113,7 +115,10 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
             n = len(by_img.get(image["id"], []))
             rows.append(f"<h3>{html.escape(split)} · image {image['id']} · {html.escape(image['file_name'])} · "
                         f"{n} things{_light_caption(image)}</h3><img src='{html.escape(rel)}' style='max-width:100%'>")
+    report = ensure_report(ds.root)  # the plots of the whole dataset, made again if the dataset changed
     page = ("<!doctype html><meta charset='utf-8'><title>front-render preview</title><body style='background:#222;"
-            "color:#eee;font-family:sans-serif'><h1>front-render preview</h1>" + "\n".join(rows) + "</body>")
+            "color:#eee;font-family:sans-serif'><h1>front-render preview</h1><p><a style='color:#9cf' href="
+            f"'{html.escape(os.path.relpath(report, folder))}'>dataset report: plots per split</a></p>"
+            + "\n".join(rows) + "</body>")
     write_bytes(folder / "index.html", page.encode())
     return folder / "index.html"

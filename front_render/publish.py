@@ -13,6 +13,7 @@ that publishes another drops them with the old version.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import secrets
 import shutil
@@ -51,13 +52,28 @@ def publish(ds: Layout, write: Callable[[Layout], None]) -> Path:
     for old in store.iterdir():  # earlier versions, and any a crash left half-written
         if old.name not in (CURRENT, version.name):
             _remove(old)
+    _drop_stale_report(ds, version.name)
     return version
+
+
+def _drop_stale_report(ds: Layout, version: str) -> None:
+    """A report describes one version (`report.json`); of another, it goes (`preview` makes it again)."""
+    try:
+        made = json.loads((ds.report_root / "report.json").read_text())
+    except (OSError, ValueError):
+        made = None
+    if ds.report_root.is_dir() and not (isinstance(made, dict) and made.get("version") == version):
+        _remove(ds.report_root)
 
 
 def _digest(folder: Path) -> str:
     h = hashlib.blake2b(digest_size=8)
     for p in sorted(q for q in folder.rglob("*") if q.is_file()):
-        h.update(str(p.relative_to(folder)).encode() + b"\0" + p.read_bytes() + b"\0")
+        h.update(str(p.relative_to(folder)).encode() + b"\0")
+        with open(p, "rb") as f:  # in pieces: a full-scale set is gigabytes
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+        h.update(b"\0")
     return h.hexdigest()
 
 
