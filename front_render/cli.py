@@ -17,6 +17,7 @@ from typing import Any
 from .config import (
     IOU_MIN,
     MAX_SIDE,
+    SAMPLES_PER_SHARD,
     VIEWS_PER_ROOM,
     RenderConfig,
     default_workers,
@@ -385,7 +386,11 @@ def cmd_export(a) -> int:
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
-    if a.format == "meshrcnn":
+    if a.format == "webdataset":
+        from .webdataset_export import export_webdataset
+
+        paths = export_webdataset(a.out, a.samples_per_shard)
+    elif a.format == "meshrcnn":
         future = Layout(a.out).future_root(a.future)
         if future is None:
             raise UsageError(f"{a.out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
@@ -438,8 +443,11 @@ def _reader_commands(sub) -> None:
     p.add_argument("--all", action="store_true")
     p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export_3d)
-    p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style) or cocoa (de-occlusion)")
-    p.add_argument("--format", choices=("meshrcnn", "cocoa"), required=True)
+    p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style), cocoa (de-occlusion), "
+                       "webdataset (tar shards for streamed training, under OUT/webdataset)")
+    p.add_argument("--format", choices=("meshrcnn", "cocoa", "webdataset"), required=True)
+    p.add_argument("--samples-per-shard", type=_int_at_least(1), default=SAMPLES_PER_SHARD,
+                   help="webdataset: images per tar shard (default %(default)s)")
     p.add_argument("--masks", choices=("amodal", "modal"), default="amodal",
                    help="meshrcnn: boxes and masks the heads train on (default %(default)s: shape targets "
                         "are not cut by occluders)")

@@ -168,6 +168,7 @@ VIEWS_PER_ROOM = 2  # camera_sampler.SamplerConfig
 # validate: the amodal masks are the same rays against the same triangles; only Cycles' id rays at the
 # very edge (0.005 px off the centres) can add a pixel. Sample build at 320x240: min IoU 0.99986 over 123.
 IOU_MIN = 0.98
+SAMPLES_PER_SHARD = 1000  # export --format webdataset: about 0.7 GB per tar at 320x240 (float32 depths)
 
 
 def default_workers() -> int:

@@ -5,10 +5,15 @@ panoptic_categories.json, splits.json, dataset_info.json."""
 from __future__ import annotations
 
 import dataclasses
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
 
 from . import __version__, categories, records
-from .atomic import write_json
+from .atomic import atomic_path, write_json
 from .conventions import CONVENTIONS
+from .jsonio import read_object
 from .paths import SPLITS, Layout
 from .publish import publish
 from .splits import SplitOptions
@@ -51,52 +56,125 @@ def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int
             "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}
 
 
-def merge(ds: Layout, shards: list[dict], opt: SplitOptions, config: dict | None = None,
+@dataclass(frozen=True)
+class ShardSummary:
+    """What merge needs of a house before reading its shard again: the models it shows (the shared-model
+    rule needs every house's), so post holds this, never the shards themselves."""
+
+    house: str
+    split: str
+    jids: frozenset[str]
+
+    @classmethod
+    def of(cls, shard: dict) -> ShardSummary:
+        return cls(shard["house"], shard["split"],
+                   frozenset(i["jid"] for im in shard["images"] for i in im["instances"]))
+
+
+class _Streams:
+    """The annotation files of one split written as they come, one shard at a time: the images (shared by
+    the three files) and each file's annotations go to part files, joined into the documents at the end.
+    The bytes equal json.dump of the whole document."""
+
+    KINDS = ("instances", "amodal", "panoptic")
+
+    def __init__(self, ds: Layout, split: str):
+        self.ds, self.split = ds, split
+        folder = ds.annotations("instances", split).parent
+        folder.mkdir(parents=True, exist_ok=True)
+        self.parts = {k: folder / f".{k}_{split}.part" for k in ("images", *self.KINDS)}
+        self.files = {k: open(p, "w", encoding="utf-8") for k, p in self.parts.items()}
+        self.empty = dict.fromkeys(self.parts, True)
+
+    def add(self, kind: str, items: list) -> None:
+        for item in items:
+            self.files[kind].write(("" if self.empty[kind] else ", ") + json.dumps(item, ensure_ascii=False))
+            self.empty[kind] = False
+
+    def close(self) -> None:
+        for f in self.files.values():
+            f.close()
+
+    def finish(self, info: dict, cats: dict[str, list]) -> None:
+        self.close()
+        for kind in self.KINDS:
+            head = json.dumps({"info": info, "licenses": []}, ensure_ascii=False)[:-1]
+            with atomic_path(self.ds.annotations(kind, self.split)) as tmp, open(tmp, "wb") as out:
+                out.write(f'{head}, "images": ['.encode())
+                _copy(self.parts["images"], out)
+                out.write(b'], "annotations": [')
+                _copy(self.parts[kind], out)
+                out.write(f'], "categories": {json.dumps(cats[kind], ensure_ascii=False)}}}'.encode())
+        for p in self.parts.values():
+            p.unlink()
+
+
+def _copy(src: Path, out) -> None:
+    with open(src, "rb") as f:
+        shutil.copyfileobj(f, out, 1 << 20)
+
+
+def merge(ds: Layout, shards: list[ShardSummary], opt: SplitOptions, config: dict | None = None,
           settings_fp: str | None = None) -> dict:
     """Global decisions and ids; publishes annotations/*, splits.json, dataset_info.json as one set, then
-    removes the per-view files of the images it dropped."""
-    shards = sorted(shards, key=lambda s: (SPLITS.index(s["split"]), s["house"]))
-    jids = {split: {i["jid"] for s in shards if s["split"] == split for im in s["images"] for i in im["instances"]}
-            for split in SPLITS}
+    removes the per-view files of the images it dropped. Streamed: one shard in memory at a time."""
+    shards = sorted(shards, key=lambda s: (SPLITS.index(s.split), s.house))
+    jids = {split: set().union(*(s.jids for s in shards if s.split == split)) for split in SPLITS}
     shared = sorted(jids["train"] & jids["test"])
-    files: dict[str, dict[str, list]] = {sp: {"images": [], "instances": [], "amodal": [], "panoptic": []} for sp in SPLITS}
-    img_id = ann_id = 0
-    dropped: list[tuple[str, str]] = []
+    houses = {sp: [s.house for s in shards if s.split == sp] for sp in SPLITS}
     counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0, "ignored": 0} for sp in SPLITS}
-    for shard in shards:
-        sp = shard["split"]
-        for im in shard["images"]:
-            for inst in im["instances"]:
-                inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared)
-                inst["iscrowd"] = int(opt.ignored(inst))
-            usable = [i for i in im["instances"] if records.usable_for_shape(i)]
-            if not usable and not opt.keep_empty:
-                counts[sp]["dropped"] += 1
-                dropped.append((sp, im["stem"]))
-                continue
-            img_id += 1
-            for kind, entry in _image_entries(ds, sp, im, img_id, ann_id + 1).items():
-                files[sp][kind] += entry if isinstance(entry, list) else [entry]
-            ann_id += len(im["instances"])
-            counts[sp]["images"] += 1
-            counts[sp]["instances"] += len(im["instances"])
-            counts[sp]["usable_for_shape"] += len(usable)
-            counts[sp]["ignored"] += sum(i["iscrowd"] for i in im["instances"])
-    houses = {sp: sorted(s["house"] for s in shards if s["split"] == sp) for sp in SPLITS}
-    publish(ds, lambda version: _write(version, files, houses, shared, counts, opt, config, settings_fp))
+    dropped: list[tuple[str, str]] = []
+
+    def write(version: Layout) -> None:
+        streams = {sp: _Streams(version, sp) for sp in SPLITS}
+        ids = [0, 0]  # the last image id, the last annotation id
+        try:
+            for s in shards:
+                for im in read_object(ds.shard(s.house))["images"]:
+                    if entries := _keep(ds, s.split, im, set(shared), opt, ids, counts[s.split]):
+                        for kind, entry in entries.items():
+                            streams[s.split].add(kind, entry if isinstance(entry, list) else [entry])
+                    else:
+                        dropped.append((s.split, im["stem"]))
+            _write(version, streams, houses, shared, counts, opt, config, settings_fp)
+        finally:
+            for st in streams.values():
+                st.close()
+
+    publish(ds, write)
     for sp, stem in dropped:  # only now: until the switch the old set may still show them
         ds.remove_view_files(sp, stem)
     return {"counts": counts, "shared_models": shared, "houses": houses}
 
 
-def _write(ds: Layout, files, houses, shared, counts, opt: SplitOptions, config, settings_fp) -> None:
+def _keep(ds: Layout, sp: str, im: dict, shared: set[str], opt: SplitOptions, ids: list[int],
+          counts: dict) -> dict | None:
+    """The image's entries with the next global ids, or None when it is dropped (no usable thing)."""
+    for inst in im["instances"]:
+        inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared)
+        inst["iscrowd"] = int(opt.ignored(inst))
+    usable = [i for i in im["instances"] if records.usable_for_shape(i)]
+    if not usable and not opt.keep_empty:
+        counts["dropped"] += 1
+        return None
+    ids[0] += 1
+    entries = _image_entries(ds, sp, im, ids[0], ids[1] + 1)
+    ids[1] += len(im["instances"])
+    counts["images"] += 1
+    counts["instances"] += len(im["instances"])
+    counts["usable_for_shape"] += len(usable)
+    counts["ignored"] += sum(i["iscrowd"] for i in im["instances"])
+    return entries
+
+
+def _write(ds: Layout, streams: dict[str, _Streams], houses, shared, counts, opt: SplitOptions, config,
+           settings_fp) -> None:
     info = {"description": "Panoptic 3D 3D-FRONT (front-render)", "version": __version__}
     classes = (config or {}).get("classes", "seed")
+    cats = {"instances": _categories(True, classes), "amodal": _categories(True, classes),
+            "panoptic": _categories(False, classes)}
     for sp in SPLITS:
-        f = files[sp]
-        for kind, things_only in (("instances", True), ("amodal", True), ("panoptic", False)):
-            write_json(ds.annotations(kind, sp), {"info": info, "licenses": [], "images": f["images"],
-                                                  "annotations": f[kind], "categories": _categories(things_only, classes)})
+        streams[sp].finish(info, cats)
     write_json(ds.panoptic_categories, _categories(False, classes))
     write_json(ds.splits, {**houses, "shared_models": shared}, indent=1)
     write_json(ds.dataset_info, {

@@ -195,6 +195,20 @@ class Layout:
         return self.root / "report"
 
     @property
+    def webdataset_root(self) -> Path:
+        """`export --format webdataset`: tar shards, and manifest.json naming the version they were made from."""
+        return self.root / "webdataset"
+
+    @property
+    def webdataset_manifest(self) -> Path:
+        return self.webdataset_root / "manifest.json"
+
+    def derived(self) -> dict[Path, Path]:
+        """Folders made from one published version, each with the file recording which ("version"): a post
+        that publishes another removes them (publish.py)."""
+        return {self.report_root: self.report_root / "report.json", self.webdataset_root: self.webdataset_manifest}
+
+    @property
     def shards_root(self) -> Path:
         return self.root / "shards"
 

@@ -20,7 +20,7 @@ from .convert import process_house
 from .errors import FrontRenderError, InputError, SettingsChangedError
 from .jsonio import read_json
 from .lock import OutLock, ensure_held
-from .merge import merge
+from .merge import ShardSummary, merge
 from .paths import Layout, NotADatasetError
 from .pools import spawn_pool
 from .raw_contract import RenderedHouse
@@ -70,12 +70,13 @@ class HousePostError(FrontRenderError):
     """One house could not be turned into dataset files; the others go on."""
 
 
-def _shard_job(job: tuple[str, str, str, str]) -> tuple[str, dict | HousePostError]:
-    """One house in a post worker: its shard, or the error (an unforeseen one included) as a value, since
-    it crosses the process boundary and must not stop the pool's other houses."""
+def _shard_job(job: tuple[str, str, str, str]) -> tuple[str, ShardSummary | HousePostError]:
+    """One house in a post worker: its shard's summary (the shard stays on disk: merge reads it again), or
+    the error (an unforeseen one included) as a value, since it crosses the process boundary and must not
+    stop the pool's other houses."""
     root, house, split, future_root = job
     try:
-        return house, process_house(Layout(Path(root)), house, split, future_root)
+        return house, ShardSummary.of(process_house(Layout(Path(root)), house, split, future_root))
     except Exception as e:
         return house, HousePostError(f"{type(e).__name__}: {e}")
 
@@ -124,7 +125,7 @@ def _post_locked(ds: Layout, opt: SplitOptions, progress: bool) -> dict:
                            "renders it again"})
         else:
             shards.append(shard)
-    if done_post := {h for h in (s["house"] for s in shards) if earlier.get(h, {}).get("stage") == "post"}:
+    if done_post := {s.house for s in shards if earlier.get(s.house, {}).get("stage") == "post"}:
         failures.forget(ds.failures, done_post)  # post reads them now: no longer failures
     ensure_held(ds.root)
     summary = merge(ds, shards, opt, config, settings_fp)

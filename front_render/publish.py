@@ -52,18 +52,20 @@ def publish(ds: Layout, write: Callable[[Layout], None]) -> Path:
     for old in store.iterdir():  # earlier versions, and any a crash left half-written
         if old.name not in (CURRENT, version.name):
             _remove(old)
-    _drop_stale_report(ds, version.name)
+    for folder, record in ds.derived().items():
+        _drop_if_of_another(folder, record, version.name)
     return version
 
 
-def _drop_stale_report(ds: Layout, version: str) -> None:
-    """A report describes one version (`report.json`); of another, it goes (`preview` makes it again)."""
+def _drop_if_of_another(folder: Path, record: Path, version: str) -> None:
+    """A derived folder (the report, the WebDataset shards) describes the version its record names; made
+    from another (or unreadable), it goes: `preview` makes the report again, the export is asked for."""
     try:
-        made = json.loads((ds.report_root / "report.json").read_text())
+        made = json.loads(record.read_text())
     except (OSError, ValueError):
         made = None
-    if ds.report_root.is_dir() and not (isinstance(made, dict) and made.get("version") == version):
-        _remove(ds.report_root)
+    if folder.is_dir() and not (isinstance(made, dict) and made.get("version") == version):
+        _remove(folder)
 
 
 def _digest(folder: Path) -> str:

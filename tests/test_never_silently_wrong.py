@@ -3,6 +3,7 @@ post workers that outlive post, predictions and inputs that poison a run, reader
 Each test is named after the failure it prevents; renders are real Cycles at 32x24, 1 spp.
 """
 
+import contextlib
 import errno
 import json
 import os
@@ -187,13 +188,23 @@ def test_a_full_disk_while_post_publishes_leaves_the_old_set_or_the_new_one_neve
     while True:
         calls.clear()
 
-        def full(path, data, indent=None, k=k):
-            calls.append(path)
+        def filling(path, k=k):
+            calls.append(Path(path))
             if len(calls) == k + 1:
                 raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+        def full_json(path, data, indent=None):
+            filling(path)
             return atomic.write_json(path, data, indent)
 
-        monkeypatch.setattr(merge, "write_json", full)
+        @contextlib.contextmanager
+        def full_stream(path):  # the annotation files, streamed
+            filling(path)
+            with atomic.atomic_path(path) as tmp:
+                yield tmp
+
+        monkeypatch.setattr(merge, "write_json", full_json)
+        monkeypatch.setattr(merge, "atomic_path", full_stream)
         rc = main(new_args)
         if len(calls) <= k:  # every file of the set was written: the disk did not fill this time
             break

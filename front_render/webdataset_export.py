@@ -1,0 +1,89 @@
+"""`front-render export --format webdataset OUT`: the dataset as tar shards that cluster training streams
+(the WebDataset convention: the files of one sample are consecutive members sharing a key).
+
+Per image, key = its stem: `<key>.jpg` (the RGB as built), `<key>.depth.npy` and `<key>.layout_depth.npy`
+(float32 metres, 0 = no surface), `<key>.panoptic.png` (COCO panoptic ids: the modal masks),
+`<key>.normals.npy` / `<key>.albedo.png` when built, and `<key>.json`: the image entry with its
+`instances` (modal RLE, 3D pose, model), `amodal` (amodal RLE, visible and invisible masks) and
+`segments_info` records, exactly as in the annotation files. Shards go to `OUT/webdataset/<split>-NNNNNN.tar`
+with `manifest.json` recording the annotation set they were made from; a post that publishes another set
+removes them (publish.py), so they never describe an older dataset.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tarfile
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .atomic import atomic_path, write_json
+from .config import SAMPLES_PER_SHARD
+from .exrio import read_depth, read_vectors
+from .paths import SPLITS, Layout, by_image
+
+
+def _member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+    info = tarfile.TarInfo(name)
+    info.size, info.mode, info.mtime = len(data), 0o644, 0  # reproducible: same dataset, same bytes
+    tar.addfile(info, io.BytesIO(data))
+
+
+def _npy(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a, dtype=np.float32))
+    return buf.getvalue()
+
+
+def _sample(ds: Layout, split: str, image: dict, inst: list, amod: list, pan: dict) -> dict[str, bytes]:
+    key = Path(image["file_name"]).stem
+    files = {"jpg": ds.path("images", split, key).read_bytes(),
+             "depth.npy": _npy(read_depth(ds.root / image["depth_file"])),
+             "layout_depth.npy": _npy(read_depth(ds.root / image["layout_depth_file"])),
+             "panoptic.png": ds.path("panoptic", split, key).read_bytes()}
+    if image.get("normal_file"):
+        files["normals.npy"] = _npy(read_vectors(ds.root / image["normal_file"]))
+    if image.get("albedo_file"):
+        files["albedo.png"] = (ds.root / image["albedo_file"]).read_bytes()
+    record = {**image, "instances": inst, "amodal": amod, "segments_info": pan["segments_info"]}
+    files["json"] = json.dumps(record, ensure_ascii=False).encode()
+    return {f"{key}.{ext}": data for ext, data in files.items()}
+
+
+def export_webdataset(out: Path, samples_per_shard: int = SAMPLES_PER_SHARD, progress: bool = True) -> list[Path]:
+    """Every split's shards and the manifest; shards of an earlier export that this one did not write are
+    removed. Memory: one split's annotation files and one sample at a time."""
+    ds = Layout(Path(out))
+    folder = ds.webdataset_root
+    written: list[Path] = []
+    per_split: dict[str, dict] = {}
+    for split in SPLITS:
+        if not ds.annotations("instances", split).exists():
+            continue
+        inst, amod, pan = (ds.load(k, split) for k in ("instances", "amodal", "panoptic"))
+        inst_by, amod_by = by_image(inst["annotations"]), by_image(amod["annotations"])
+        pan_by = {a["image_id"]: a for a in pan["annotations"]}
+        images = inst["images"]
+        shards = [images[i:i + samples_per_shard] for i in range(0, len(images), samples_per_shard)]
+        bar = tqdm(total=len(images), desc=f"webdataset {split}", unit="image", disable=not progress)
+        for k, chunk in enumerate(shards):
+            path = folder / f"{split}-{k:06d}.tar"
+            with atomic_path(path) as tmp, tarfile.open(tmp, "w", format=tarfile.PAX_FORMAT) as tar:
+                for im in chunk:
+                    for name, data in _sample(ds, split, im, inst_by.get(im["id"], []), amod_by.get(im["id"], []),
+                                              pan_by[im["id"]]).items():
+                        _member(tar, name, data)
+                    bar.update()
+            written.append(path)
+        bar.close()
+        per_split[split] = {"samples": len(images), "shards": len(shards),
+                                     "urls": f"{split}-{{000000..{max(len(shards) - 1, 0):06d}}}.tar"}
+    for old in folder.glob("*.tar"):
+        if old not in written:
+            old.unlink()
+    write_json(ds.webdataset_manifest, {"version": ds.published_version(), "samples_per_shard": samples_per_shard,
+                                        "splits": per_split}, indent=1)
+    return written
