@@ -140,12 +140,11 @@ def to_json(record) -> dict:
 
 def from_json(cls, d: dict):
     """The record of a written dict (unknown keys are ignored: readers accept newer files)."""
-    kw = {f.name: d.get(f.name) for f in dataclasses.fields(cls) if f.name in d or _optional(f)}
-    hints = typing.get_type_hints(cls)
-    for name, v in kw.items():
-        item = _list_item(hints[name])
-        if item is not None and dataclasses.is_dataclass(item) and isinstance(v, list):
-            kw[name] = [from_json(item, x) for x in v]
+    kw = {}
+    for name, optional, _, item in _fields(cls):  # the type hints, read once per class (a reader's index
+        if name in d or optional:  # of a full-scale split makes millions of records)
+            v = d.get(name)
+            kw[name] = [from_json(item, x) for x in v] if item is not None and isinstance(v, list) else v
     return cls(**kw)
 
 
