@@ -30,6 +30,8 @@ from .jsonio import read_object
 from .objio import read_vertices
 from .paths import Layout, stem
 from .raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec
+from .volume import LabelledSurfaces, view_volume
+from .volume_grid import VolumeSettings
 
 SHARD_VERSION = 4  # 4: window labels seen through openings, camera-mode exposure records
 
@@ -129,7 +131,23 @@ def _scale(o2w: np.ndarray) -> list[float]:
     return np.linalg.norm(o2w[:3, :3], axis=0).round(6).tolist()
 
 
-def _shard_ok(ds: Layout, house: str, split: str, done: dict) -> bool:
+def _volume(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, im: dict, surfaces: LabelledSurfaces,
+            s: VolumeSettings) -> dict:
+    """The view's grid file and its record: the transform, and every thing with voxels (its segment id,
+    the one its panoptic pixels carry; `visible` when it has a modal mask: merge gives it the annotation's
+    id, and the others ids of their own)."""
+    vol, g2c = view_volume(surfaces, view, meta.config.width, meta.config.height, s)
+    vol.save(ds.path("volume", split, im["stem"]), s.size, s.truncation)
+    visible = {i["pass_index"] for i in im["instances"]}
+    by_pass = {i.pass_index: i for i in meta.instances if i.thing}
+    things = [{"segment_id": int(p), "category_id": by_pass[p].category_id, "jid": by_pass[p].jid,
+               "visible": int(p) in visible} for p in np.unique(vol.segment) if p]
+    return {"file": ds.rel("volume", split, im["stem"]), "grid_to_camera": g2c.round(9).tolist(),
+            "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation,
+            "depth_range": [s.depth_min, s.depth_max], "voxels": len(vol.distance), "things": things}
+
+
+def _shard_ok(ds: Layout, house: str, split: str, done: dict, volume: dict | None = None) -> bool:
     """The shard was made from this DONE for this split, and every file it wrote is still there, whole
     (the sizes it recorded: a truncated copy or a half-deleted folder is made again from raw)."""
     p = ds.shard(house)
@@ -140,7 +158,7 @@ def _shard_ok(ds: Layout, house: str, split: str, done: dict) -> bool:
     except InputError:
         return False
     if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
-            or shard.get("fingerprint") != done.get("fingerprint")):
+            or shard.get("fingerprint") != done.get("fingerprint") or shard.get("volume") != volume):
         return False
     return all(_size(ds.path(kind, split, im["stem"])) == size for im in shard["images"]
                for kind, size in im["sizes"].items())
@@ -153,19 +171,25 @@ def _size(p: Path) -> int:
         return -1
 
 
-def process_house(ds: Layout, house: str, split: str, future_root: str) -> dict:
+def process_house(ds: Layout, house: str, split: str, future_root: str, volume: VolumeSettings | None = None) -> dict:
     done = ds.raw(house).read_done() or {}
-    if _shard_ok(ds, house, split, done):
+    want = volume.as_dict() if volume else None
+    if _shard_ok(ds, house, split, done, want):
         return read_object(ds.shard(house))
     ds.remove_house_outputs(house)  # in every split: nothing of an earlier build (other settings) survives
     meta = RenderedHouse.load(ds.raw(house).meta)
-    rays = HouseRays(Job.load(ds.raw(house).job), future_root)
+    job = Job.load(ds.raw(house).job)
+    rays = HouseRays(job, future_root)
+    surfaces = LabelledSurfaces.of_house(job, future_root) if volume else None
     images = []
     for v in meta.views:
         im = process_view(ds, meta, v, split, rays)
+        if surfaces is not None and volume is not None:
+            im["volume"] = _volume(ds, meta, v, split, im, surfaces, volume)
+            im["optional"].append("volume")
         im["sizes"] = {kind: _size(ds.path(kind, split, im["stem"])) for kind in ds.VIEW_KINDS + tuple(im["optional"])}
         images.append(im)
     shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
-             "images": images}
+             "volume": want, "images": images}
     write_json(ds.shard(house), shard)
     return shard

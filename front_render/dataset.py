@@ -18,6 +18,7 @@ from .errors import UsageError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import Layout
+from .volume_grid import SparseVolume
 
 
 @dataclass
@@ -72,6 +73,8 @@ class ImageRecord:
     normal_path: Path | None = None  # built with --normals
     albedo_path: Path | None = None  # built with --albedo
     lighting: dict | None = None  # built with --lighting natural/mixed: sun, sky and the exposure used
+    volume_record: dict | None = None  # built with --volume: the grid's transform, settings and things
+    root: Path | None = None
 
     def image(self) -> np.ndarray:
         return np.asarray(Image.open(self.image_path).convert("RGB"))
@@ -94,10 +97,19 @@ class ImageRecord:
         """(H, W, 3) uint8 sRGB diffuse colour."""
         return np.asarray(Image.open(self.albedo_path).convert("RGB")) if self.albedo_path else None
 
+    def volume(self) -> dict[str, np.ndarray] | None:
+        """Built with --volume: dense (size³) grids `distance` (voxels, the truncation where nothing is
+        near), `semantic`, `instance` (the annotation id of a visible thing; things no pixel sees have ids
+        of their own, listed in `volume_record["things"]`) and `frustum_mask`. About 90 MB at 256³."""
+        if self.volume_record is None or self.root is None:
+            return None
+        vol = SparseVolume.load(self.root / self.volume_record["file"])
+        return vol.grids(self.volume_record, self.K, self.width, self.height)
+
 
 # What the torch view can decode per sample, and what each costs on the sample build at 640x480
 # (`python bench/loader_cost.py`): ask only for what a model trains on.
-FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo")
+FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo", "volume")
 
 
 class FrontPanoptic3D(Sequence):
@@ -131,7 +143,7 @@ class FrontPanoptic3D(Sequence):
                 np.array(im.K), np.array(im.world_to_camera), np.array(im.camera_to_world), by_image.get(im.id, []),
                 [records.to_json(sg) for sg in pan[im.id].segments_info],
                 self.root / im.normal_file if im.normal_file else None,
-                self.root / im.albedo_file if im.albedo_file else None, im.lighting))
+                self.root / im.albedo_file if im.albedo_file else None, im.lighting, im.volume, self.root))
 
     def __len__(self) -> int:
         return len(self.records)
@@ -176,6 +188,9 @@ class TorchView:
             out["normals"] = torch.from_numpy(n.copy()).permute(2, 0, 1)
         if "albedo" in want and (a := r.albedo()) is not None:
             out["albedo"] = torch.from_numpy(a.copy()).permute(2, 0, 1).float() / 255.0
+        if "volume" in want and (v := r.volume()) is not None:
+            out |= {f"volume_{k}": torch.from_numpy(g.astype(np.int64) if g.dtype == np.uint32 else g)
+                    for k, g in v.items()}
         return out
 
     @staticmethod

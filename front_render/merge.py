@@ -27,17 +27,37 @@ def _categories(things_only: bool, classes: str) -> list[dict]:
     return cats
 
 
-def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int) -> dict[str, list | dict]:
-    """One kept image in all three files (records.py); annotation ids count up from `first_ann_id`, one
-    id per instance shared by instances, amodal and the panoptic segment's instance_id."""
+def _volume_record(vol: dict | None, im: dict, first_ann_id: int) -> tuple[dict | None, int]:
+    """The image's volume record with global ids: a visible thing's is its annotation's; a thing in the
+    grid that no pixel sees gets the next free one (it is in no annotation file). Returns how many of
+    those it took."""
+    if vol is None:
+        return None, 0
+    ann_of = {inst["pass_index"]: k for k, inst in enumerate(im["instances"], start=first_ann_id)}
+    next_id, things = first_ann_id + len(im["instances"]), []
+    for t in vol["things"]:
+        if t["visible"]:
+            things.append({**t, "id": ann_of[t["segment_id"]]})
+        else:
+            things.append({**t, "id": next_id})
+            next_id += 1
+    return {**vol, "things": things}, next_id - first_ann_id - len(im["instances"])
+
+
+def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int) -> tuple[dict[str, list | dict], int]:
+    """One kept image in all three files (records.py), and the ids it took; annotation ids count up from
+    `first_ann_id`, one id per instance shared by instances, amodal and the panoptic segment's instance_id
+    (then one per thing of the volume that no pixel sees)."""
     opt = im.get("optional", [])
+    volume, unseen = _volume_record(im.get("volume"), im, first_ann_id)
     image = records.ImageEntry(
         id=img_id, file_name=f"{im['stem']}.jpg", width=im["width"], height=im["height"], house_uid=im["house_uid"],
         view_index=im["view_index"], K=im["K"], world_to_camera=im["world_to_camera"],
         camera_to_world=im["camera_to_world"], near=im["near"], far=im["far"],
         depth_file=ds.rel("depth", sp, im["stem"]), layout_depth_file=ds.rel("layout_depth", sp, im["stem"]),
         normal_file=ds.rel("normals", sp, im["stem"]) if "normals" in opt else None,
-        albedo_file=ds.rel("albedo", sp, im["stem"]) if "albedo" in opt else None, lighting=im.get("lighting"))
+        albedo_file=ds.rel("albedo", sp, im["stem"]) if "albedo" in opt else None, lighting=im.get("lighting"),
+        volume=volume)
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
         geo = {f.name: inst[f.name] for f in dataclasses.fields(records.Geometry3D)}
@@ -53,7 +73,7 @@ def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int
     segments += [records.Segment(**s, iscrowd=0) for s in im["stuff"]]
     pan = records.PanopticEntry(image_id=img_id, file_name=f"{im['stem']}.png", segments_info=segments)
     return {"images": records.to_json(image), "instances": [records.to_json(a) for a in instances],
-            "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}
+            "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}, len(instances) + unseen
 
 
 @dataclass(frozen=True)
@@ -158,8 +178,8 @@ def _keep(ds: Layout, sp: str, im: dict, shared: set[str], opt: SplitOptions, id
         counts["dropped"] += 1
         return None
     ids[0] += 1
-    entries = _image_entries(ds, sp, im, ids[0], ids[1] + 1)
-    ids[1] += len(im["instances"])
+    entries, taken = _image_entries(ds, sp, im, ids[0], ids[1] + 1)
+    ids[1] += taken
     counts["images"] += 1
     counts["instances"] += len(im["instances"])
     counts["usable_for_shape"] += len(usable)
@@ -185,6 +205,7 @@ def _write(ds: Layout, streams: dict[str, _Streams], houses, shared, counts, opt
                                          "allow_empty_split": opt.allow_empty_split,
                                          "min_visible_px": opt.min_visible_px,
                                          "min_visible_fraction": opt.min_visible_fraction,
+                                         "volume": opt.volume.as_dict() if opt.volume else None,
                                          "ignored": "things below either minimum: iscrowd 1 in instances, amodal "
                                                     "and panoptic segments, not usable for shape"},
         "settings_fingerprint": settings_fp,

@@ -232,7 +232,7 @@ class Layout:
     # per-view files; `rel` gives the path relative to the dataset root as stored in the JSON
     def rel(self, kind: str, split: str, s: str) -> str:
         ext = {"images": "jpg", "depth": "exr", "depth_mm": "png", "layout_depth": "exr", "panoptic": "png",
-               "panoptic_stuff": "png", "normals": "exr", "albedo": "png"}[kind]
+               "panoptic_stuff": "png", "normals": "exr", "albedo": "png", "volume": "npz"}[kind]
         return f"{kind}/{split}/{s}.{ext}"
 
     def path(self, kind: str, split: str, s: str) -> Path:
@@ -265,7 +265,7 @@ class Layout:
             self.path(kind, split, s).unlink(missing_ok=True)
 
     VIEW_KINDS = ("images", "depth", "depth_mm", "layout_depth", "panoptic", "panoptic_stuff")
-    OPTIONAL_KINDS = ("normals", "albedo")  # with --normals / --albedo
+    OPTIONAL_KINDS = ("normals", "albedo", "volume")  # with --normals / --albedo / --volume
 
 
 def _check_name(house: str) -> None:

@@ -47,6 +47,9 @@ class ImageEntry:
     lighting: dict[str, Any] | None = doc("the exposure post applied and, with `--lighting natural|mixed`, the "
                                           "view's sun, sky and fill (see below); absent with `--exposure fixed`",
                                           None)
+    volume: dict[str, Any] | None = doc("with `--volume`: the view's frustum grid (see below): `file`, "
+                                        "`grid_to_camera`, `voxel_size`, `size`, `truncation`, `depth_range`, "
+                                        "`voxels`, `things`", None)
 
 
 @dataclass

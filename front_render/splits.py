@@ -10,6 +10,7 @@ from .errors import InputError, UsageError
 from .jsonio import read_json
 from .paths import SPLITS
 from .records import is_sliver
+from .volume_grid import VolumeSettings
 
 
 @dataclass
@@ -25,6 +26,7 @@ class SplitOptions:
     min_visible_px: int = 0
     min_visible_fraction: float = 0.0
     allow_empty_split: bool = False  # a split given houses that ends with no image is a failure unless asked
+    volume: VolumeSettings | None = None  # --volume: the frustum grid per view (volume.py)
 
     def ignored(self, inst: dict) -> bool:
         return is_sliver(inst["area"], inst["amodal_area"], self.min_visible_px, self.min_visible_fraction)

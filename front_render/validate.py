@@ -19,12 +19,13 @@ from .errors import InputError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .jsonio import read_json
-from .paths import SPLITS, Layout
+from .paths import SPLITS, Layout, by_image
 from .pools import spawn_pool
+from .volume_check import check_volume
 
 CHECKS = ("files", "structure", "json_fields", "categories", "id_links", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
-          "pose_reprojection")
+          "pose_reprojection", "volume")
 
 
 def _stuff_png_values(classes: str) -> set[int]:
@@ -48,6 +49,7 @@ class Check:
 class Report:
     checks: dict[str, Check] = field(default_factory=lambda: {c: Check() for c in CHECKS})
     classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
+    unseen_ids: list[int] = field(default_factory=list)  # --volume: things in a grid that no pixel sees
     lighting: str = "camera"
     exposure: str = "fixed"  # datasets from before per-view exposure in camera mode have no setting
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
@@ -155,6 +157,9 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     _check_splits(splits_doc, per_split, c["splits"])
     rep.checks["structure"](bool(img_ids) or not per_split, "the dataset has no image")
     _check_orphans(ds, per_split, c["orphans"])
+    clash = sorted(set(rep.unseen_ids) & ann_ids)
+    c["volume"](not clash and len(set(rep.unseen_ids)) == len(rep.unseen_ids), lambda: "volume: ids of things no "
+                f"pixel sees repeat or are annotation ids ({clash[:3]})")
     _pose_checks(pose_jobs, iou_min, workers, c["pose_reprojection"])
     return rep
 
@@ -217,6 +222,26 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
         _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, pose_jobs, c)
     for pa in pan["annotations"]:
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
+    _volumes(ds, split, images, inst_by_id, pan["annotations"], rep)
+
+
+def _volumes(ds, split, images, inst_by_id, pan_entries, rep) -> None:
+    """--volume: each image's grid against its file, record, annotations and 2D labels (volume_check.py)."""
+    by_img = by_image(list(inst_by_id.values()))
+    for pa in pan_entries:
+        im = images.get(pa.get("image_id"))
+        if not isinstance(im, dict) or im.get("volume") is None:
+            continue
+        stem = Path(im["file_name"]).stem
+        depth: np.ndarray | None
+        ids: np.ndarray | None
+        try:
+            depth = read_depth(ds.path("depth", split, stem))
+            ids = rgb_to_id(np.array(Image.open(ds.path("panoptic", split, stem)).convert("RGB")))
+        except (OSError, ValueError):  # already a finding of the files check
+            depth = ids = None
+        check_volume(ds.root, im, by_img.get(im["id"], []), depth, ids, pa.get("segments_info", []),
+                     rep.checks["volume"], rep.classes, rep.unseen_ids)
 
 
 def _annotation(a, split, images, amodal_by_id, ann_ids, c, sliver: tuple[int, float]) -> bool:

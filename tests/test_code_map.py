@@ -12,14 +12,14 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "lock", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
+             "atomic", "jsonio", "lock", "volume_grid", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
     "sample": {"sample_houses", "shapes"},
     "load": {"front3d", "cameras", "textures", "house_inputs"},
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
                "certify"},
-    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays"},
-    "consume": {"dataset", "validate", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
+    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume"},
+    "consume": {"dataset", "validate", "volume_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},
 }

@@ -1,0 +1,126 @@
+"""`--volume`: per view, the truncated unsigned distance to the nearest surface in the camera frustum
+grid (volume_grid.py), with that surface's class and thing.
+
+The surfaces are the triangles Blender rendered: the placed raw models (things) and the stuff meshes of
+the class set (wall, floor, ceiling; door and window with `--classes extended`; void meshes carry no
+label and are left out). Each triangle in view is sampled on a barycentric lattice no coarser than half
+a voxel, the samples outside the frustum are dropped (only geometry in the frustum counts, as in PAN3D),
+and every voxel near them gets the distance to its nearest sample (a k-d tree, bounded by the
+truncation) and that sample's labels. The lattice leaves any surface point within 0.3 voxel of a
+sample, so the distance is within 0.3 voxel of the true point-triangle distance; voxels to query are
+found by dilating the voxels that hold samples, never by querying the whole grid.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from . import categories
+from .conventions import FRONT_TO_BLENDER
+from .objio import read_mesh
+from .raw_contract import Job, ViewSpec
+from .volume_grid import SparseVolume, VolumeSettings, grid_to_camera, in_frustum
+
+SPACING = 0.8  # lattice spacing along the longest edge, in voxels: distances within 0.4 voxel (+1/32 stored)
+
+
+@dataclass
+class LabelledSurfaces:
+    """A house's labelled triangles in the world frame: class and segment id (a thing's pass index, the
+    id its panoptic PNG pixels carry; 0 for stuff) per triangle."""
+
+    tris: np.ndarray  # (M, 3, 3)
+    semantic: np.ndarray  # (M,) uint8
+    segment: np.ndarray  # (M,) uint32
+
+    @classmethod
+    def of_house(cls, job: Job, future_root: str | Path) -> LabelledSurfaces:
+        stuff = set(categories.stuff_ids(job.config.classes))
+        tris, sem, seg = [], [], []
+        c3 = FRONT_TO_BLENDER[:3, :3]
+        for m in job.stuff:
+            if m.category_id in stuff:
+                v = np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3) @ c3  # Blender -> world
+                t = v[np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)]
+                tris.append(t)
+                sem.append(np.full(len(t), m.category_id))
+                seg.append(np.zeros(len(t)))
+        for inst in job.instances:
+            if inst.thing:
+                v, f = _mesh(str(Path(future_root) / inst.model))
+                o2w = np.asarray(inst.object_to_world, dtype=np.float64)
+                t = (v @ o2w[:3, :3].T + o2w[:3, 3])[f]
+                tris.append(t)
+                sem.append(np.full(len(t), inst.category_id))
+                seg.append(np.full(len(t), inst.pass_index))
+        if not tris:
+            return cls(np.zeros((0, 3, 3)), np.zeros(0, np.uint8), np.zeros(0, np.uint32))
+        return cls(np.concatenate(tris), np.concatenate(sem).astype(np.uint8), np.concatenate(seg).astype(np.uint32))
+
+
+@lru_cache(maxsize=64)
+def _mesh(path: str) -> tuple[np.ndarray, np.ndarray]:
+    return read_mesh(Path(path))
+
+
+def lattice(tris: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points on every triangle, no two lattice neighbours farther apart than `spacing`, and the index of
+    the triangle each lies on."""
+    longest = np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2).max(1)
+    steps = np.maximum(1, np.ceil(longest / spacing)).astype(int)
+    pts, owner = [], []
+    for n in np.unique(steps):
+        sel = np.flatnonzero(steps == n)
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = i + j <= n
+        b = np.stack([i[keep], j[keep]], 1) / n  # barycentric weights of corners 1 and 2
+        t = tris[sel]
+        p = t[:, None, 0] + b[None, :, :1] * (t[:, None, 1] - t[:, None, 0]) + b[None, :, 1:] * (t[:, None, 2] - t[:, None, 0])
+        pts.append(p.reshape(-1, 3))
+        owner.append(np.repeat(sel, len(b)))
+    if not pts:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    return np.concatenate(pts), np.concatenate(owner)
+
+
+def view_volume(surfaces: LabelledSurfaces, view: ViewSpec, width: int, height: int,
+                s: VolumeSettings) -> tuple[SparseVolume, np.ndarray]:
+    """The view's near-surface voxels, and the grid -> camera transform they are indexed by."""
+    K, w2c = np.asarray(view.K, float), np.asarray(view.world_to_camera, float)
+    g2c = grid_to_camera(K, width, height, s)
+    tris = surfaces.tris @ w2c[:3, :3].T + w2c[:3, 3]
+    reach = s.truncation * s.voxel_size
+    lo, hi = g2c[:3, 3] - reach, g2c[:3, 3] + (s.size - 1) * s.voxel_size + reach
+    near = np.flatnonzero(np.all(tris.max(1) >= lo, 1) & np.all(tris.min(1) <= hi, 1) & (tris.max(1)[:, 2] > 0))
+    pts, owner = lattice(tris[near], SPACING * s.voxel_size)
+    keep = in_frustum(pts, K, width, height, s)
+    pts, owner = pts[keep], near[owner[keep]]
+    if not len(pts):
+        return _empty(), g2c
+    idx = np.floor((pts - g2c[:3, 3]) / s.voxel_size + 0.5).astype(np.int64)  # the voxel each sample is in
+    idx = idx[np.all((idx >= 0) & (idx < s.size), 1)]
+    held = np.zeros((s.size,) * 3, bool)
+    held[tuple(idx.T)] = True
+    r = int(math.ceil(s.truncation + 1))
+    for axis in range(3):  # a cube of radius r around every held voxel: a superset of the band
+        held = ndimage.maximum_filter1d(held, 2 * r + 1, axis=axis)
+    cand = np.argwhere(held)
+    centres = cand * s.voxel_size + g2c[:3, 3]
+    tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)  # 3-4x faster queries on lattices
+    d, nearest = tree.query(centres, distance_upper_bound=reach, workers=-1)
+    ok = d < reach
+    tri = owner[nearest[ok]]
+    return SparseVolume(cand[ok], (d[ok] / s.voxel_size).astype(np.float32), surfaces.semantic[tri],
+                        surfaces.segment[tri]), g2c
+
+
+def _empty() -> SparseVolume:
+    return SparseVolume(np.zeros((0, 3), np.int64), np.zeros(0, np.float32), np.zeros(0, np.uint8),
+                        np.zeros(0, np.uint16))

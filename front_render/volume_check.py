@@ -1,0 +1,93 @@
+"""validate's `volume` check: an image's frustum grid agrees with its own file, its record, its
+annotations and its 2D labels.
+
+The 2D -> 3D rule is the one PAN3D dropped a third of its frames over: every labelled pixel whose depth
+puts it inside the grid lies on a stored surface (its voxel within 1.5 voxels of one: the voxel's centre
+is at most 0.87 voxel from the point, the stored distance at most 0.4 + 1/32 off the true one), and
+every visible thing with such a pixel has voxels under its own id.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from . import categories
+from .volume_grid import SparseVolume
+
+ON_SURFACE = 1.5  # voxels
+RECORD_KEYS = ("file", "grid_to_camera", "voxel_size", "size", "truncation", "depth_range", "voxels", "things")
+
+
+def check_volume(root: Path, im: dict, anns: list[dict], depth: np.ndarray | None, pan_ids: np.ndarray | None,
+                 segments: list[dict], c, classes: str, unseen_ids: list[int]) -> None:
+    """`c(ok, message)` records one finding; `unseen_ids` collects the ids of things no pixel sees (merge
+    gave them ids that must not be any annotation's: validate compares at the end)."""
+    rec = im.get("volume")
+    if rec is None:
+        return
+    where = f"image {im['id']} volume"
+    if not c(isinstance(rec, dict) and all(k in rec for k in RECORD_KEYS), f"{where}: record lacks one of {RECORD_KEYS}"):
+        return
+    try:
+        vol = SparseVolume.load(root / rec["file"])
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
+        c(False, f"{rec['file']}: {type(e).__name__}: {e}")
+        return
+    trunc = rec["truncation"]
+    c(not len(vol.locations) or int(vol.locations.max()) < rec["size"], f"{rec['file']}: voxels outside the "
+      f"{rec['size']}³ grid of the record")
+    c(len(vol.distance) == rec["voxels"], f"{rec['file']}: {len(vol.distance)} voxels, the record says {rec['voxels']}")
+    c(not len(vol.distance) or float(vol.distance.max()) <= trunc + 0.1,
+      f"{rec['file']}: distances beyond the truncation ({trunc} voxels)")
+    things = {t["segment_id"]: t for t in rec["things"]}
+    held = set(np.unique(vol.segment).tolist()) - {0}
+    c(held == set(things), f"{rec['file']}: segments {sorted(held ^ set(things))[:5]} are in the file or the record only")
+    for sid, t in things.items():
+        wrong = int((vol.semantic[vol.segment == sid] != t["category_id"]).sum())
+        c(wrong == 0, f"{rec['file']}: {wrong} voxels of thing {t['id']} do not carry its class {t['category_id']}")
+    stuff = set(categories.stuff_ids(classes))
+    odd = set(np.unique(vol.semantic[vol.segment == 0]).tolist()) - stuff
+    c(not odd, f"{rec['file']}: stuff voxels of classes {sorted(odd)} outside the class set")
+    _ids(rec, things, {a["id"]: a for a in anns}, where, c, unseen_ids)
+    if depth is not None and pan_ids is not None:
+        _pixels_on_surfaces(im, rec, vol, anns, depth, pan_ids, segments, things, c)
+
+
+def _ids(rec: dict, things: dict, by_id: dict, where: str, c, unseen_ids: list[int]) -> None:
+    for t in things.values():
+        if not t["visible"]:
+            unseen_ids.append(t["id"])
+            continue
+        a = by_id.get(t["id"])
+        c(a is not None and a["category_id"] == t["category_id"] and a["jid"] == t["jid"],
+          f"{where}: thing {t['id']} (segment {t['segment_id']}) is not an annotation of the image with its class "
+          "and model")
+    shown = {t["id"] for t in things.values() if t["visible"]}
+    c(len(shown) == sum(t["visible"] for t in things.values()), f"{where}: two things share an id")
+
+
+def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segments, things, c) -> None:
+    g2c, size, v = np.asarray(rec["grid_to_camera"], float), rec["size"], rec["voxel_size"]
+    window = {s["id"] for s in segments if s["category_id"] == categories.WINDOW}  # seen through: not its surface
+    labelled = (depth > 0) & (pan_ids != 0) & ~np.isin(pan_ids, list(window))
+    rows, cols = np.nonzero(labelled)
+    z = depth[rows, cols].astype(np.float64)
+    pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(np.asarray(im["K"], float)).T
+    ijk = np.floor((pts - g2c[:3, 3]) / v + 0.5).astype(np.int64)
+    lo, hi = rec["depth_range"]
+    inside = np.all((ijk >= 0) & (ijk < size), 1) & (z >= lo) & (z <= hi)
+    flat = np.ravel_multi_index(tuple(ijk[inside].T), (size,) * 3)
+    stored = np.ravel_multi_index(tuple(vol.locations.T), (size,) * 3)  # ascending (C order)
+    pos = np.clip(np.searchsorted(stored, flat), 0, max(len(stored) - 1, 0))
+    found = (stored[pos] == flat) if len(stored) else np.zeros(len(flat), bool)
+    far = int((~found | (vol.distance[pos] > ON_SURFACE)).sum()) if len(stored) else len(flat)
+    c(far == 0, f"{rec['file']}: {far} of {len(flat)} labelled pixels inside the grid are not within {ON_SURFACE} "
+      "voxels of a stored surface")
+    by_segment = {s["instance_id"]: s["id"] for s in segments if s.get("instance_id") is not None}
+    seen = {t["id"] for t in things.values() if t["visible"]}
+    in_grid = set(np.unique(pan_ids[rows[inside], cols[inside]]).tolist())
+    missing = [a["id"] for a in anns if by_segment.get(a["id"]) in in_grid and a["id"] not in seen]
+    c(not missing, f"{rec['file']}: visible things {missing[:5]} have pixels inside the grid but no voxels")

@@ -1,0 +1,151 @@
+"""The camera-aligned voxel grid of `--volume` (PAN3D's frustum grid): where its voxels are, which lie in
+the camera frustum, and its files decoded into dense grids. Writers (post), validate, the reader and the
+panoptic-reconstruction export share it.
+
+The grid follows Dahnert et al.'s construction: the frustum between `depth_min` and `depth_max` through
+the image, its axis-aligned box in the OpenCV camera frame cut into voxels of `voxel_size`
+and centred in a `size`³ grid (a frustum wider than the grid loses its sides). Voxel (i, j, k) has its
+centre at `grid_to_camera @ [i, j, k, 1]`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+FREE = 0  # semantic and instance value of a voxel far from every surface
+
+
+@dataclass(frozen=True)
+class VolumeSettings:
+    """PAN3D's values by default (lib/config/defaults.py of xheon/panoptic-reconstruction)."""
+
+    size: int = 256
+    voxel_size: float = 0.03  # m
+    depth_min: float = 0.4  # m
+    depth_max: float = 6.0  # m
+    truncation: float = 12.0  # voxels: the distance stored; farther voxels are not stored
+
+    def __post_init__(self):
+        if not (8 <= self.size <= 1024 and self.voxel_size > 0 and 0 < self.depth_min < self.depth_max
+                and self.truncation >= 1):
+            from .errors import UsageError
+
+            raise UsageError(f"--volume settings: size 8..1024, voxel size > 0, 0 < depth min < depth max and "
+                             f"truncation >= 1 voxel; got {self}")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _frustum_box(K: np.ndarray, width: int, height: int, s: VolumeSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Lower corner and extent of the frustum's box (camera frame, m), built as PAN3D builds it (corners
+    through pixel coordinates 0 and W, 0 and H), so its grid and ours are the same voxels."""
+    Kinv = np.linalg.inv(K)
+    us, vs = (0.0, float(width)), (0.0, float(height))
+    pts = np.array([Kinv @ [u * z, v * z, z] for z in (s.depth_min, s.depth_max) for u in us for v in vs])
+    return pts.min(0), pts.max(0) - pts.min(0)
+
+
+def grid_to_camera(K, width: int, height: int, s: VolumeSettings) -> np.ndarray:
+    """4×4: a voxel's integer index (i, j, k) -> its centre in the OpenCV camera frame (m)."""
+    lo, extent = _frustum_box(np.asarray(K, float), width, height, s)
+    dims = np.array([math.ceil(e / s.voxel_size - 1e-9) for e in extent])
+    pad = (s.size - dims) // 2  # negative where the frustum is wider than the grid: its sides are cut
+    m = np.eye(4)
+    m[:3, :3] *= s.voxel_size
+    m[:3, 3] = lo + (0.5 - pad) * s.voxel_size
+    return m
+
+
+def voxel_centres(g2c: np.ndarray, size: int) -> np.ndarray:
+    """(size, size, size, 3) camera-frame centres, float32."""
+    i = np.arange(size, dtype=np.float32)
+    return np.stack(np.meshgrid(i * g2c[0, 0] + g2c[0, 3], i * g2c[1, 1] + g2c[1, 3], i * g2c[2, 2] + g2c[2, 3],
+                                indexing="ij"), -1).astype(np.float32)
+
+
+def in_frustum(points: np.ndarray, K: np.ndarray, width: int, height: int, s: VolumeSettings) -> np.ndarray:
+    """Camera-frame points between the depth limits that project inside the image."""
+    z = points[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * points[..., 0] / z + K[0, 2]
+        v = K[1, 1] * points[..., 1] / z + K[1, 2]
+    return ((z >= s.depth_min) & (z <= s.depth_max) & (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5)
+            & (v <= height - 0.5))
+
+
+def frustum_mask(K, width: int, height: int, s: VolumeSettings) -> np.ndarray:
+    """The voxels whose centres lie in the camera frustum."""
+    K = np.asarray(K, float)
+    return in_frustum(voxel_centres(grid_to_camera(K, width, height, s), s.size), K, width, height, s)
+
+
+def settings_of(record: dict) -> VolumeSettings:
+    """The settings an image's `volume` record was made with."""
+    lo, hi = record["depth_range"]
+    return VolumeSettings(size=record["size"], voxel_size=record["voxel_size"], depth_min=lo, depth_max=hi,
+                          truncation=record["truncation"])
+
+
+@dataclass
+class SparseVolume:
+    """The near-surface voxels of one view: index, distance to the nearest surface in voxels, and that
+    surface's class and segment id (a thing's panoptic PNG id; 0 for stuff).
+
+    On disk (`.npz`): `mask`, the grid's voxels held (np.packbits of the C-order size³ grid), and per
+    held voxel in that order `distance` (uint8, in units of `unit` voxels: 1/16 while the truncation
+    allows), `semantic` (uint8) and `segment` (uint16): about 1 MB per view at PAN3D's settings, where
+    the voxel list with float distances took 6."""
+
+    locations: np.ndarray  # (N, 3) int, C order of the grid
+    distance: np.ndarray  # (N,) float32, voxels
+    semantic: np.ndarray  # (N,) uint8 category id
+    segment: np.ndarray  # (N,) uint16
+
+    def save(self, path: Path, size: int, truncation: float) -> None:
+        from .atomic import atomic_path
+
+        unit = max(1 / 16, truncation / 255)
+        mask = np.zeros((size,) * 3, bool)
+        mask[tuple(self.locations.T)] = True
+        order = np.argsort(np.ravel_multi_index(tuple(self.locations.T), mask.shape))
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, mask=np.packbits(mask), size=np.int64(size), unit=np.float64(unit),
+                                distance=np.minimum(np.round(self.distance[order] / unit), 255).astype(np.uint8),
+                                semantic=self.semantic[order].astype(np.uint8), segment=self.segment[order].astype(np.uint16))
+
+    @classmethod
+    def load(cls, path: Path) -> SparseVolume:
+        with np.load(path) as z:
+            size = int(z["size"])
+            mask = np.unpackbits(z["mask"], count=size**3).reshape((size,) * 3).astype(bool)
+            return cls(np.argwhere(mask), z["distance"].astype(np.float32) * float(z["unit"]), z["semantic"],
+                       z["segment"])
+
+    def grids(self, record: dict, K, width: int, height: int) -> dict[str, np.ndarray]:
+        """What a model trains on, from the image's `volume` record: `distance` (voxels), `semantic`,
+        `instance` (the thing's id: its annotation's where a pixel sees it) and `frustum_mask`."""
+        s = settings_of(record)
+        out = self.dense(s.size, s.truncation)
+        lut = np.zeros(int(out["segment"].max()) + 1, np.uint32)
+        for t in record["things"]:
+            if t["segment_id"] < len(lut):
+                lut[t["segment_id"]] = t["id"]
+        out["instance"] = lut[out.pop("segment")]
+        out["frustum_mask"] = frustum_mask(K, width, height, s)
+        return out
+
+    def dense(self, size: int, truncation: float) -> dict[str, np.ndarray]:
+        """Dense grids: `distance` (float32, voxels, `truncation` where nothing is near), `semantic` and
+        `segment` (0 where nothing is near)."""
+        i, j, k = self.locations.T.astype(np.intp)
+        out: dict[str, np.ndarray] = {"distance": np.full((size,) * 3, truncation, np.float32),
+                                      "semantic": np.zeros((size,) * 3, np.uint8),
+                                      "segment": np.zeros((size,) * 3, np.uint16)}
+        for name, values in (("distance", self.distance), ("semantic", self.semantic), ("segment", self.segment)):
+            out[name][i, j, k] = values
+        return out
