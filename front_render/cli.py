@@ -404,6 +404,10 @@ def cmd_export(a) -> int:
         from .webdataset_export import export_webdataset
 
         paths = export_webdataset(a.out, a.samples_per_shard)
+    elif a.format == "panoptic-reconstruction":
+        from .pan3d_export import export_panoptic_reconstruction
+
+        paths = [export_panoptic_reconstruction(a.out, a.pan3d_classes)]
     elif a.format == "meshrcnn":
         future = Layout(a.out).future_root(a.future)
         if future is None:
@@ -458,8 +462,11 @@ def _reader_commands(sub) -> None:
     p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export_3d)
     p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style), cocoa (de-occlusion), "
-                       "webdataset (tar shards for streamed training, under OUT/webdataset)")
-    p.add_argument("--format", choices=("meshrcnn", "cocoa", "webdataset"), required=True)
+                       "webdataset (tar shards for streamed training, under OUT/webdataset), "
+                       "panoptic-reconstruction (PAN3D's files, from a --volume build)")
+    p.add_argument("--format", choices=("meshrcnn", "cocoa", "webdataset", "panoptic-reconstruction"), required=True)
+    p.add_argument("--pan3d-classes", choices=("pan3d", "ours"), default="pan3d",
+                   help="panoptic-reconstruction: PAN3D's 13 labels (default) or our class ids")
     p.add_argument("--samples-per-shard", type=_int_at_least(1), default=SAMPLES_PER_SHARD,
                    help="webdataset: images per tar shard (default %(default)s)")
     p.add_argument("--masks", choices=("amodal", "modal"), default="amodal",

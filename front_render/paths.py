@@ -206,7 +206,9 @@ class Layout:
     def derived(self) -> dict[Path, Path]:
         """Folders made from one published version, each with the file recording which ("version"): a post
         that publishes another removes them (publish.py)."""
-        return {self.report_root: self.report_root / "report.json", self.webdataset_root: self.webdataset_manifest}
+        pan3d = self.root / "panoptic_reconstruction"
+        return {self.report_root: self.report_root / "report.json", self.webdataset_root: self.webdataset_manifest,
+                pan3d: pan3d / "front-render.json"}
 
     @property
     def shards_root(self) -> Path:

@@ -19,6 +19,7 @@ from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id, save_pil
 from .jsonio import read_json
 from .paths import SPLITS, Layout, by_image
+from .volume_grid import SparseVolume, first_surface, settings_of
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
 _RAMP = np.array([[0.05, 0.03, 0.25], [0.15, 0.25, 0.55], [0.1, 0.5, 0.6], [0.3, 0.7, 0.45], [0.75, 0.85, 0.25],
@@ -76,6 +77,9 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
     if "albedo_file" in image:
         tiles.append(np.array(Image.open(ds.root / image["albedo_file"]).convert("RGB")))
         titles.append("albedo")
+    if "volume" in image:
+        tiles.append(_volume_tile(ds, image))
+        titles.append("volume seen from the camera")
     sheet = Image.new("RGB", (w * len(tiles), h + 16), "black")
     draw = ImageDraw.Draw(sheet)
     for k, (t, title) in enumerate(zip(tiles, titles, strict=True)):
@@ -85,6 +89,21 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
         draw.text((3 * w + x - 3 * len(name), 16 + y - 5), name, fill="black")
         draw.text((3 * w + x - 3 * len(name) - 1, 16 + y - 6), name, fill="white")
     return sheet
+
+
+def _volume_tile(ds: Layout, image: dict) -> np.ndarray:
+    """The frustum grid's first surface along every pixel's ray, in class colours: it lines up with the
+    panoptic tile where the grid is right."""
+    rec = image["volume"]
+    s = settings_of(rec)
+    grids = SparseVolume.load(ds.root / rec["file"]).dense(s.size, s.truncation)
+    cls, _ = first_surface(grids["distance"], grids["semantic"], np.asarray(rec["grid_to_camera"]), image["K"],
+                           image["width"], image["height"], s)
+    out = np.zeros(cls.shape + (3,), np.uint8)
+    for c in np.unique(cls):
+        if c:
+            out[cls == c] = categories.BY_ID[int(c)].color
+    return out
 
 
 def _light_caption(image: dict) -> str:

@@ -149,3 +149,32 @@ class SparseVolume:
         for name, values in (("distance", self.distance), ("semantic", self.semantic), ("segment", self.segment)):
             out[name][i, j, k] = values
         return out
+
+
+def first_surface(dense_distance: np.ndarray, dense_semantic: np.ndarray, g2c: np.ndarray, K, width: int,
+                  height: int, s: VolumeSettings, within: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The grid seen from the camera: per pixel, the class and depth of the first voxel along its ray
+    (half-voxel steps from depth_min) closer than `within` voxels to a surface; class 0 and depth 0
+    where none is. It should match the panoptic labels and depth of the same view."""
+    K = np.asarray(K, float)
+    vv, uu = np.mgrid[0:height, 0:width]
+    d = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu, float)], -1).reshape(-1, 1, 3)
+    cls = np.zeros(width * height, np.uint8)
+    depth = np.zeros(width * height, np.float32)
+    todo = np.arange(width * height)
+    zs = np.arange(s.depth_min, s.depth_max, s.voxel_size / 2)
+    for z0 in range(0, len(zs), 32):  # 32 steps at a time: memory stays a few MB per pixel row block
+        z = zs[z0:z0 + 32]
+        ijk = np.floor((d[todo] * z[None, :, None] - g2c[:3, 3]) / s.voxel_size + 0.5).astype(np.int64)
+        ok = np.all((ijk >= 0) & (ijk < s.size), -1)
+        ijk = np.where(ok[..., None], ijk, 0)
+        hit = ok & (dense_distance[ijk[..., 0], ijk[..., 1], ijk[..., 2]] < within)
+        any_hit = hit.any(1)
+        first = hit.argmax(1)
+        rows = todo[any_hit]
+        cls[rows] = dense_semantic[tuple(ijk[any_hit, first[any_hit]].T)]
+        depth[rows] = z[first[any_hit]]
+        todo = todo[~any_hit]
+        if not len(todo):
+            break
+    return cls.reshape(height, width), depth.reshape(height, width)

@@ -20,7 +20,7 @@ LAYERS = {
                "certify"},
     "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume"},
     "consume": {"dataset", "validate", "volume_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
-                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "glb_export", "integrations",
+                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},
 }
 ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},

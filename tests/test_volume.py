@@ -1,0 +1,299 @@
+"""`--volume`: PAN3D's frustum grid, checked against what was rendered and computed another way.
+
+Distances against trimesh's closest point on the triangles the job placed (read here from the raw job and
+the OBJs, not through volume.py); 2D and 3D instances against the depth and masks of every view; the
+grid's construction against PAN3D's own formula; the panoptic-reconstruction export through readers
+written here from their documented binary format (lib/data/io.py of xheon/panoptic-reconstruction)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+from pycocotools.coco import COCO
+
+from front_render import categories
+from front_render.cli import main
+from front_render.conventions import FRONT_TO_BLENDER
+from front_render.dataset import FrontPanoptic3D
+from front_render.exrio import read_depth
+from front_render.image_files import rgb_to_id
+from front_render.pan3d_export import pan3d_class
+from front_render.paths import SPLITS, Layout
+from front_render.volume import SPACING, lattice
+from front_render.volume_grid import (
+    SparseVolume,
+    VolumeSettings,
+    frustum_mask,
+    grid_to_camera,
+    in_frustum,
+    settings_of,
+)
+
+from .conftest import renders
+
+PAN3D_K = np.array([[277.1281435, 0, 159.5], [0, 277.1281435, 119.5], [0, 0, 1]])
+
+
+# pure: the grid, the file, the lattice
+
+def test_the_grid_is_pan3ds_frustum_box_centred_in_256_cubed():
+    """Their generate_frustum / generate_frustum_volume at 320x240, f 277.13: corners through pixel
+    coordinates 0..W, 0..H at 0.4 and 6 m, box cut into 3 cm voxels (231 x 174 x 187), padded to 256 by
+    (256 - dims) // 2, a voxel's centre at index + 0.5."""
+    s = VolumeSettings()
+    g2c = grid_to_camera(PAN3D_K, 320, 240, s)
+    f = 277.1281435
+    lo = np.array([-159.5 / f * 6.0, -119.5 / f * 6.0, 0.4])
+    pad = np.array([(256 - 231) // 2, (256 - 174) // 2, (256 - 187) // 2])
+    assert np.allclose(g2c[:3, :3], np.eye(3) * 0.03)
+    assert np.allclose(g2c[:3, 3], lo + (0.5 - pad) * 0.03)
+    fm = frustum_mask(PAN3D_K, 320, 240, s)
+    ijk = np.argwhere(fm)
+    centres = ijk * 0.03 + g2c[:3, 3]
+    assert in_frustum(centres, PAN3D_K, 320, 240, s).all()
+    assert centres[:, 2].min() >= 0.4 and centres[:, 2].max() <= 6.0
+    assert ijk.min() >= 0 and ijk.max() <= 255 and 2_000_000 < len(ijk) < 4_000_000
+
+
+def test_a_volume_file_keeps_its_voxels_and_distances_within_a_32nd_of_a_voxel(tmp_path):
+    rng = np.random.default_rng(0)
+    flat = rng.choice(64**3, 5000, replace=False)
+    loc = np.stack(np.unravel_index(flat, (64,) * 3), 1)
+    vol = SparseVolume(loc, rng.uniform(0, 12, 5000).astype(np.float32), rng.integers(1, 38, 5000).astype(np.uint8),
+                       rng.integers(0, 300, 5000).astype(np.uint16))
+    vol.save(tmp_path / "v.npz", 64, 12.0)
+    back = SparseVolume.load(tmp_path / "v.npz")
+    order = np.argsort(flat)
+    assert np.array_equal(back.locations, loc[order])
+    assert np.abs(back.distance - vol.distance[order]).max() <= 1 / 32 + 1e-6
+    assert np.array_equal(back.semantic, vol.semantic[order]) and np.array_equal(back.segment, vol.segment[order])
+
+
+def test_every_point_of_a_triangle_is_near_a_lattice_point():
+    """The bound the distances rest on: no surface point farther than 0.46 voxel (longest sub-edge / √3)
+    from a sample, slivers and huge triangles included."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(1)
+    tris = np.concatenate([rng.uniform(-1, 1, (40, 3, 3)), [[[0, 0, 0], [3, 0, 0], [0, 0.01, 0]]]])
+    spacing = SPACING * 0.03
+    pts, owner = lattice(tris, spacing)
+    assert set(owner) == set(range(len(tris)))
+    w = rng.dirichlet([1, 1, 1], (len(tris), 200))
+    probe = np.einsum("tkc,tcd->tkd", w, tris).reshape(-1, 3)
+    d, _ = cKDTree(pts).query(probe)
+    assert d.max() <= spacing / np.sqrt(3) + 1e-9
+
+
+# a build with --volume
+
+@pytest.fixture(scope="module")
+@renders
+def volume_build(sample_data, tmp_path_factory) -> Layout:
+    out = tmp_path_factory.mktemp("volume") / "out"
+    """The sample houses (real-style: openings of several mesh types, two-layer ceilings, shared models) with
+    sampled cameras (one intrinsic for all, as PAN3D's loader needs), 64x48, 1 spp, PAN3D's grid."""
+    assert main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                 "--views-per-room", "1", "--out", str(out), "--resolution", "64x48",
+                 "--samples", "1", "--views-per-house", "2", "--volume"]) == 0
+    return Layout(out)
+
+
+def _images(ds: Layout):
+    for sp in SPLITS:
+        coco = COCO(str(ds.annotations("instances", sp)))
+        pan = {a["image_id"]: a for a in json.loads(ds.annotations("panoptic", sp).read_text())["annotations"]}
+        for im in coco.dataset["images"]:
+            yield sp, im, coco.loadAnns(coco.getAnnIds(imgIds=im["id"])), pan[im["id"]]
+
+
+def test_every_view_agrees_in_2d_and_3d_so_no_frame_is_thrown_away(volume_build):
+    """PAN3D dropped 32 % of its frames because 2D and 3D instances disagreed. Here, per view: every thing
+    whose visible pixels (by their depth) lie in the grid has voxels under its annotation id, every thing
+    the volume marks visible is an annotation of the image, and the others are in no annotation file. (A
+    thing seen only where the grid is cut, its hidden part inside, is visible in both.)"""
+    ann_ids = {a["id"] for _, _, anns, _ in _images(volume_build) for a in anns}
+    disagree, views = 0, 0
+    for sp, im, anns, _ in _images(volume_build):
+        rec = im["volume"]
+        s = settings_of(rec)
+        K, g2c = np.array(im["K"]), np.array(rec["grid_to_camera"])
+        depth = read_depth(volume_build.root / im["depth_file"])
+        in_2d = set()
+        for a in anns:
+            rows, cols = np.nonzero(_coco(volume_build, sp).annToMask(a).astype(bool) & (depth > 0))
+            z = depth[rows, cols]
+            pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(K).T
+            ijk = np.floor((pts - g2c[:3, 3]) / s.voxel_size + 0.5)
+            if (np.all((ijk >= 0) & (ijk < s.size), 1) & (z >= s.depth_min) & (z <= s.depth_max)).any():
+                in_2d.add(a["id"])
+        in_3d = {t["id"] for t in rec["things"] if t["visible"]}
+        unseen = {t["id"] for t in rec["things"] if not t["visible"]}
+        views += 1
+        disagree += not (in_2d <= in_3d <= {a["id"] for a in anns})
+        assert not unseen & ann_ids
+    assert views >= 4 and disagree == 0
+
+
+_COCOS: dict = {}
+
+
+def _coco(ds: Layout, sp: str) -> COCO:
+    key = (str(ds.root), sp)
+    if key not in _COCOS:
+        _COCOS[key] = COCO(str(ds.annotations("instances", sp)))
+    return _COCOS[key]
+
+
+def _triangles_of(ds: Layout, house: str, future: Path, classes: set[int]):
+    """The job's labelled triangles in the world frame, read here: stuff from job.json, things as their
+    OBJ placed by object_to_world (trimesh's loader, not ours)."""
+    job = json.loads(ds.raw(house).job.read_text())
+    tris, labels = [], []
+    for m in job["stuff"]:
+        if m["category_id"] in classes:
+            v = np.array(m["vertices"]).reshape(-1, 3) @ FRONT_TO_BLENDER[:3, :3]
+            t = v[np.array(m["faces"]).reshape(-1, 3)]
+            tris.append(t)
+            labels.append(np.full(len(t), m["category_id"]))
+    for inst in job["instances"]:
+        if inst["thing"]:
+            mesh = trimesh.load(future / inst["model"], force="mesh", process=False)
+            mesh.apply_transform(np.array(inst["object_to_world"]))
+            tris.append(mesh.triangles)
+            labels.append(np.full(len(mesh.faces), inst["category_id"]))
+    return np.concatenate(tris), np.concatenate(labels)
+
+
+def test_distances_and_labels_agree_with_trimesh_closest_points(volume_build, sample_data):
+    worst, checked, mislabelled = 0.0, 0, 0
+    stuff = set(categories.stuff_ids("seed"))
+    for _, im, _, _ in list(_images(volume_build))[:3]:
+        rec = im["volume"]
+        s = settings_of(rec)
+        tris, labels = _triangles_of(volume_build, im["house_uid"], sample_data / "3D-FUTURE-model", stuff)
+        w2c = np.array(im["world_to_camera"])
+        cam = tris @ w2c[:3, :3].T + w2c[:3, 3]
+        mesh = trimesh.Trimesh(cam.reshape(-1, 3), np.arange(len(cam) * 3).reshape(-1, 3), process=False)
+        vol = SparseVolume.load(volume_build.root / rec["file"])
+        pick = np.random.default_rng(0).choice(len(vol.distance), min(3000, len(vol.distance)), replace=False)
+        centres = vol.locations[pick] * s.voxel_size + np.array(rec["grid_to_camera"])[:3, 3]
+        closest, dist, tri = trimesh.proximity.closest_point(mesh, centres)
+        keep = in_frustum(closest, np.array(im["K"]), im["width"], im["height"], s)  # the clipped surface's own
+        err = np.abs(vol.distance[pick] - dist / s.voxel_size)[keep]
+        worst = max(worst, float(err.max()))
+        checked += int(keep.sum())
+        wrong = keep & (labels[tri] != vol.semantic[pick])
+        for k in np.flatnonzero(wrong):  # a tie between two surfaces: ours must be as near, within the error
+            own = trimesh.Trimesh(cam[labels == vol.semantic[pick][k]].reshape(-1, 3),
+                                  np.arange(int((labels == vol.semantic[pick][k]).sum()) * 3).reshape(-1, 3),
+                                  process=False)
+            d_own = trimesh.proximity.closest_point(own, centres[k:k + 1])[1][0]
+            mislabelled += (d_own - dist[k]) / s.voxel_size > 0.5
+    assert checked > 3000 and worst <= 0.5, (checked, worst)
+    assert mislabelled == 0
+
+
+def test_validate_checks_the_volume_and_catches_a_swapped_thing(volume_build, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(volume_build.root, out, symlinks=True)
+    assert main(["validate", str(out)]) == 0
+    ds = Layout(out)
+    _, im, _, _ = next(_images(ds))
+    rec = im["volume"]
+    vol = SparseVolume.load(out / rec["file"])
+    a, b = rec["things"][0]["segment_id"], rec["things"][1]["segment_id"]
+    vol.segment[vol.segment == a] = b  # thing a's voxels now claim to be thing b
+    vol.save(out / rec["file"], rec["size"], rec["truncation"])
+    assert main(["validate", str(out)]) == 1
+
+
+def test_the_reader_gives_dense_grids_with_annotation_ids(volume_build):
+    d = FrontPanoptic3D(volume_build.root, "train")
+    r = d[0]
+    g = r.volume()
+    assert g["distance"].shape == (256, 256, 256) and g["frustum_mask"].dtype == bool
+    ids = {t["id"] for t in r.volume_record["things"]}
+    assert set(np.unique(g["instance"]).tolist()) - {0} == ids
+    visible = {t["id"] for t in r.volume_record["things"] if t["visible"]}
+    assert visible <= {x.id for x in r.instances}
+    sample = d.torch()[0]
+    assert sample["volume_instance"].shape == (256, 256, 256)
+
+
+def test_post_reuses_grids_of_the_same_settings_and_drops_them_without_volume(volume_build, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(volume_build.root, out, symlinks=True)
+    files = sorted((out / "volume").rglob("*.npz"))
+    before = {p: p.stat().st_mtime_ns for p in files}
+    assert main(["post", str(out), "--volume"]) == 0
+    assert {p: p.stat().st_mtime_ns for p in files} == before, "the same settings computed the grids again"
+    assert main(["post", str(out), "--volume", "--volume-truncation", "4"]) == 0
+    im = json.loads((out / "annotations" / "instances_train.json").read_text())["images"][0]
+    assert im["volume"]["truncation"] == 4.0
+    assert SparseVolume.load(out / im["volume"]["file"]).distance.max() <= 4.0 + 1 / 32
+    assert main(["post", str(out)]) == 0
+    assert not list(out.glob("volume/*/*.npz"))
+    assert "volume" not in json.loads((out / "annotations" / "instances_train.json").read_text())["images"][0]
+    assert main(["validate", str(out)]) == 0
+
+
+# PAN3D's reader, written from their documented format (lib/data/io.py)
+
+def _read_sparse(path: Path, value: str):
+    raw = path.read_bytes()
+    dims = struct.unpack("<3Q", raw[:24])
+    (n,) = struct.unpack("<Q", raw[24:32])
+    loc = np.frombuffer(raw, "<u4", 3 * n, 32).reshape(n, 3).astype(int)
+    vals = np.frombuffer(raw, value, n, 32 + 12 * n)
+    assert len(raw) == 32 + 16 * n
+    return dims, loc, vals
+
+
+def _dense(path: Path, default: float):
+    dims, loc, vals = _read_sparse(path, "<f4")
+    grid = np.full(dims, default, np.float32)
+    grid[loc[:, 0], loc[:, 1], loc[:, 2]] = vals
+    return grid
+
+
+def test_the_panoptic_reconstruction_export_reads_with_their_format(volume_build, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(volume_build.root, out, symlinks=True)
+    assert main(["export", "--format", "panoptic-reconstruction", str(out)]) == 0
+    root = out / "panoptic_reconstruction"
+    names = [n for sp in SPLITS for n in (root / f"{sp}.txt").read_text().split()]
+    images = {f"{im['house_uid']}/{im['view_index']:04d}": im for _, im, _, _ in _images(Layout(out))}
+    assert sorted(names) == sorted(images)
+    fm = _dense(root / "frustum_mask.npz", 0.0).astype(bool)
+    for name in names[:3]:
+        im, (scene, key) = images[name], name.split("/")
+        rec = im["volume"]
+        vol = SparseVolume.load(out / rec["file"])
+        assert np.array_equal(fm, frustum_mask(np.array(im["K"]), im["width"], im["height"], settings_of(rec)))
+        geometry = _dense(root / scene / f"geometry_{key}.df", 12.0)  # as their loader: default 12
+        assert np.array_equal(geometry[tuple(vol.locations.T)], vol.distance)
+        assert (geometry >= 0).all() and int((geometry < 12).sum()) == int((vol.distance < 12).sum())
+        _, loc, seg = _read_sparse(root / scene / f"segmentation_{key}.mapped.sem", "<u4")
+        sem3d, inst3d = seg // 1000, seg % 1000
+        near = vol.distance < 3
+        assert np.array_equal(loc, vol.locations[near])
+        assert np.array_equal(sem3d, [pan3d_class(int(c)) for c in vol.semantic[near]])
+        seg2d = np.load(root / scene / f"segmap_{key}.mapped.npz")  # their loader's np.load, then [..., 0/1]
+        ids = rgb_to_id(np.array(Image.open(out / "panoptic" / ("train" if "train" in rec["file"] else "test")
+                                            / f"{Path(im['file_name']).stem}.png").convert("RGB")))
+        assert seg2d.shape == (im["height"], im["width"], 2)
+        for t in rec["things"]:  # one instance number per thing, the same in 2D and 3D
+            if t["visible"]:
+                n2d = set(np.unique(seg2d[..., 1][ids == t["segment_id"]]).tolist())
+                assert len(n2d) == 1 and n2d <= set(np.unique(inst3d[vol.segment[near] == t["segment_id"]]).tolist())
+        depth = read_depth(root / scene / f"depth_{key}.exr")[::-1, ::-1]  # their loader's flip
+        assert np.array_equal(depth, read_depth(out / im["depth_file"]))
+        assert _dense(root / scene / f"weighting_{key}.df", 1.0).min() == 1.0
