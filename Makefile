@@ -14,7 +14,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup setup-render browser render test test-pure bench quality exposure sheets lint sample
+.PHONY: setup setup-render browser render test test-pure bench quality exposure sheets volume-cost scale lint sample
 
 setup: $(STAMP)
 
@@ -76,6 +76,12 @@ sheets: setup $(BENCH_DATA)/.done  # contact sheets a person looks at: every vie
 
 quality: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/quality.py --data $(BENCH_DATA) $(ARGS)
+
+volume-cost: setup $(BENCH_DATA)/.done  # --volume per view against the beauty render (bench/results/volume_cost.json)
+	$(BIN)/python bench/volume_cost.py --data $(BENCH_DATA) $(ARGS)
+
+scale: setup  # 3D-FRONT's full size simulated: post, validate, the reader, the exports (bench/results/scale.json)
+	$(BIN)/python bench/scale.py $(ARGS)
 
 lint: setup
 	$(BIN)/ruff check front_render blender_scripts tests bench textures examples

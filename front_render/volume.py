@@ -5,8 +5,9 @@ The surfaces are the triangles Blender rendered: the placed raw models (things) 
 the class set (wall, floor, ceiling; door and window with `--classes extended`; void meshes carry no
 label and are left out). Each triangle in view is sampled on a barycentric lattice no coarser than half
 a voxel, the samples outside the frustum are dropped (only geometry in the frustum counts, as in PAN3D),
-and every voxel near them gets the distance to its nearest sample (a k-d tree, bounded by the
-truncation) and that sample's labels. The lattice leaves any surface point within 0.3 voxel of a
+and every voxel of the frustum near them gets the distance to its nearest sample (a k-d tree, bounded by
+the truncation) and that sample's labels; voxels outside the frustum are not stored (free, as the
+frustum mask leaves them out of training). The lattice leaves any surface point within 0.3 voxel of a
 sample, so the distance is within 0.3 voxel of the true point-triangle distance; voxels to query are
 found by dilating the voxels that hold samples, never by querying the whole grid.
 """
@@ -113,6 +114,8 @@ def view_volume(surfaces: LabelledSurfaces, view: ViewSpec, width: int, height: 
         held = ndimage.maximum_filter1d(held, 2 * r + 1, axis=axis)
     cand = np.argwhere(held)
     centres = cand * s.voxel_size + g2c[:3, 3]
+    inside = in_frustum(centres, K, width, height, s)  # outside, the frustum mask leaves voxels out anyway
+    cand, centres = cand[inside], centres[inside]
     tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)  # 3-4x faster queries on lattices
     d, nearest = tree.query(centres, distance_upper_bound=reach, workers=-1)
     ok = d < reach

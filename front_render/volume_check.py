@@ -2,7 +2,7 @@
 annotations and its 2D labels.
 
 The 2D -> 3D rule is the one PAN3D dropped a third of its frames over: every labelled pixel whose depth
-puts it inside the grid lies on a stored surface (its voxel within 1.5 voxels of one: the voxel's centre
+puts it in a voxel of the frustum lies on a stored surface (its voxel within 1.5 voxels of one: the voxel's centre
 is at most 0.87 voxel from the point, the stored distance at most 0.4 + 1/32 off the true one), and
 every visible thing with such a pixel has voxels under its own id.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import categories
-from .volume_grid import SparseVolume
+from .volume_grid import SparseVolume, in_frustum, settings_of
 
 ON_SURFACE = 1.5  # voxels
 RECORD_KEYS = ("file", "grid_to_camera", "voxel_size", "size", "truncation", "depth_range", "voxels", "things")
@@ -77,8 +77,8 @@ def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segmen
     z = depth[rows, cols].astype(np.float64)
     pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(np.asarray(im["K"], float)).T
     ijk = np.floor((pts - g2c[:3, 3]) / v + 0.5).astype(np.int64)
-    lo, hi = rec["depth_range"]
-    inside = np.all((ijk >= 0) & (ijk < size), 1) & (z >= lo) & (z <= hi)
+    inside = np.all((ijk >= 0) & (ijk < size), 1)  # and the voxel's centre in the frustum: only those are stored
+    inside &= in_frustum(ijk * v + g2c[:3, 3], np.asarray(im["K"], float), im["width"], im["height"], settings_of(rec))
     flat = np.ravel_multi_index(tuple(ijk[inside].T), (size,) * 3)
     stored = np.ravel_multi_index(tuple(vol.locations.T), (size,) * 3)  # ascending (C order)
     pos = np.clip(np.searchsorted(stored, flat), 0, max(len(stored) - 1, 0))

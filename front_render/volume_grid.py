@@ -61,13 +61,6 @@ def grid_to_camera(K, width: int, height: int, s: VolumeSettings) -> np.ndarray:
     return m
 
 
-def voxel_centres(g2c: np.ndarray, size: int) -> np.ndarray:
-    """(size, size, size, 3) camera-frame centres, float32."""
-    i = np.arange(size, dtype=np.float32)
-    return np.stack(np.meshgrid(i * g2c[0, 0] + g2c[0, 3], i * g2c[1, 1] + g2c[1, 3], i * g2c[2, 2] + g2c[2, 3],
-                                indexing="ij"), -1).astype(np.float32)
-
-
 def in_frustum(points: np.ndarray, K: np.ndarray, width: int, height: int, s: VolumeSettings) -> np.ndarray:
     """Camera-frame points between the depth limits that project inside the image."""
     z = points[..., 2]
@@ -79,9 +72,15 @@ def in_frustum(points: np.ndarray, K: np.ndarray, width: int, height: int, s: Vo
 
 
 def frustum_mask(K, width: int, height: int, s: VolumeSettings) -> np.ndarray:
-    """The voxels whose centres lie in the camera frustum."""
+    """The voxels whose centres lie in the camera frustum (by axis, broadcast: no size³ x 3 array)."""
     K = np.asarray(K, float)
-    return in_frustum(voxel_centres(grid_to_camera(K, width, height, s), s.size), K, width, height, s)
+    g2c = grid_to_camera(K, width, height, s)
+    i = np.arange(s.size, dtype=np.float64)
+    x, y, z = (i * g2c[a, a] + g2c[a, 3] for a in range(3))
+    x, y, z = x[:, None, None], y[None, :, None], z[None, None, :]
+    u, v = K[0, 0] * x / z + K[0, 2], K[1, 1] * y / z + K[1, 2]
+    return ((z >= s.depth_min) & (z <= s.depth_max) & (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5)
+            & (v <= height - 0.5))
 
 
 def settings_of(record: dict) -> VolumeSettings:

@@ -132,7 +132,8 @@ def test_every_view_agrees_in_2d_and_3d_so_no_frame_is_thrown_away(volume_build)
             z = depth[rows, cols]
             pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(K).T
             ijk = np.floor((pts - g2c[:3, 3]) / s.voxel_size + 0.5)
-            if (np.all((ijk >= 0) & (ijk < s.size), 1) & (z >= s.depth_min) & (z <= s.depth_max)).any():
+            centres = ijk * s.voxel_size + g2c[:3, 3]  # the voxels a pixel's point falls in, if in the frustum
+            if (np.all((ijk >= 0) & (ijk < s.size), 1) & in_frustum(centres, K, im["width"], im["height"], s)).any():
                 in_2d.add(a["id"])
         in_3d = {t["id"] for t in rec["things"] if t["visible"]}
         unseen = {t["id"] for t in rec["things"] if not t["visible"]}
