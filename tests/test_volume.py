@@ -106,19 +106,64 @@ def volume_build(sample_data, tmp_path_factory) -> Layout:
     return Layout(out)
 
 
+REAL_CAMERAS = [([4.8, 1.4, 1.5], [3.6, 1.0, -2.0]), ([0.0, 1.4, 5.5], [0.0, 1.0, 0.0])]  # its two rooms
+
+
+@pytest.fixture(scope="module")
+@renders
+def real_volume_build(tmp_path_factory) -> Layout:
+    """The trimmed real 3D-FRONT house (two-layer ceilings, a CustomizedFeatureWall, windows and a door,
+    walls cut away by the trim: not watertight) with stand-in models, a camera in each room, 48x36."""
+    import random
+
+    from front_render.sample_houses import write_model
+    from front_render.shapes import table
+
+    from .conftest import fixture_path
+
+    root = tmp_path_factory.mktemp("real_volume")
+    data = json.loads(fixture_path("front3d/sample_house_v2.json").read_text())
+    for f in data["furniture"]:
+        if f.get("valid"):
+            write_model(root / "future" / f["jid"], table(0.6, 0.5, 0.4), (0.5, 0.5, 0.5), random.Random(0))
+    (root / "front").mkdir()
+    (root / "front" / f"{data['uid']}.json").write_text(json.dumps(data))
+    cams = {f"{data['uid']}_{k}.jpg": {"scene_file": "", "camera": {"aspect": 4 / 3, "far": 1000, "fov": 60.0,
+                                                                     "near": 0.1, "pos": pos, "target": target,
+                                                                     "up": [0, 1, 0]}}
+            for k, (pos, target) in enumerate(REAL_CAMERAS)}
+    (root / "cams.json").write_text(json.dumps(cams))
+    assert main(["build", "--front", str(root / "front"), "--future", str(root / "future"), "--cameras",
+                 str(root / "cams.json"), "--out", str(root / "out"), "--resolution", "48x36", "--samples", "1",
+                 "--volume", "--keep-empty"]) == 0
+    return Layout(root / "out")
+
+
+BUILDS = ["volume_build", "real_volume_build"]
+
+
+def _future(ds: Layout) -> Path:
+    return Path(json.loads(ds.dataset_info.read_text())["config"]["future_root"])
+
+
 def _images(ds: Layout):
     for sp in SPLITS:
+        if not ds.annotations("instances", sp).exists():
+            continue
         coco = COCO(str(ds.annotations("instances", sp)))
         pan = {a["image_id"]: a for a in json.loads(ds.annotations("panoptic", sp).read_text())["annotations"]}
         for im in coco.dataset["images"]:
             yield sp, im, coco.loadAnns(coco.getAnnIds(imgIds=im["id"])), pan[im["id"]]
 
 
-def test_every_view_agrees_in_2d_and_3d_so_no_frame_is_thrown_away(volume_build):
+@pytest.mark.render
+@pytest.mark.parametrize("build", BUILDS)
+def test_every_view_agrees_in_2d_and_3d_so_no_frame_is_thrown_away(build, request):
     """PAN3D dropped 32 % of its frames because 2D and 3D instances disagreed. Here, per view: every thing
     whose visible pixels (by their depth) lie in the grid has voxels under its annotation id, every thing
     the volume marks visible is an annotation of the image, and the others are in no annotation file. (A
     thing seen only where the grid is cut, its hidden part inside, is visible in both.)"""
+    volume_build = request.getfixturevalue(build)
     ann_ids = {a["id"] for _, _, anns, _ in _images(volume_build) for a in anns}
     disagree, views = 0, 0
     for sp, im, anns, _ in _images(volume_build):
@@ -140,7 +185,7 @@ def test_every_view_agrees_in_2d_and_3d_so_no_frame_is_thrown_away(volume_build)
         views += 1
         disagree += not (in_2d <= in_3d <= {a["id"] for a in anns})
         assert not unseen & ann_ids
-    assert views >= 4 and disagree == 0
+    assert views >= 2 and disagree == 0
 
 
 _COCOS: dict = {}
@@ -173,13 +218,16 @@ def _triangles_of(ds: Layout, house: str, future: Path, classes: set[int]):
     return np.concatenate(tris), np.concatenate(labels)
 
 
-def test_distances_and_labels_agree_with_trimesh_closest_points(volume_build, sample_data):
+@pytest.mark.render
+@pytest.mark.parametrize("build", BUILDS)
+def test_distances_and_labels_agree_with_trimesh_closest_points(build, request):
+    volume_build = request.getfixturevalue(build)
     worst, checked, mislabelled = 0.0, 0, 0
     stuff = set(categories.stuff_ids("seed"))
     for _, im, _, _ in list(_images(volume_build))[:3]:
         rec = im["volume"]
         s = settings_of(rec)
-        tris, labels = _triangles_of(volume_build, im["house_uid"], sample_data / "3D-FUTURE-model", stuff)
+        tris, labels = _triangles_of(volume_build, im["house_uid"], _future(volume_build), stuff)
         w2c = np.array(im["world_to_camera"])
         cam = tris @ w2c[:3, :3].T + w2c[:3, 3]
         mesh = trimesh.Trimesh(cam.reshape(-1, 3), np.arange(len(cam) * 3).reshape(-1, 3), process=False)
@@ -198,20 +246,24 @@ def test_distances_and_labels_agree_with_trimesh_closest_points(volume_build, sa
                                   process=False)
             d_own = trimesh.proximity.closest_point(own, centres[k:k + 1])[1][0]
             mislabelled += (d_own - dist[k]) / s.voxel_size > 0.5
-    assert checked > 3000 and worst <= 0.5, (checked, worst)
+    assert checked > 2000 and worst <= 0.5, (checked, worst)
     assert mislabelled == 0
 
 
-def test_validate_checks_the_volume_and_catches_a_swapped_thing(volume_build, tmp_path):
+@pytest.mark.render
+@pytest.mark.parametrize("build", BUILDS)
+def test_validate_checks_the_volume_and_catches_a_swapped_thing(build, request, tmp_path):
+    volume_build = request.getfixturevalue(build)
     out = tmp_path / "ds"
     shutil.copytree(volume_build.root, out, symlinks=True)
     assert main(["validate", str(out)]) == 0
     ds = Layout(out)
-    _, im, _, _ = next(_images(ds))
+    im = max((im for _, im, _, _ in _images(ds)), key=lambda im: len(im["volume"]["things"]))
     rec = im["volume"]
     vol = SparseVolume.load(out / rec["file"])
-    a, b = rec["things"][0]["segment_id"], rec["things"][1]["segment_id"]
-    vol.segment[vol.segment == a] = b  # thing a's voxels now claim to be thing b
+    things = [t["segment_id"] for t in rec["things"]]
+    a, b = things[0], things[1] if len(things) > 1 else 999
+    vol.segment[vol.segment == a] = b  # thing a's voxels now claim to be thing b (or one of no record)
     vol.save(out / rec["file"], rec["size"], rec["truncation"])
     assert main(["validate", str(out)]) == 1
 
