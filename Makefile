@@ -65,6 +65,7 @@ $(BENCH_DATA)/.done: | setup  # real-sized houses: ~15k-triangle models, 1024² 
 
 bench: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/bench_render.py --data $(BENCH_DATA) $(ARGS)
+	$(BIN)/python bench/volume_cost.py --data $(BENCH_DATA)
 
 exposure: setup $(BENCH_DATA)/.done
 	$(BIN)/python bench/exposure.py --data $(BENCH_DATA) $(ARGS)

@@ -150,8 +150,11 @@ def make(out: Path, houses: int, seed: int = 0) -> None:
     shutil.rmtree(out / ".templates")
 
 
-def post(out: Path) -> None:
-    """What post does once every house is rendered and its shard current: read the shards, merge."""
+def post(out: Path, keep_empty: int = 1) -> None:
+    """What post does once every house is rendered and its shard current: read the shards, merge. Views
+    are kept even without a usable thing (`keep_empty`): models drawn uniformly from 16,563 leave almost
+    none valid on the train side at full size (the test houses show nearly every model), and the point
+    here is the dataset's full size."""
     from front_render.jsonio import read_object
     from front_render.lock import OutLock
     from front_render.merge import ShardSummary, merge
@@ -161,7 +164,7 @@ def post(out: Path) -> None:
     config = RenderConfig(width=W, height=H).as_dict() | {"future_root": None, "exposure": "auto"}
     with OutLock(out):
         summaries = [ShardSummary.of(read_object(ds.shard(h))) for h in houses]
-        merge(ds, summaries, SplitOptions(), config, None)
+        merge(ds, summaries, SplitOptions(keep_empty=bool(keep_empty)), config, None)
 
 
 def validate(out: Path) -> None:
@@ -230,7 +233,8 @@ def run() -> None:
     for n in map(int, a.houses.split(",")):
         out = a.work / f"h{n}"
         shutil.rmtree(out, ignore_errors=True)
-        row = {"houses": n, "views": n * VIEWS, "make": measure("make", out, str(n)), "post": measure("post", out)}
+        row = {"houses": n, "views": n * VIEWS, "keep_empty": True, "make": measure("make", out, str(n)),
+               "post": measure("post", out)}
         doc = json.loads((out / "annotations" / "instances_test.json").read_text())
         row["things_per_view"] = round(len(doc["annotations"]) / max(len(doc["images"]), 1), 2)
         row |= _sizes(out) | {"reader_train": measure("reader", out)}
@@ -240,8 +244,12 @@ def run() -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
         shutil.rmtree(out)
-    res = {"resolution": [W, H], "views_per_house": VIEWS, "models": MODELS, "cpu": os.cpu_count(), "rows": rows}
-    (REPO / "bench" / "results" / "scale.json").write_text(json.dumps(res, indent=1))
+    path = REPO / "bench" / "results" / "scale.json"
+    old = json.loads(path.read_text())["rows"] if path.exists() else []  # rows of other sizes are kept
+    rows = sorted([r for r in old if r["houses"] not in {x["houses"] for x in rows}] + rows, key=lambda r: r["houses"])
+    res = {"command": "python bench/scale.py --houses ... --validate-max 400", "resolution": [W, H],
+           "views_per_house": VIEWS, "models": MODELS, "cpu": os.cpu_count(), "rows": rows}
+    path.write_text(json.dumps(res, indent=1))
 
 
 if __name__ == "__main__":

@@ -110,13 +110,15 @@ class ImageRecord:
 # What the torch view can decode per sample, and what each costs on the sample build at 640x480
 # (`python bench/loader_cost.py`): ask only for what a model trains on.
 FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo", "volume")
+DEFAULT_FIELDS = FIELDS[:-1]  # the volume's dense grids (about 90 MB a sample at 256³) only when asked for
 
 
 class FrontPanoptic3D(Sequence):
     def __init__(self, root: str | Path, split: str = "train", future: str | Path | None = None,
-                 fields: tuple[str, ...] = FIELDS):
+                 fields: tuple[str, ...] = DEFAULT_FIELDS):
         """`future`: the 3D-FUTURE root for `InstanceRecord.model` (default: the one the build recorded);
-        `fields`: what `torch()` decodes per sample (FIELDS; normals and albedo where the build has them)."""
+        `fields`: what `torch()` decodes per sample (FIELDS; normals, albedo and volume where the build has
+        them; by default all but the volume)."""
         if unknown := [f for f in fields if f not in FIELDS]:
             raise UsageError(f"fields: {unknown[0]!r} is not one of {', '.join(FIELDS)}")
         self.root, self.split, self.fields = Path(root), split, tuple(fields)

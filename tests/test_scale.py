@@ -47,8 +47,7 @@ def test_synthetic_houses_at_the_real_counts_per_view_merge_validate_and_export(
     images = 0
     for split in SPLITS:
         coco = COCO(str(synthetic.annotations("instances", split)))
-        want = [im for s in shards if s["split"] == split for im in s["images"]  # dropped: no usable thing
-                if any(not i["boundary"] and not (split == "train" and i["jid"] in shared) for i in im["instances"])]
+        want = [im for s in shards if s["split"] == split for im in s["images"]]  # the bench keeps every view
         assert len(coco.getImgIds()) == len(want)
         assert len(coco.getAnnIds()) == sum(len(im["instances"]) for im in want)
         ids = set(coco.getAnnIds())

@@ -113,7 +113,8 @@ REAL_CAMERAS = [([4.8, 1.4, 1.5], [3.6, 1.0, -2.0]), ([0.0, 1.4, 5.5], [0.0, 1.0
 @renders
 def real_volume_build(tmp_path_factory) -> Layout:
     """The trimmed real 3D-FRONT house (two-layer ceilings, a CustomizedFeatureWall, windows and a door,
-    walls cut away by the trim: not watertight) with stand-in models, a camera in each room, 48x36."""
+    walls cut away by the trim: not watertight) with stand-in models, a camera in each room, 48x36, with
+    `--classes extended` (door and window surfaces carry their classes in the grid)."""
     import random
 
     from front_render.sample_houses import write_model
@@ -135,7 +136,7 @@ def real_volume_build(tmp_path_factory) -> Layout:
     (root / "cams.json").write_text(json.dumps(cams))
     assert main(["build", "--front", str(root / "front"), "--future", str(root / "future"), "--cameras",
                  str(root / "cams.json"), "--out", str(root / "out"), "--resolution", "48x36", "--samples", "1",
-                 "--volume", "--keep-empty"]) == 0
+                 "--volume", "--keep-empty", "--classes", "extended"]) == 0
     return Layout(root / "out")
 
 
@@ -223,7 +224,7 @@ def _triangles_of(ds: Layout, house: str, future: Path, classes: set[int]):
 def test_distances_and_labels_agree_with_trimesh_closest_points(build, request):
     volume_build = request.getfixturevalue(build)
     worst, checked, mislabelled = 0.0, 0, 0
-    stuff = set(categories.stuff_ids("seed"))
+    stuff = set(categories.stuff_ids(json.loads(volume_build.dataset_info.read_text())["config"]["classes"]))
     for _, im, _, _ in list(_images(volume_build))[:3]:
         rec = im["volume"]
         s = settings_of(rec)
@@ -277,8 +278,9 @@ def test_the_reader_gives_dense_grids_with_annotation_ids(volume_build):
     assert set(np.unique(g["instance"]).tolist()) - {0} == ids
     visible = {t["id"] for t in r.volume_record["things"] if t["visible"]}
     assert visible <= {x.id for x in r.instances}
-    sample = d.torch()[0]
-    assert sample["volume_instance"].shape == (256, 256, 256)
+    assert "volume_instance" not in d.torch()[0]  # the grids only when asked for
+    sample = FrontPanoptic3D(volume_build.root, "train", fields=("volume",)).torch()[0]
+    assert sample["volume_instance"].shape == (256, 256, 256) and sample["volume_frustum_mask"].any()
 
 
 def test_post_reuses_grids_of_the_same_settings_and_drops_them_without_volume(volume_build, tmp_path):
