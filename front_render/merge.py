@@ -145,13 +145,15 @@ def merge(ds: Layout, shards: list[ShardSummary], opt: SplitOptions, config: dic
     counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0, "ignored": 0} for sp in SPLITS}
     dropped: list[tuple[str, str]] = []
 
+    shared_set = set(shared)
+
     def write(version: Layout) -> None:
         streams = {sp: _Streams(version, sp) for sp in SPLITS}
         ids = [0, 0]  # the last image id, the last annotation id
         try:
             for s in shards:
                 for im in read_object(ds.shard(s.house))["images"]:
-                    if entries := _keep(ds, s.split, im, set(shared), opt, ids, counts[s.split]):
+                    if entries := _keep(ds, s.split, im, shared_set, opt, ids, counts[s.split]):
                         for kind, entry in entries.items():
                             streams[s.split].add(kind, entry if isinstance(entry, list) else [entry])
                     else:
