@@ -120,11 +120,11 @@ def _post_args(p: argparse.ArgumentParser) -> None:
                    help="the same for things with less than F of their amodal mask visible (default 0)")
     p.add_argument("--volume", action="store_true", help="per view, PAN3D's frustum grid: truncated distance to "
                    "the nearest surface, its class and thing (volume/<split>/<stem>.npz)")
-    p.add_argument("--volume-size", type=_int_at_least(8), default=256, help="voxels per grid side (default 256)")
-    p.add_argument("--volume-voxel", type=_number(0.001), default=0.03, help="voxel size in m (default 0.03)")
-    p.add_argument("--volume-depth", type=_height_range, default=(0.4, 6.0), metavar="MIN,MAX",
+    p.add_argument("--volume-size", type=_int_at_least(8), help="voxels per grid side (default 256)")
+    p.add_argument("--volume-voxel", type=_number(0.001), help="voxel size in m (default 0.03)")
+    p.add_argument("--volume-depth", type=_height_range, metavar="MIN,MAX",
                    help="the frustum's depth range in m (default 0.4,6.0)")
-    p.add_argument("--volume-truncation", type=_number(1), default=12.0,
+    p.add_argument("--volume-truncation", type=_number(1),
                    help="distances stored up to this many voxels (default 12, PAN3D's on disk)")
     p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
                    help="post processes, one house each (default: the cores, here %(default)s)")
@@ -254,11 +254,17 @@ def _post_options(a):
     if a.min_visible_fraction > 1:
         raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
     volume = None
+    given = {k: v for k, v in (("size", a.volume_size), ("voxel_size", a.volume_voxel), ("truncation",
+                                                                                       a.volume_truncation))
+             if v is not None}
+    if a.volume_depth is not None:
+        given |= {"depth_min": a.volume_depth[0], "depth_max": a.volume_depth[1]}
+    if given and not a.volume:
+        raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation: only with --volume")
     if a.volume:
         from .volume_grid import VolumeSettings
 
-        volume = VolumeSettings(size=a.volume_size, voxel_size=a.volume_voxel, depth_min=a.volume_depth[0],
-                                depth_max=a.volume_depth[1], truncation=a.volume_truncation)
+        volume = VolumeSettings(**given)
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
                         a.min_visible_px, a.min_visible_fraction, a.allow_empty_split, volume)
 

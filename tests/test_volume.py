@@ -352,3 +352,8 @@ def test_the_panoptic_reconstruction_export_reads_with_their_format(volume_build
         depth = read_depth(root / scene / f"depth_{key}.exr")[::-1, ::-1]  # their loader's flip
         assert np.array_equal(depth, read_depth(out / im["depth_file"]))
         assert _dense(root / scene / f"weighting_{key}.df", 1.0).min() == 1.0
+
+
+def test_volume_settings_without_volume_are_an_error_not_ignored(tmp_path, caplog):
+    assert main(["post", str(tmp_path), "--volume-size", "64"]) == 2
+    assert "only with --volume" in caplog.text
