@@ -105,12 +105,15 @@ def view_volume(surfaces: LabelledSurfaces, view: ViewSpec, width: int, height: 
     pts, owner = pts[keep], near[owner[keep]]
     if not len(pts):
         return _empty(), g2c
+    # a sample nearer than the truncation to a voxel's centre lies in a voxel whose centre is less than
+    # truncation + 1/2 away along every axis: a cube of that radius around the voxels with samples holds the
+    # band (a sample beyond the grid's side marks the voxel nearest it inside, which is nearer still)
+    r = math.ceil(s.truncation + 0.5) - 1
     idx = np.floor((pts - g2c[:3, 3]) / s.voxel_size + 0.5).astype(np.int64)  # the voxel each sample is in
-    idx = idx[np.all((idx >= 0) & (idx < s.size), 1)]
+    idx = np.clip(idx[np.all((idx >= -r) & (idx < s.size + r), 1)], 0, s.size - 1)
     held = np.zeros((s.size,) * 3, bool)
     held[tuple(idx.T)] = True
-    r = int(math.ceil(s.truncation + 1))
-    for axis in range(3):  # a cube of radius r around every held voxel: a superset of the band
+    for axis in range(3):
         held = ndimage.maximum_filter1d(held, 2 * r + 1, axis=axis)
     cand = np.argwhere(held)
     centres = cand * s.voxel_size + g2c[:3, 3]
