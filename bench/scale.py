@@ -14,7 +14,8 @@ What is measured, each in its own process (seconds, peak RSS):
   the streamed merge that publishes the annotation set; rendering and per-house conversion are not
   included (per view, in bench/results/render.json; houses are independent there);
 - validate (houses <= --validate-max; its pose check needs the models, which synthetic houses lack);
-- the reader: FrontPanoptic3D(OUT, "train") index time;
+- the reader: FrontPanoptic3D(OUT, "train") index time (every record held, for random access) and
+  iter_split(OUT, "train") (streamed, one image at a time);
 - export --format webdataset (houses <= --validate-max);
 - the annotation files' sizes.
 Writes bench/results/scale.json.
@@ -37,7 +38,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from front_render import categories, masks  # noqa: E402
+from front_render import categories, coco_stream, masks  # noqa: E402
 from front_render.atomic import write_json  # noqa: E402
 from front_render.config import RenderConfig  # noqa: E402
 from front_render.convert import SHARD_VERSION  # noqa: E402
@@ -181,13 +182,20 @@ def reader(out: Path) -> None:
     assert len(d) and d[len(d) - 1].instances
 
 
+def reader_stream(out: Path) -> None:
+    from front_render.dataset import iter_split
+
+    assert sum(len(r.instances) for r in iter_split(out, "train"))
+
+
 def export(out: Path) -> None:
     from front_render.webdataset_export import export_webdataset
 
     export_webdataset(out, progress=False)
 
 
-STEPS = {"make": make, "post": post, "validate": validate, "reader": reader, "export": export}
+STEPS = {"make": make, "post": post, "validate": validate, "reader": reader, "reader_stream": reader_stream,
+         "export": export}
 
 
 MEMORY_LIMIT_GB = 16  # each step's address space: past it, a step fails with MemoryError (recorded), never the machine
@@ -235,9 +243,10 @@ def run() -> None:
         shutil.rmtree(out, ignore_errors=True)
         row = {"houses": n, "views": n * VIEWS, "keep_empty": True, "make": measure("make", out, str(n)),
                "post": measure("post", out)}
-        doc = json.loads((out / "annotations" / "instances_test.json").read_text())
-        row["things_per_view"] = round(len(doc["annotations"]) / max(len(doc["images"]), 1), 2)
-        row |= _sizes(out) | {"reader_train": measure("reader", out)}
+        test = out / "annotations" / "instances_test.json"
+        images, things = (sum(1 for _ in coco_stream.items(test, key)) for key in ("images", "annotations"))
+        row["things_per_view"] = round(things / max(images, 1), 2)
+        row |= _sizes(out) | {"reader_train": measure("reader", out), "reader_stream_train": measure("reader_stream", out)}
         if n <= a.validate_max:
             row |= {"validate": measure("validate", out), "export_webdataset": measure("export", out)}
             row["webdataset_gb"] = round(sum(p.stat().st_size for p in (out / "webdataset").glob("*.tar")) / 1e9, 3)

@@ -6,15 +6,15 @@ demand. `.torch()` gives a `torch.utils.data.Dataset` view returning tensors (to
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from . import categories, masks, records
-from .errors import UsageError
+from . import categories, coco_stream, masks, records
+from .errors import InputError, UsageError
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id
 from .paths import Layout
@@ -113,6 +113,39 @@ FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "
 DEFAULT_FIELDS = FIELDS[:-1]  # the volume's dense grids (about 90 MB a sample at 256³) only when asked for
 
 
+def iter_split(root: str | Path, split: str = "train", future: str | Path | None = None) -> Iterator[ImageRecord]:
+    """The split's records one at a time, streamed from the annotation files (coco_stream.py): memory stays
+    that of one image whatever the split's size (`FrontPanoptic3D` holds them all for random access)."""
+    ds = Layout(Path(root))
+    ds.require()
+    future_root = ds.future_root(future)
+    for im, got in coco_stream.split_groups(ds, split):
+        yield _record(ds, split, records.from_json(records.ImageEntry, im), got, future_root)
+
+
+def _record(ds: Layout, split: str, im: records.ImageEntry, got: dict[str, list[dict]], future_root) -> ImageRecord:
+    amodal = {a["id"]: records.from_json(records.AmodalAnnotation, a) for a in got["amodal"]}
+    if len(got["panoptic"]) != 1:
+        raise InputError(ds.annotations("panoptic", split), "$.annotations", f"image {im.id} has "
+                         f"{len(got['panoptic'])} panoptic entries, not 1")
+    instances = []
+    for a in (records.from_json(records.ThingAnnotation, x) for x in got["instances"]):
+        if (am := amodal.get(a.id)) is None:
+            raise InputError(ds.annotations("amodal", split), "$.annotations", f"annotation {a.id} of image "
+                             f"{im.id} (in instances_{split}.json) is missing")
+        instances.append(InstanceRecord(
+            a.id, a.category_id, a.bbox, am.bbox, a.jid, Path(future_root) / a.model if future_root else None,
+            np.array(a.object_to_camera), a.boundary, a.valid_3d, am.occlude_rate, a.z_center, a.segmentation,
+            am.segmentation, a.iscrowd))
+    stem, root = Path(im.file_name).stem, ds.root
+    return ImageRecord(
+        im.id, im.house_uid, im.view_index, im.width, im.height, ds.path("images", split, stem),
+        root / im.depth_file, root / im.layout_depth_file, ds.path("panoptic", split, stem), np.array(im.K),
+        np.array(im.world_to_camera), np.array(im.camera_to_world), instances, got["panoptic"][0]["segments_info"],
+        root / im.normal_file if im.normal_file else None, root / im.albedo_file if im.albedo_file else None,
+        im.lighting, im.volume, root)
+
+
 class FrontPanoptic3D(Sequence):
     def __init__(self, root: str | Path, split: str = "train", future: str | Path | None = None,
                  fields: tuple[str, ...] = DEFAULT_FIELDS):
@@ -122,30 +155,7 @@ class FrontPanoptic3D(Sequence):
         if unknown := [f for f in fields if f not in FIELDS]:
             raise UsageError(f"fields: {unknown[0]!r} is not one of {', '.join(FIELDS)}")
         self.root, self.split, self.fields = Path(root), split, tuple(fields)
-        ds = Layout(self.root)
-        ds.require()
-        inst = ds.load("instances", split)
-        amodal = {a["id"]: records.from_json(records.AmodalAnnotation, a) for a in ds.load("amodal", split)["annotations"]}
-        pan = {p.image_id: p for p in (records.from_json(records.PanopticEntry, a)
-                                       for a in ds.load("panoptic", split)["annotations"])}
-        future_root = ds.future_root(future)
-        by_image: dict[int, list[InstanceRecord]] = {}
-        for a in (records.from_json(records.ThingAnnotation, x) for x in inst["annotations"]):
-            am = amodal[a.id]
-            by_image.setdefault(a.image_id, []).append(InstanceRecord(
-                a.id, a.category_id, a.bbox, am.bbox, a.jid, Path(future_root) / a.model if future_root else None,
-                np.array(a.object_to_camera), a.boundary, a.valid_3d, am.occlude_rate, a.z_center, a.segmentation,
-                am.segmentation, a.iscrowd))
-        self.records = []
-        for im in (records.from_json(records.ImageEntry, x) for x in inst["images"]):
-            stem = Path(im.file_name).stem
-            self.records.append(ImageRecord(
-                im.id, im.house_uid, im.view_index, im.width, im.height, ds.path("images", split, stem),
-                self.root / im.depth_file, self.root / im.layout_depth_file, ds.path("panoptic", split, stem),
-                np.array(im.K), np.array(im.world_to_camera), np.array(im.camera_to_world), by_image.get(im.id, []),
-                [records.to_json(sg) for sg in pan[im.id].segments_info],
-                self.root / im.normal_file if im.normal_file else None,
-                self.root / im.albedo_file if im.albedo_file else None, im.lighting, im.volume, self.root))
+        self.records = list(iter_split(self.root, split, future))
 
     def __len__(self) -> int:
         return len(self.records)

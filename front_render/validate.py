@@ -6,6 +6,7 @@ a user asks validate exactly when something looks wrong.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, masks, objio, raycast, records
+from . import categories, coco_stream, masks, objio, raycast, records
 from .config import EXPOSURES, IOU_MIN, LIGHTING
 from .errors import InputError
 from .exrio import read_depth, read_vectors
@@ -80,15 +81,14 @@ def _load(path: Path, c: Check):
     return d
 
 
-def _structure(doc, name: str, c: Check) -> bool:
-    """Top level of a COCO file: an object with lists of objects."""
-    if not c(isinstance(doc, dict), lambda: f"{name}: top level is not an object"):
-        return False
+def _structure(o: coco_stream.Outline, name: str, c: Check) -> bool:
+    """Top level of a COCO file: an object with the three lists (their items are checked as they stream)."""
     ok = True
     for key in ("images", "annotations", "categories"):
-        ok &= c(isinstance(doc.get(key), list) and all(isinstance(x, dict) for x in doc[key]),
-                lambda key=key: f"{name}: ${key} is {type(doc.get(key)).__name__}, not a list of objects")
-    return ok
+        ok &= c(o.types.get(key) == "list", lambda key=key: f"{name}: ${key} is {o.types.get(key, 'missing')}, "
+                "not a list")
+    cats = o.values.get("categories") or []
+    return ok and c(all(isinstance(x, dict) for x in cats), lambda: f"{name}: $categories holds a non-object")
 
 
 # Real layout meshes are layered and not watertight (a CustomizedCeiling under the Ceiling, tiles with
@@ -126,6 +126,8 @@ def _worst(diff: np.ndarray, bad: np.ndarray, n: int = 3) -> str:
 
 
 def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, workers: int = 1) -> Report:
+    """Streamed (coco_stream.py): one image of the annotation files in memory at a time, and what must be
+    compared across images (ids, houses, models, stems) as sets."""
     ds = Layout(Path(out))
     rep = Report()
     c = rep.checks
@@ -133,35 +135,80 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     splits_doc = _load(ds.splits, c["files"])
     future = ds.future_root(future) if isinstance(info, dict) else future
     _read_settings(info, rep)
-    img_ids: set[int] = set()
-    ann_ids: set[int] = set()
-    per_split: dict[str, dict] = {}
-    pose_jobs: list = []
-    for split in SPLITS:
-        files = {}
-        for kind in ("instances", "amodal", "panoptic"):
-            d = _load(ds.annotations(kind, split), c["files"])
-            if d is not None and _structure(d, f"{kind}_{split}.json", c["structure"]):
-                files[kind] = d
-        if len(files) < 3:
-            continue
-        per_split[split] = files
-        try:
-            _split(ds, split, files, rep, img_ids, ann_ids, Path(future) if future else None, pose_jobs)
-        except Exception as e:  # the last safety net: a finding, never a traceback
-            c["structure"](False, f"{split}: validation stopped early: {type(e).__name__}: {e}")
+    shared = set(splits_doc["shared_models"]) if _splits_doc_ok(splits_doc) else None
+    seen = _Seen(shared)
+    per_split: dict[str, _SplitSeen] = {}
+    with _Poses(iou_min, workers, c["pose_reprojection"]) as poses:
+        for split in SPLITS:
+            try:
+                if (got := _split(ds, split, rep, seen, Path(future) if future else None, poses)) is not None:
+                    per_split[split] = got
+            except InputError as e:  # a file that breaks off after its first images
+                c["files"](False, str(e))
+            except Exception as e:  # the last safety net: a finding, never a traceback
+                c["structure"](False, f"{split}: validation stopped early: {type(e).__name__}: {e}")
     pan_cats = _load(ds.panoptic_categories, c["files"])
-    for split, files in per_split.items():
-        c["categories"](pan_cats == files["panoptic"]["categories"], lambda split=split: "annotations/"
+    for split, got in per_split.items():
+        c["categories"](pan_cats == got.categories, lambda split=split: "annotations/"
                         f"panoptic_categories.json differs from the categories of panoptic_{split}.json")
     _check_splits(splits_doc, per_split, c["splits"])
-    rep.checks["structure"](bool(img_ids) or not per_split, "the dataset has no image")
+    rep.checks["structure"](bool(seen.images) or not per_split, "the dataset has no image")
     _check_orphans(ds, per_split, c["orphans"])
-    clash = sorted(set(rep.unseen_ids) & ann_ids)
+    clash = sorted(set(rep.unseen_ids) & seen.annotations)
     c["volume"](not clash and len(set(rep.unseen_ids)) == len(rep.unseen_ids), lambda: "volume: ids of things no "
                 f"pixel sees repeat or are annotation ids ({clash[:3]})")
-    _pose_checks(pose_jobs, iou_min, workers, c["pose_reprojection"])
     return rep
+
+
+@dataclass
+class _Seen:
+    """What validate keeps across images and splits."""
+
+    shared: set[str] | None  # splits.json's shared models (None: splits.json is broken, its own finding)
+    images: set[int] = field(default_factory=set)
+    annotations: set[int] = field(default_factory=set)
+
+
+@dataclass
+class _SplitSeen:
+    """What the checks over a whole split need of it."""
+
+    categories: list
+    houses: set = field(default_factory=set)
+    jids: set = field(default_factory=set)
+    stems: set[str] = field(default_factory=set)
+
+
+class _Poses:
+    """The pose re-projection jobs, run in batches (a full-size split has millions), on one pool."""
+
+    BATCH = 2048
+
+    def __init__(self, iou_min: float, workers: int, c: Check):
+        self.iou_min, self.workers, self.c, self.pool = iou_min, workers, c, None
+        self.jobs: list[tuple] = []
+
+    def __enter__(self) -> _Poses:
+        return self
+
+    def add(self, job) -> None:
+        self.jobs.append(job)
+        if len(self.jobs) >= self.BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.workers > 1 and len(self.jobs) > 1 and self.pool is None:
+            self.pool = spawn_pool(self.workers)
+        _pose_checks(self.jobs, self.iou_min, self.pool, self.workers, self.c)
+        self.jobs = []
+
+    def __exit__(self, *exc) -> None:
+        try:
+            if exc[0] is None:
+                self.flush()
+        finally:
+            if self.pool is not None:
+                self.pool.terminate()
 
 
 def _read_settings(info, rep: Report) -> None:
@@ -178,26 +225,62 @@ def _read_settings(info, rep: Report) -> None:
     rep.sliver = (post.get("min_visible_px") or 0, post.get("min_visible_fraction") or 0.0)
 
 
-def _check_categories(split, inst, amod, pan, c: Check, classes: str) -> None:
+def _check_categories(split, cats: dict[str, list], c: Check, classes: str) -> None:
     want_all = [(x.id, x.name) for x in categories.class_set(classes)]
     want_things = [(x.id, x.name) for x in categories.CATEGORIES if x.isthing]
-    for name, doc, want in (("instances", inst, want_things), ("amodal", amod, want_things), ("panoptic", pan, want_all)):
-        got = [(x.get("id"), x.get("name")) for x in doc["categories"]]
+    for name, want in (("instances", want_things), ("amodal", want_things), ("panoptic", want_all)):
+        got = [(x.get("id"), x.get("name")) for x in cats[name]]
         odd = next((g for g in got if g not in want), "some are missing")
         c(got == want, f"{name}_{split}: categories differ from the table (e.g. {odd})")
-    for cat in pan["categories"]:
+    for cat in cats["panoptic"]:
         ref = categories.BY_ID.get(cat.get("id"))
         c(ref is not None and bool(cat.get("isthing")) == ref.isthing,
           lambda cat=cat: f"panoptic_{split}: category {cat.get('id')} has the wrong isthing")
 
 
-def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
+def _split(ds, split, rep, seen: _Seen, future, poses: _Poses) -> _SplitSeen | None:
+    """The split's three files streamed side by side, image by image; None when one is unusable."""
     c = rep.checks
-    inst, amod, pan = files["instances"], files["amodal"], files["panoptic"]
-    c["id_links"](inst["images"] == amod["images"] == pan["images"], lambda: f"{split}: image lists differ between files")
-    _check_categories(split, inst, amod, pan, c["categories"], rep.classes)
-    images = {}
-    for im in inst["images"]:
+    paths = {k: ds.annotations(k, split) for k in coco_stream.KINDS}
+    cats = {}
+    for kind, p in paths.items():
+        try:
+            o = coco_stream.outline(p)
+        except InputError as e:
+            c["files"](False, str(e))
+            continue
+        c["files"](True, str)
+        if _structure(o, p.name, c["structure"]):
+            cats[kind] = o.values["categories"]
+    if len(cats) < 3:
+        return None
+    _check_categories(split, cats, c["categories"], rep.classes)
+    acc = _SplitSeen(cats["panoptic"])
+    streams = {k: coco_stream.items(p, "annotations") for k, p in paths.items()}
+
+    def stray(kind: str, index: int, rec) -> None:
+        if c["structure"](isinstance(rec, dict), lambda: f"{kind}_{split}.json: $.annotations[{index}] is "
+                          f"{type(rec).__name__}, not an object"):
+            c["id_links"](False, f"{kind}_{split} annotation {rec.get('id')}: image_id {rec.get('image_id')!r} is no "
+                          "image of the split, or comes out of the images' order")
+
+    for im, got in coco_stream.join(_images(paths, split, rep, seen), streams, stray):
+        _image(ds, split, im, got, rep, seen, acc, future, poses)
+    return acc
+
+
+def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
+    """The instances file's image entries that are well-formed and in increasing id order; the amodal and
+    panoptic files must hold the same list."""
+    c = rep.checks
+    differ, last = [], None
+    trios = itertools.zip_longest(*(coco_stream.items(paths[k], "images") for k in coco_stream.KINDS))
+    for i, (im, *others) in enumerate(trios):
+        if any(o != im for o in others):
+            differ.append(i)
+        if not c["structure"](isinstance(im, dict) or (im is None and i > 0), lambda i=i, im=im: f"instances_"
+                              f"{split}.json: $.images[{i}] is {type(im).__name__}, not an object") or im is None:
+            continue
         if not _types(im, records.ImageEntry, f"instances_{split} image {im.get('id')}", c["json_fields"]):
             continue
         if rep.lighting != "camera" or rep.exposure == "auto":
@@ -205,24 +288,48 @@ def _split(ds, split, files, rep, img_ids, ann_ids, future, pose_jobs):
                              and isinstance(im["lighting"].get("exposure"), (int, float)),
                              lambda im=im: f"instances_{split} image {im['id']}: no lighting record (mode, exposure) "
                              f"of the {rep.lighting} lighting the dataset was built with")
-        c["id_links"](im["id"] >= 1 and im["id"] not in img_ids, lambda im=im: f"image id {im['id']} < 1 or duplicated")
-        img_ids.add(im["id"])
-        images[im["id"]] = im
-    amodal_by_id = {}
-    for a in amod["annotations"]:
-        if _types(a, records.AmodalAnnotation, f"amodal_{split} annotation {a.get('id')}", c["json_fields"]):
-            amodal_by_id[a["id"]] = a
+        c["id_links"](im["id"] >= 1 and im["id"] not in seen.images, lambda im=im: f"image id {im['id']} < 1 or "
+                      "duplicated")
+        if not c["id_links"](last is None or im["id"] > last, lambda im=im, last=last: f"instances_{split} image "
+                             f"{im['id']} after {last}: images are not in increasing id order"):
+            continue
+        seen.images.add(im["id"])
+        last = im["id"]
+        yield im
+    c["id_links"](not differ, lambda: f"{split}: image lists differ between files ({len(differ)} entries, the "
+                  f"first at $.images[{differ[0] if differ else 0}])")
+
+
+def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses: _Poses) -> None:
+    c = rep.checks
+    acc.houses.add(im["house_uid"])
+    acc.stems.add(Path(im["file_name"]).stem)
+    images = {im["id"]: im}
+    amodal_by_id = {a["id"]: a for a in got["amodal"]
+                    if _types(a, records.AmodalAnnotation, f"amodal_{split} annotation {a.get('id')}", c["json_fields"])}
     inst_by_id = {}
-    for a in inst["annotations"]:
-        if _annotation(a, split, images, amodal_by_id, ann_ids, c, rep.sliver):
+    for a in got["instances"]:
+        _model_split(a, split, seen.shared, acc, c["splits"])
+        if _annotation(a, split, images, amodal_by_id, seen.annotations, c, rep.sliver):
             inst_by_id[a["id"]] = a
-    for im in images.values():
-        _image_files(ds, split, im, rep)
+    _image_files(ds, split, im, rep)
     for a in inst_by_id.values():
-        _masks_and_pose(a, amodal_by_id.get(a["id"]), images[a["image_id"]], split, future, pose_jobs, c)
-    for pa in pan["annotations"]:
+        _masks_and_pose(a, amodal_by_id.get(a["id"]), im, split, future, poses, c)
+    c["id_links"](len(got["panoptic"]) == 1, lambda: f"panoptic_{split}: image {im['id']} has {len(got['panoptic'])} "
+                  "entries, not 1")
+    for pa in got["panoptic"]:
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
-    _volumes(ds, split, images, inst_by_id, pan["annotations"], rep)
+    _volumes(ds, split, images, inst_by_id, got["panoptic"], rep)
+
+
+def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, c: Check) -> None:
+    """valid_3d is what splits.json's shared models say (False for a train thing of a shared model)."""
+    acc.jids.add(a.get("jid"))
+    if shared is None:
+        return
+    want = not (split == "train" and a.get("jid") in shared)
+    c(a.get("valid_3d") is want, lambda: f"{split} annotation {a.get('id')}: valid_3d is {a.get('valid_3d')}, but "
+      f"splits.json says {want} for model {a.get('jid')}")
 
 
 def _volumes(ds, split, images, inst_by_id, pan_entries, rep) -> None:
@@ -265,7 +372,7 @@ def _annotation(a, split, images, amodal_by_id, ann_ids, c, sliver: tuple[int, f
     return c["id_links"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
 
 
-def _masks_and_pose(a, am, im, split, future, pose_jobs, c) -> None:
+def _masks_and_pose(a, am, im, split, future, poses: _Poses, c) -> None:
     m = _rle(a["segmentation"], a, im, c["rle"], f"instances_{split} {a['id']}")
     if am is None or m is None:
         return
@@ -285,8 +392,8 @@ def _masks_and_pose(a, am, im, split, future, pose_jobs, c) -> None:
     except (TypeError, ValueError):
         c["json_fields"](False, lambda: f"annotation {a['id']}: object_to_camera or K is not a matrix")
         return
-    pose_jobs.append((a["id"], str(Path(future) / a["model"]), o2c, K, im["width"], im["height"],
-                      float(im.get("near", 0.1)), am["segmentation"], a["bbox3d"]))
+    poses.add((a["id"], str(Path(future) / a["model"]), o2c, K, im["width"], im["height"],
+               float(im.get("near", 0.1)), am["segmentation"], a["bbox3d"]))
 
 
 def _pose_iou(job) -> tuple[int, float | str, str]:
@@ -318,10 +425,9 @@ def _bbox3d_problem(bbox3d, o2c: np.ndarray, v: np.ndarray) -> str:
     return "" if on_box and spans else "bbox3d is not the corners of the model's box placed by object_to_camera"
 
 
-def _pose_checks(jobs: list, iou_min: float, workers: int, c: Check) -> None:
-    if workers > 1 and len(jobs) > 1:
-        with spawn_pool(workers) as pool:
-            results = pool.map(_pose_iou, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+def _pose_checks(jobs: list, iou_min: float, pool, workers: int, c: Check) -> None:
+    if pool is not None and len(jobs) > 1:
+        results = pool.map(_pose_iou, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
     else:
         results = map(_pose_iou, jobs)
     for ann_id, iou, box in results:
@@ -519,29 +625,23 @@ def _rle(rle, ann, im, chk, where):
     return m
 
 
-def _check_splits(doc, per_split: dict, c: Check) -> None:
-    """splits.json agrees with the annotations: houses per split, shared models, valid_3d."""
-    if not c(isinstance(doc, dict) and all(isinstance(doc.get(k), list) for k in (*SPLITS, "shared_models")),
-             lambda: "splits.json: expected lists train, test and shared_models"):
+def _splits_doc_ok(doc) -> bool:
+    return isinstance(doc, dict) and all(isinstance(doc.get(k), list) for k in (*SPLITS, "shared_models"))
+
+
+def _check_splits(doc, per_split: dict[str, _SplitSeen], c: Check) -> None:
+    """splits.json agrees with the annotations: houses per split, shared models (valid_3d: `_model_split`)."""
+    if not c(_splits_doc_ok(doc), lambda: "splits.json: expected lists train, test and shared_models"):
         return
     c(not set(doc["train"]) & set(doc["test"]), lambda: f"splits.json: houses in both splits: "
       f"{sorted(set(doc['train']) & set(doc['test']))[:3]}")
-    shared = set(doc["shared_models"])
-    jids = {}
-    for split, files in per_split.items():
-        anns = [a for a in files["instances"]["annotations"] if isinstance(a, dict)]
-        houses = {im.get("house_uid") for im in files["instances"]["images"]}
-        c(houses <= set(doc[split]), lambda houses=houses, split=split: f"splits.json: {split} images come from "
-          f"houses it does not list: {sorted(map(str, houses - set(doc[split])))[:3]}")
-        jids[split] = {a.get("jid") for a in anns}
-        for a in anns:
-            want = not (split == "train" and a.get("jid") in shared)
-            c(a.get("valid_3d") is want, lambda a=a, want=want, split=split: f"{split} annotation {a.get('id')}: "
-              f"valid_3d is {a.get('valid_3d')}, but splits.json says {want} for model {a.get('jid')}")
-    if len(jids) == 2:
-        in_both = jids["train"] & jids["test"]
-        c(in_both <= shared, lambda: "splits.json: models in both splits but not in shared_models: "
-          f"{sorted(map(str, in_both - shared))[:3]}")
+    for split, got in per_split.items():
+        c(got.houses <= set(doc[split]), lambda got=got, split=split: f"splits.json: {split} images come from "
+          f"houses it does not list: {sorted(map(str, got.houses - set(doc[split])))[:3]}")
+    if len(per_split) == 2:
+        in_both = per_split["train"].jids & per_split["test"].jids
+        c(in_both <= set(doc["shared_models"]), lambda: "splits.json: models in both splits but not in "
+          f"shared_models: {sorted(map(str, in_both - set(doc['shared_models'])))[:3]}")
 
 
 def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:
@@ -551,10 +651,10 @@ def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:
         if not folder.is_dir():
             continue
         for sub in sorted(folder.iterdir()):
-            files = per_split.get(sub.name)
-            if sub.name in SPLITS and files is None:
+            got = per_split.get(sub.name)
+            if sub.name in SPLITS and got is None:
                 continue  # that split's annotation files are broken: already a failure, nothing to compare
-            stems = {Path(im.get("file_name", "")).stem for im in files["instances"]["images"]} if files else set()
+            stems = got.stems if got else set()
             for p in sorted(sub.iterdir()) if sub.is_dir() else [sub]:
                 c(sub.name in SPLITS and p.stem in stems, lambda p=p: f"{p.relative_to(ds.root)}: no image entry "
                   "refers to it")

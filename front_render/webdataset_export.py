@@ -13,6 +13,7 @@ removes them (publish.py), so they never describe an older dataset.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import tarfile
 from pathlib import Path
@@ -20,10 +21,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from . import coco_stream
 from .atomic import atomic_path, write_json
 from .config import SAMPLES_PER_SHARD
 from .exrio import read_depth, read_vectors
-from .paths import SPLITS, Layout, by_image
+from .jsonio import read_json
+from .paths import SPLITS, Layout
 
 
 def _member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
@@ -38,7 +41,7 @@ def _npy(a: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _sample(ds: Layout, split: str, image: dict, inst: list, amod: list, pan: dict) -> dict[str, bytes]:
+def _sample(ds: Layout, split: str, image: dict, got: dict[str, list[dict]]) -> dict[str, bytes]:
     key = Path(image["file_name"]).stem
     files = {"jpg": ds.path("images", split, key).read_bytes(),
              "depth.npy": _npy(read_depth(ds.root / image["depth_file"])),
@@ -48,39 +51,39 @@ def _sample(ds: Layout, split: str, image: dict, inst: list, amod: list, pan: di
         files["normals.npy"] = _npy(read_vectors(ds.root / image["normal_file"]))
     if image.get("albedo_file"):
         files["albedo.png"] = (ds.root / image["albedo_file"]).read_bytes()
-    record = {**image, "instances": inst, "amodal": amod, "segments_info": pan["segments_info"]}
+    record = {**image, "instances": got["instances"], "amodal": got["amodal"],
+              "segments_info": got["panoptic"][0]["segments_info"] if got["panoptic"] else []}
     files["json"] = json.dumps(record, ensure_ascii=False).encode()
     return {f"{key}.{ext}": data for ext, data in files.items()}
 
 
 def export_webdataset(out: Path, samples_per_shard: int = SAMPLES_PER_SHARD, progress: bool = True) -> list[Path]:
     """Every split's shards and the manifest; shards of an earlier export that this one did not write are
-    removed. Memory: one split's annotation files and one sample at a time."""
+    removed. Memory: one sample at a time (the annotation files are streamed, coco_stream.py)."""
     ds = Layout(Path(out))
+    ds.require()
     folder = ds.webdataset_root
     written: list[Path] = []
     per_split: dict[str, dict] = {}
+    counts = read_json(ds.dataset_info).get("counts", {})
     for split in SPLITS:
         if not ds.annotations("instances", split).exists():
             continue
-        inst, amod, pan = (ds.load(k, split) for k in ("instances", "amodal", "panoptic"))
-        inst_by, amod_by = by_image(inst["annotations"]), by_image(amod["annotations"])
-        pan_by = {a["image_id"]: a for a in pan["annotations"]}
-        images = inst["images"]
-        shards = [images[i:i + samples_per_shard] for i in range(0, len(images), samples_per_shard)]
-        bar = tqdm(total=len(images), desc=f"webdataset {split}", unit="image", disable=not progress)
-        for k, chunk in enumerate(shards):
+        bar = tqdm(total=counts.get(split, {}).get("images"), desc=f"webdataset {split}", unit="image",
+                   disable=not progress)
+        groups = coco_stream.split_groups(ds, split)
+        k = n = 0
+        while chunk := list(itertools.islice(groups, samples_per_shard)):
             path = folder / f"{split}-{k:06d}.tar"
             with atomic_path(path) as tmp, tarfile.open(tmp, "w", format=tarfile.PAX_FORMAT) as tar:
-                for im in chunk:
-                    for name, data in _sample(ds, split, im, inst_by.get(im["id"], []), amod_by.get(im["id"], []),
-                                              pan_by[im["id"]]).items():
+                for im, got in chunk:
+                    for name, data in _sample(ds, split, im, got).items():
                         _member(tar, name, data)
                     bar.update()
             written.append(path)
+            k, n = k + 1, n + len(chunk)
         bar.close()
-        per_split[split] = {"samples": len(images), "shards": len(shards),
-                                     "urls": f"{split}-{{000000..{max(len(shards) - 1, 0):06d}}}.tar"}
+        per_split[split] = {"samples": n, "shards": k, "urls": f"{split}-{{000000..{max(k - 1, 0):06d}}}.tar"}
     for old in folder.glob("*.tar"):
         if old not in written:
             old.unlink()

@@ -6,11 +6,15 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
+import shutil
 from pathlib import Path
 
 import pytest
 from pycocotools.coco import COCO
 
+from front_render.dataset import FrontPanoptic3D, iter_split
+from front_render.errors import InputError
 from front_render.paths import SPLITS, Layout
 from front_render.validate import validate
 
@@ -60,3 +64,88 @@ def test_synthetic_houses_at_the_real_counts_per_view_merge_validate_and_export(
     scale.export(synthetic.root)
     manifest = json.loads(synthetic.webdataset_manifest.read_text())
     assert sum(m["samples"] for m in manifest["splits"].values()) == images
+
+
+@pytest.fixture
+def copy_of(synthetic, tmp_path) -> Layout:
+    """The synthetic dataset with its own annotation files (per-view files hard-linked): a test may edit them."""
+    out = tmp_path / "ds"
+    shutil.copytree(synthetic.root, out, copy_function=os.link)
+    for p in (out / "annotations").glob("*.json"):
+        p.unlink()
+        shutil.copy(synthetic.root / "annotations" / p.name, p)
+    return Layout(out)
+
+
+def test_the_streamed_reader_gives_what_the_whole_files_say(synthetic):
+    for split in SPLITS:
+        docs = {k: json.loads(synthetic.annotations(k, split).read_text()) for k in ("instances", "amodal", "panoptic")}
+        recs = list(iter_split(synthetic.root, split))
+        assert [r.id for r in recs] == [im["id"] for im in docs["instances"]["images"]]
+        by_img = {}
+        for a in docs["instances"]["annotations"]:
+            by_img.setdefault(a["image_id"], []).append(a)
+        amodal = {a["id"]: a for a in docs["amodal"]["annotations"]}
+        segments = {p["image_id"]: p["segments_info"] for p in docs["panoptic"]["annotations"]}
+        for r in recs:
+            want = by_img.get(r.id, [])
+            assert [(x.id, x.jid, x.bbox, x.amodal_bbox) for x in r.instances] == \
+                [(a["id"], a["jid"], a["bbox"], amodal[a["id"]]["bbox"]) for a in want]
+            assert r.segments == segments[r.id]
+        assert len(FrontPanoptic3D(synthetic.root, split)) == len(recs)
+
+
+def _edit(ds: Layout, kind: str, split: str, change) -> Path:
+    path = ds.annotations(kind, split)
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _failures(ds: Layout, check: str) -> list[str]:
+    return validate(ds.root).checks[check].failures
+
+
+def test_an_annotation_out_of_its_images_order_is_a_reader_error_and_one_validate_finding(copy_of):
+    moved = {}
+
+    def move_first_to_the_end(doc):
+        moved.update(doc["annotations"].pop(0))
+        doc["annotations"].append(moved)
+
+    path = _edit(copy_of, "instances", "train", move_first_to_the_end)
+    with pytest.raises(InputError, match=r"instances_train\.json.*annotations\[\d+\].*order"):
+        list(iter_split(copy_of.root, "train"))
+    stray = [f for f in _failures(copy_of, "id_links") if "order" in f]
+    assert len(stray) == 1 and f"annotation {moved['id']}" in stray[0], stray
+    assert path.exists()
+
+
+def test_images_out_of_id_order_and_lists_that_differ_are_findings(copy_of):
+    _edit(copy_of, "instances", "test", lambda d: d["images"].reverse())
+    with pytest.raises(InputError, match=r"instances_test\.json: \$\.(images|annotations)\[\d+\].*order"):
+        list(iter_split(copy_of.root, "test"))
+    found = _failures(copy_of, "id_links")
+    assert any("not in increasing id order" in f for f in found), found
+    assert any("test: image lists differ between files" in f for f in found), found
+
+
+@pytest.mark.parametrize("change, check, reader", [
+    (lambda d: d.pop("annotations"), "structure", r"\$\.annotations: missing"),
+    (lambda d: d.__setitem__("annotations", {}), "structure", r"\$\.annotations: is object, not a list"),
+    (lambda d: d["annotations"].__setitem__(0, 7), "structure", r"\$\.annotations\[0\]"),
+])
+def test_a_broken_list_is_an_error_never_an_empty_split(copy_of, change, check, reader):
+    _edit(copy_of, "amodal", "train", change)
+    with pytest.raises(InputError, match=r"amodal_train\.json: " + reader):
+        list(iter_split(copy_of.root, "train"))
+    assert _failures(copy_of, check)
+
+
+def test_a_file_cut_short_is_a_finding_not_a_traceback(copy_of):
+    path = copy_of.annotations("panoptic", "test")
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(InputError, match=r"panoptic_test\.json: \$: malformed JSON"):
+        list(iter_split(copy_of.root, "test"))
+    assert any("panoptic_test.json" in f and "malformed JSON" in f for f in _failures(copy_of, "files"))
