@@ -1,7 +1,7 @@
 """3D-FRONT's full scale, simulated: post's merge, validate, the reader and the WebDataset export on
 synthetic houses at the real counts (6,813 houses, 20 views, 10-15 things per view, 320x240).
 
-    python bench/scale.py [--houses 25,100,400,1600,6813] [--validate-max 400] [--work DIR]
+    python bench/scale.py [--houses 25,100,400,1600,6813] [--validate-max 6813] [--export-max 1600] [--work DIR]
 
 Each synthetic house is a shard in the worker-to-post contract (convert.py's), built from 20 template
 views drawn here in pure Python: things are boxes at depths in front of a wall and a floor, their modal
@@ -16,7 +16,8 @@ What is measured, each in its own process (seconds, peak RSS):
 - validate (houses <= --validate-max; its pose check needs the models, which synthetic houses lack);
 - the reader: FrontPanoptic3D(OUT, "train") index time (every record held, for random access) and
   iter_split(OUT, "train") (streamed, one image at a time);
-- export --format webdataset (houses <= --validate-max);
+- stats and report (streamed like validate);
+- export --format webdataset (houses <= --export-max: its tar shards are real bytes, 0.68 MB per view);
 - the annotation files' sizes.
 Writes bench/results/scale.json.
 """
@@ -194,8 +195,16 @@ def export(out: Path) -> None:
     export_webdataset(out, progress=False)
 
 
+def report(out: Path) -> None:
+    from front_render.dataset_report import write_report
+    from front_render.stats import compute
+
+    assert compute(out)["train"]["thing_instances"]
+    write_report(out)
+
+
 STEPS = {"make": make, "post": post, "validate": validate, "reader": reader, "reader_stream": reader_stream,
-         "export": export}
+         "report": report, "export": export}
 
 
 MEMORY_LIMIT_GB = 16  # each step's address space: past it, a step fails with MemoryError (recorded), never the machine
@@ -228,7 +237,8 @@ def _sizes(out: Path) -> dict:
 def run() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--houses", default="25,100,400,1600,6813")
-    ap.add_argument("--validate-max", type=int, default=400)
+    ap.add_argument("--validate-max", type=int, default=6813)
+    ap.add_argument("--export-max", type=int, default=1600, help="the WebDataset export takes 0.68 MB per view")
     ap.add_argument("--work", type=Path, default=Path("/tmp/front-render-scale"))
     ap.add_argument("--step", choices=STEPS)
     ap.add_argument("args", nargs="*")
@@ -237,7 +247,6 @@ def run() -> None:
         STEPS[a.step](Path(a.args[0]), *map(int, a.args[1:]))
         print(json.dumps({"rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
         return
-    rows = []
     for n in map(int, a.houses.split(",")):
         out = a.work / f"h{n}"
         shutil.rmtree(out, ignore_errors=True)
@@ -246,19 +255,26 @@ def run() -> None:
         test = out / "annotations" / "instances_test.json"
         images, things = (sum(1 for _ in coco_stream.items(test, key)) for key in ("images", "annotations"))
         row["things_per_view"] = round(things / max(images, 1), 2)
-        row |= _sizes(out) | {"reader_train": measure("reader", out), "reader_stream_train": measure("reader_stream", out)}
+        row |= _sizes(out) | {"reader_train": measure("reader", out), "reader_stream_train": measure("reader_stream", out),
+                              "stats_and_report": measure("report", out)}
         if n <= a.validate_max:
-            row |= {"validate": measure("validate", out), "export_webdataset": measure("export", out)}
+            row["validate"] = measure("validate", out)
+        if n <= a.export_max:
+            row["export_webdataset"] = measure("export", out)
             row["webdataset_gb"] = round(sum(p.stat().st_size for p in (out / "webdataset").glob("*.tar")) / 1e9, 3)
-        rows.append(row)
         print(json.dumps(row), flush=True)
         shutil.rmtree(out)
+        _save(row)
+
+
+def _save(row: dict) -> None:
+    """Merged into bench/results/scale.json as soon as measured (rows of other sizes are kept)."""
     path = REPO / "bench" / "results" / "scale.json"
-    old = json.loads(path.read_text())["rows"] if path.exists() else []  # rows of other sizes are kept
-    rows = sorted([r for r in old if r["houses"] not in {x["houses"] for x in rows}] + rows, key=lambda r: r["houses"])
-    res = {"command": "python bench/scale.py --houses ... --validate-max 400", "resolution": [W, H],
-           "views_per_house": VIEWS, "models": MODELS, "cpu": os.cpu_count(), "rows": rows}
-    path.write_text(json.dumps(res, indent=1))
+    old = json.loads(path.read_text())["rows"] if path.exists() else []
+    rows = sorted([r for r in old if r["houses"] != row["houses"]] + [row], key=lambda r: r["houses"])
+    res = {"command": "python bench/scale.py --houses ...", "resolution": [W, H], "views_per_house": VIEWS,
+           "models": MODELS, "cpu": os.cpu_count(), "rows": rows}
+    write_json(path, res, indent=1)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories, records
+from . import categories, coco_stream, records
 from .atomic import write_bytes, write_json
 from .errors import InputError
 from .exrio import read_depth
@@ -72,19 +72,23 @@ def gather(ds: Layout, depth_views: int = DEPTH_VIEWS) -> dict[str, SplitFacts]:
 
 
 def _split_facts(ds: Layout, split: str, depth_views: int) -> SplitFacts:
-    doc = ds.load("amodal", split)
-    f = SplitFacts(images=len(doc["images"]))
-    per_image = Counter(a["image_id"] for a in doc["annotations"])
-    for im in doc["images"]:
+    """Streamed (coco_stream.py): per image and per thing only the numbers the plots need."""
+    path = ds.annotations("amodal", split)
+    f = SplitFacts()
+    depth_files, ids = [], []
+    for im in coco_stream.checked(path, "images", records.ImageEntry):
         f.houses.add(im["house_uid"])
-        f.per_image.append(per_image.get(im["id"], 0))
+        ids.append(im["id"])
+        depth_files.append((im["depth_file"], im["layout_depth_file"]))
         light = im.get("lighting") or {}
         f.modes[light.get("mode", "camera (fixed exposure)")] += 1
         if "exposure" in light:
             f.exposure.append(float(light["exposure"]))
         if "sun_elevation_deg" in light:
             f.sun_elevation.append(float(light["sun_elevation_deg"]))
-    for a in doc["annotations"]:
+    per_image: Counter[int] = Counter()
+    for a in coco_stream.checked(path, "annotations", records.AmodalAnnotation):
+        per_image[a["image_id"]] += 1
         f.per_class[categories.BY_ID[a["category_id"]].name] += 1
         f.occlude_rate.append(a["occlude_rate"])
         f.visible_px.append(round(a["area"] * (1.0 - a["occlude_rate"])))  # amodal area x visible fraction
@@ -92,11 +96,13 @@ def _split_facts(ds: Layout, split: str, depth_views: int) -> SplitFacts:
         f.usable += records.usable_for_shape(a)
         f.ignored += a["iscrowd"]
         f.models.add(a["jid"])
-    f.things = len(doc["annotations"])
-    picked = doc["images"][:: max(1, -(-len(doc["images"]) // depth_views))] if depth_views else []
-    for im in picked:
-        for name, key in (("depth", "depth_file"), ("layout_depth", "layout_depth_file")):
-            d = read_depth(ds.root / im[key])
+        f.things += 1
+    f.images = len(depth_files)
+    f.per_image = [per_image.get(i, 0) for i in ids]
+    picked = depth_files[:: max(1, -(-len(depth_files) // depth_views))] if depth_views else []
+    for files in picked:
+        for name, rel in zip(("depth", "layout_depth"), files, strict=True):
+            d = read_depth(ds.root / rel)
             getattr(f, name)[:] += np.histogram(d[d > 0], bins=DEPTH_BINS)[0]
     f.depth_views = len(picked)
     return f

@@ -2,44 +2,50 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-from . import categories, records
-from .jsonio import read_json
+from . import categories, coco_stream, records
 from .paths import SPLITS, Layout
 
 OCCLUSION_BINS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 
 
 def compute(out: Path) -> dict:
+    """Streamed (coco_stream.py): a split of any size in the memory of its counters."""
     ds = Layout(Path(out))
     res = {}
     for split in SPLITS:
-        p = ds.annotations("instances", split)
-        if not p.exists():
+        if not ds.annotations("instances", split).exists():
             continue
-        inst = read_json(p)
-        amod = ds.load("amodal", split)
-        pan = ds.load("panoptic", split)
-        anns = inst["annotations"]
-        per_cat: dict[str, int] = {}
-        for a in anns:
-            name = categories.BY_ID[a["category_id"]].name
-            per_cat[name] = per_cat.get(name, 0) + 1
-        occl = [a["occlude_rate"] for a in amod["annotations"]]
-        hist, _ = np.histogram(occl, bins=OCCLUSION_BINS)
+
+        def stream(kind: str, key: str, split=split):
+            cls = records.ImageEntry if key == "images" else records.ANNOTATION_RECORDS[kind]
+            return coco_stream.checked(ds.annotations(kind, split), key, cls)
+
+        houses, images = set(), 0
+        for im in stream("instances", "images"):
+            houses.add(im["house_uid"])
+            images += 1
+        per_cat: Counter[str] = Counter()
+        models, things, usable, boundary = set(), 0, 0, 0
+        for a in stream("instances", "annotations"):
+            per_cat[categories.BY_ID[a["category_id"]].name] += 1
+            models.add(a["jid"])
+            things, usable, boundary = things + 1, usable + records.usable_for_shape(a), boundary + bool(a["boundary"])
+        hist, _ = np.histogram([a["occlude_rate"] for a in stream("amodal", "annotations")], bins=OCCLUSION_BINS)
         res[split] = {
-            "houses": len({im["house_uid"] for im in inst["images"]}),
-            "images": len(inst["images"]),
-            "panoptic_segments": sum(len(a["segments_info"]) for a in pan["annotations"]),
-            "thing_instances": len(anns),
-            "usable_for_shape": sum(1 for a in anns if records.usable_for_shape(a)),
-            "unique_models": len({a["jid"] for a in anns}),
+            "houses": len(houses),
+            "images": images,
+            "panoptic_segments": sum(len(a["segments_info"]) for a in stream("panoptic", "annotations")),
+            "thing_instances": things,
+            "usable_for_shape": usable,
+            "unique_models": len(models),
             "thing_categories_present": len(per_cat),
             "per_category": dict(sorted(per_cat.items(), key=lambda kv: -kv[1])),
-            "boundary_fraction": round(float(np.mean([a["boundary"] for a in anns])) if anns else 0.0, 4),
+            "boundary_fraction": round(boundary / things, 4) if things else 0.0,
             "occlusion_histogram": {"bins": OCCLUSION_BINS, "counts": hist.tolist()},
         }
     return res

@@ -149,3 +149,20 @@ def test_a_file_cut_short_is_a_finding_not_a_traceback(copy_of):
     with pytest.raises(InputError, match=r"panoptic_test\.json: \$: malformed JSON"):
         list(iter_split(copy_of.root, "test"))
     assert any("panoptic_test.json" in f and "malformed JSON" in f for f in _failures(copy_of, "files"))
+
+
+def test_stats_and_the_report_streamed_count_what_pycocotools_counts(synthetic):
+    from front_render.dataset_report import gather
+    from front_render.stats import compute
+
+    got, facts = compute(synthetic.root), gather(synthetic, depth_views=2)
+    for split in SPLITS:
+        coco = COCO(str(synthetic.annotations("instances", split)))
+        anns = coco.dataset["annotations"]
+        assert got[split]["images"] == facts[split].images == len(coco.getImgIds())
+        assert got[split]["thing_instances"] == facts[split].things == len(anns)
+        assert got[split]["unique_models"] == len(facts[split].models) == len({a["jid"] for a in anns})
+        assert got[split]["houses"] == len({im["house_uid"] for im in coco.dataset["images"]})
+        assert got[split]["boundary_fraction"] == round(sum(a["boundary"] for a in anns) / len(anns), 4)
+        assert facts[split].per_image == [len(coco.getAnnIds(imgIds=[i])) for i in coco.getImgIds()]
+        assert sum(got[split]["occlusion_histogram"]["counts"]) == len(anns)
