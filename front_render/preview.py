@@ -6,19 +6,19 @@ Sheet: RGB | depth | layout depth | panoptic colours with class names | amodal o
 from __future__ import annotations
 
 import html
+import itertools
 import os
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
 
-from . import categories, masks
+from . import categories, coco_stream, masks
 from .atomic import write_bytes
 from .dataset_report import ensure_report
 from .exrio import read_depth, read_vectors
 from .image_files import rgb_to_id, save_pil
-from .jsonio import read_json
-from .paths import SPLITS, Layout, by_image
+from .paths import SPLITS, Layout
 from .volume_grid import SparseVolume, first_surface, settings_of
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
@@ -121,17 +121,13 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
     folder = ds.root / "preview"
     rows = []
     for split in SPLITS:
-        p = ds.annotations("panoptic", split)
-        if not p.exists():
+        if not ds.annotations("panoptic", split).exists():
             continue
-        pan = read_json(p)
-        by_img = by_image(ds.load("amodal", split)["annotations"])
-        pan_by = {a["image_id"]: a for a in pan["annotations"]}
-        for image in pan["images"][:max_images]:
-            sheet = contact_sheet(ds, split, image, pan_by[image["id"]], by_img.get(image["id"], []))
+        for image, got in itertools.islice(coco_stream.split_groups(ds, split), max_images):  # streamed
+            sheet = contact_sheet(ds, split, image, got["panoptic"][0], got["amodal"])
             rel = f"{split}/{Path(image['file_name']).stem}.png"
             save_pil(sheet, folder / rel)
-            n = len(by_img.get(image["id"], []))
+            n = len(got["amodal"])
             rows.append(f"<h3>{html.escape(split)} · image {image['id']} · {html.escape(image['file_name'])} · "
                         f"{n} things{_light_caption(image)}</h3><img src='{html.escape(rel)}' style='max-width:100%'>")
     report = ensure_report(ds.root)  # the plots of the whole dataset, made again if the dataset changed

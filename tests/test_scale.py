@@ -166,3 +166,15 @@ def test_stats_and_the_report_streamed_count_what_pycocotools_counts(synthetic):
         assert got[split]["boundary_fraction"] == round(sum(a["boundary"] for a in anns) / len(anns), 4)
         assert facts[split].per_image == [len(coco.getAnnIds(imgIds=[i])) for i in coco.getImgIds()]
         assert sum(got[split]["occlusion_histogram"]["counts"]) == len(anns)
+
+
+def test_preview_streams_the_first_images_of_each_split(copy_of):
+    from front_render.preview import write_preview
+
+    page = write_preview(copy_of.root, max_images=2).read_text()
+    for split in SPLITS:
+        first = [json.loads(copy_of.annotations("panoptic", split).read_text())["images"][i] for i in (0, 1)]
+        for im in first:
+            sheet = copy_of.root / "preview" / split / f"{Path(im['file_name']).stem}.png"
+            assert sheet.is_file() and f"{split}/{sheet.name}" in page
+    assert page.count("<img") == 2 * len(SPLITS)
