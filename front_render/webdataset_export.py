@@ -73,15 +73,16 @@ def export_webdataset(out: Path, samples_per_shard: int = SAMPLES_PER_SHARD, pro
                    disable=not progress)
         groups = coco_stream.split_groups(ds, split)
         k = n = 0
-        while chunk := list(itertools.islice(groups, samples_per_shard)):
+        while (first := next(groups, None)) is not None:  # one sample in memory at a time
             path = folder / f"{split}-{k:06d}.tar"
             with atomic_path(path) as tmp, tarfile.open(tmp, "w", format=tarfile.PAX_FORMAT) as tar:
-                for im, got in chunk:
+                for im, got in itertools.chain([first], itertools.islice(groups, samples_per_shard - 1)):
                     for name, data in _sample(ds, split, im, got).items():
                         _member(tar, name, data)
+                    n += 1
                     bar.update()
             written.append(path)
-            k, n = k + 1, n + len(chunk)
+            k += 1
         bar.close()
         per_split[split] = {"samples": n, "shards": k, "urls": f"{split}-{{000000..{max(k - 1, 0):06d}}}.tar"}
     for old in folder.glob("*.tar"):
