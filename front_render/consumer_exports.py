@@ -11,7 +11,9 @@ from scipy import ndimage
 
 from . import categories, masks, objio, records
 from .atomic import atomic_path, write_json
+from .errors import InputError
 from .image_files import save_gray
+from .jsonio import read_json
 from .paths import SPLITS, Layout, by_image
 
 # OpenCV camera (x right, y down, z forward) -> Mesh R-CNN / Pix3D camera (x left, y up, z forward)
@@ -28,9 +30,17 @@ VOXELS = 128  # Pix3D's own voxel.mat resolution (at 64 the voxel targets alread
 
 
 def write_model(raw: Path, folder: Path, voxels: int = VOXELS) -> None:
-    """models/<jid>/model.obj (normalised) and voxel.mat in the frame Mesh R-CNN's read_voxel expects."""
-    if (folder / "model.obj").exists() and _voxel_side(folder / "voxel.mat") == voxels:
-        return
+    """models/<jid>/model.obj (normalised) and voxel.mat in the frame Mesh R-CNN's read_voxel expects;
+    kept while source.json still describes the raw model and the voxel size (an edited model, another
+    3D-FUTURE root or another resolution makes them again)."""
+    st = raw.stat()
+    source = {"raw": str(raw.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "voxels": voxels}
+    try:
+        if all((folder / n).is_file() for n in ("model.obj", "voxel.mat")) and \
+                read_json(folder / "source.json") == source:
+            return
+    except InputError:
+        pass
     v, t = objio.read_mesh(raw)
     c, s = normalisation(v)
     vn = (v - c) / s
@@ -41,6 +51,7 @@ def write_model(raw: Path, folder: Path, voxels: int = VOXELS) -> None:
     grid = voxelize(vn, t, voxels)
     with atomic_path(folder / "voxel.mat") as tmp:
         sio.savemat(tmp, {"voxel": np.rot90(grid, k=1, axes=(1, 2))})
+    write_json(folder / "source.json", source)
 
 
 def voxelize(v: np.ndarray, t: np.ndarray, voxels: int) -> np.ndarray:
@@ -66,16 +77,6 @@ def voxelize(v: np.ndarray, t: np.ndarray, voxels: int) -> np.ndarray:
     grid = np.zeros(cells.max(0) + 1, bool)
     grid[tuple(cells.T)] = True
     return ndimage.binary_fill_holes(grid).astype(np.uint8)
-
-
-def _voxel_side(path: Path) -> int | None:
-    """The longest side of a cached voxel.mat (a cache of another resolution is rebuilt)."""
-    if not path.exists():
-        return None
-    try:
-        return int(max(sio.loadmat(path)["voxel"].shape))
-    except (ValueError, KeyError, OSError):
-        return None
 
 
 def meshrcnn_pose(object_to_camera: np.ndarray, centre: np.ndarray, scale: float,
@@ -105,13 +106,14 @@ def _meshrcnn_annotation(ds: Layout, split: str, a: dict, im: dict, future: Path
     """`a` is the amodal record (it carries the visible mask too); boxes and mask PNG follow `masks_from`."""
     stem = Path(im["file_name"]).stem
     raw = Path(future) / a["model"]
-    write_model(raw, ds.root / "models" / a["jid"])
+    write_model(raw, ds.models_root / a["jid"])
     c, s = normalisation(objio.read_vertices(raw))
     f = float(im["K"][0][0])
     R, t = meshrcnn_pose(np.array(a["object_to_camera"]), c, s, f)
     mask = masks.decode(a["segmentation"] if masks_from == "amodal" else a["visible_mask"])
-    mask_rel = f"masks/{split}/{stem}_{a['id']:07d}_{masks_from}.png"
-    save_gray(mask.astype(np.uint8) * 255, ds.root / mask_rel)
+    mask_path = ds.masks_root / split / f"{stem}_{a['id']:07d}_{masks_from}.png"
+    mask_rel = mask_path.relative_to(ds.root).as_posix()
+    save_gray(mask.astype(np.uint8) * 255, mask_path)
     return {"id": a["id"], "image_id": a["image_id"], "category_id": a["category_id"], "iscrowd": a["iscrowd"],
             "area": int(mask.sum()), "bbox": masks.bbox(mask), "segmentation": mask_rel,
             "model": f"models/{a['jid']}/model.obj", "voxel": f"models/{a['jid']}/voxel.mat",
@@ -137,7 +139,7 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
     cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
     info = {"masks": masks_from, "camera": "Pix3D (+X left, +Y up); K = [f, W/2, H/2]; exact for "
             "box2D_to_cuboid3D at this resolution, no flips", "voxels": VOXELS}
-    written = []
+    written, made = [], set()
     for split in SPLITS:
         src = ds.load("amodal", split)
         images = {im["id"]: im for im in src["images"]}
@@ -156,6 +158,11 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
             p = ds.root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
             write_json(p, {"info": info, "images": im_list, "annotations": ann_list, "categories": cats})
             written.append(p)
+        made |= {ds.root / a["segmentation"] for a in anns}
+    for old in ds.masks_root.rglob("*.png"):  # an earlier export's (other images, --masks of the other kind)
+        if old not in made:
+            old.unlink()
+    ds.stamp_derived(ds.masks_root)
     return written
 
 

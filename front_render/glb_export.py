@@ -57,7 +57,8 @@ def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None 
         for im in d["images"]:
             if image_ids is not None and im["id"] not in image_ids:
                 continue
-            p = ds.root / "export3d" / split / f"{Path(im['file_name']).stem}.glb"
+            p = ds.export3d_root / split / f"{Path(im['file_name']).stem}.glb"
             write_bytes(p, image_scene(ds, split, im, by_img.get(im["id"], []), future).export(file_type="glb"))
             written.append(p)
+    ds.stamp_derived(ds.export3d_root)
     return written

@@ -40,9 +40,20 @@ def _numbers(text: bytes, dtype, expect: int) -> np.ndarray | None:
     return a if len(a) == expect else None
 
 
-@lru_cache(maxsize=512)
+def _version(path: Path) -> tuple[Path, int, int]:
+    """The cache key of a file's content: a model edited in place (another size or mtime) is read again,
+    even by a long-lived process (a notebook, a test session)."""
+    st = Path(path).stat()
+    return Path(path), st.st_size, st.st_mtime_ns
+
+
 def read_vertices(path: Path) -> np.ndarray:
     """(N, 3) float64 of the `v` lines; raises ValueError naming the file (and line) when they are bad."""
+    return _read_vertices(*_version(path))
+
+
+@lru_cache(maxsize=512)
+def _read_vertices(path: Path, size: int, mtime_ns: int) -> np.ndarray:
     rows = _V_LINE.findall(Path(path).read_bytes())
     v = _numbers(b" ".join(rows), np.float64, 3 * len(rows))  # x y z on every line: the common case
     if v is None:  # some lines carry more (w, or vertex colours), or a line is malformed
@@ -86,10 +97,14 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
-@lru_cache(maxsize=512)
 def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles (fan-triangulated, 0-based) of an OBJ. Triangle-only files (what 3D-FUTURE
     ships) parse in one regular-expression pass; polygons go line by line."""
+    return _read_mesh(*_version(path))
+
+
+@lru_cache(maxsize=512)
+def _read_mesh(path: Path, size: int, mtime_ns: int) -> tuple[np.ndarray, np.ndarray]:
     verts = read_vertices(path)
     lines = _F_LINE.findall(Path(path).read_bytes())
     sizes = [len(line.split()) for line in lines]

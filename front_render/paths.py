@@ -9,6 +9,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from .atomic import write_json
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
 from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
@@ -203,12 +204,33 @@ class Layout:
     def webdataset_manifest(self) -> Path:
         return self.webdataset_root / "manifest.json"
 
+    @property
+    def masks_root(self) -> Path:
+        """`export --format meshrcnn`: one mask PNG per thing (its JSON lies in annotations/, the version's)."""
+        return self.root / "masks"
+
+    @property
+    def export3d_root(self) -> Path:
+        """`export-3d`: one GLB scene per image."""
+        return self.root / "export3d"
+
+    @property
+    def models_root(self) -> Path:
+        """`export --format meshrcnn`: normalised models and voxels per jid, each made from the raw model
+        its source.json records (size, mtime): an edited 3D-FUTURE model is made again."""
+        return self.root / "models"
+
     def derived(self) -> dict[Path, Path]:
         """Folders made from one published version, each with the file recording which ("version"): a post
         that publishes another removes them (publish.py)."""
         pan3d = self.root / "panoptic_reconstruction"
         return {self.report_root: self.report_root / "report.json", self.webdataset_root: self.webdataset_manifest,
-                pan3d: pan3d / "front-render.json"}
+                pan3d: pan3d / "front-render.json", self.masks_root: self.masks_root / "front-render.json",
+                self.export3d_root: self.export3d_root / "front-render.json"}
+
+    def stamp_derived(self, folder: Path) -> None:
+        """Record in a derived folder the published version it was made from."""
+        write_json(self.derived()[folder], {"version": self.published_version()})
 
     @property
     def shards_root(self) -> Path:

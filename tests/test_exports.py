@@ -1,6 +1,7 @@
 """Consumer exports, 3D export and the Python API, checked in their consumers' conventions."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from front_render.cli import main
 from front_render.consumer_exports import export_cocoa, export_meshrcnn, outer_polygon
 from front_render.dataset import FrontPanoptic3D
 from front_render.glb_export import backproject, export_3d
+from front_render.paths import Layout
 from front_render.records import usable_for_shape
 
 from . import raster
@@ -262,3 +264,42 @@ def test_voxelize_is_solid_and_keeps_the_models_extent():
     pitch = 2 / 64
     assert abs(g.sum() * pitch**3 / ball.volume - 1) < 0.1  # solid, not a shell
     assert not g[0, 0, 0] and g[32, 32, 32]
+
+
+def _move_first_vertex(obj) -> None:
+    lines = obj.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith("v "))
+    x, y, z = map(float, lines[k].split()[1:4])
+    lines[k] = f"v {x + 3.0} {y} {z}"
+    obj.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.render
+def test_exports_never_describe_another_set_or_an_edited_model(built_dataset, sample_data, tmp_path):
+    out, future = tmp_path / "ds", tmp_path / "future"
+    shutil.copytree(built_dataset.root, out, symlinks=True)
+    shutil.copytree(sample_data / "3D-FUTURE-model", future)
+    ds = Layout(out)
+    export = ["export", "--format", "meshrcnn", str(out), "--future", str(future)]
+    assert main(export) == 0
+    a = json.loads((out / "annotations" / "meshrcnn_train_all.json").read_text())["annotations"][0]
+    before = (out / a["model"]).read_text()
+    _move_first_vertex(future / a["jid"] / "raw_model.obj")
+    assert main([*export, "--masks", "modal"]) == 0
+    assert (out / a["model"]).read_text() != before, "the normalised model of an edited raw model was kept"
+    docs = [json.loads(p.read_text()) for p in (out / "annotations").glob("meshrcnn_*_all.json")]
+    wanted = {out / x["segmentation"] for d in docs for x in d["annotations"]}
+    assert wanted and set(ds.masks_root.rglob("*.png")) == wanted, "masks of the earlier (amodal) export survived"
+    assert main(["export-3d", str(out), "--all"]) == 0 and list(ds.export3d_root.rglob("*.glb"))
+    assert main(["post", str(out)]) == 0  # the same set: the exports still describe it
+    assert ds.masks_root.is_dir() and ds.export3d_root.is_dir()
+    assert main(["post", str(out), "--min-visible-px", "40"]) == 0  # another set
+    assert not ds.masks_root.exists() and not ds.export3d_root.exists(), "exports of the old set survived"
+
+
+def test_a_model_edited_in_place_is_read_again_by_the_same_process(tmp_path):
+    obj = tmp_path / "raw_model.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert objio.read_mesh(obj)[0][1, 0] == 1.0
+    _move_first_vertex(obj)
+    assert objio.read_vertices(obj)[0, 0] == 3.0 and objio.read_mesh(obj)[0][0, 0] == 3.0
