@@ -223,8 +223,8 @@ def add_camera_and_light(sc, cfg: RenderConfig):
     sc.collection.objects.link(cam)
     sc.camera = cam
     light_data = bpy.data.lights.new("camera_light", "POINT")
-    light_data.energy = cfg.light_energy
-    light_data.shadow_soft_size = cfg.light_radius
+    light_data.energy = cfg.lights().camera_light_w
+    light_data.shadow_soft_size = cfg.lights().camera_light_radius_m
     light = bpy.data.objects.new("camera_light", light_data)
     light.parent = cam
     sc.collection.objects.link(light)
@@ -249,7 +249,7 @@ class Daylight:
         nt.links.new(self.sky.outputs["Color"], nt.nodes["Background"].inputs["Color"])
         sun_data = bpy.data.lights.new("sun", "SUN")
         sun_data.angle = math.radians(0.53)
-        sun_data.energy = cfg.sun_strength
+        sun_data.energy = cfg.lights().sun_strength
         self.sun = bpy.data.objects.new("sun", sun_data)
         self.sun.rotation_mode = "QUATERNION"
         sc.collection.objects.link(self.sun)
@@ -313,10 +313,10 @@ class Passes:
         self.layer.use_pass_diffuse_color = False  # albedo comes from the id pass (see id_pass)
         # noisy radiance does not compress (ZIP: 2.4 of 2.5 MB at 640x480) but costs ~35 ms to try
         self.exr.exr_codec = "NONE"
-        natural = cfg.lighting != "camera"
-        self.light.data.energy = cfg.fill_energy if cfg.lighting == "mixed" else cfg.light_energy
+        lights = cfg.lights()  # never the config's light settings: the fingerprint knows what a mode ignores
+        self.light.data.energy = lights.camera_light_w
         self.light.hide_render = cfg.lighting == "natural"
-        self.background.default_value = cfg.sky_strength if natural else cfg.ambient
+        self.background.default_value = lights.world_strength
         if self.daylight:
             self.daylight.sun.hide_render = self.daylight.ground.hide_render = False
         cy.filter_width = cfg.filter_width

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from dataclasses import dataclass, field
 
@@ -15,20 +16,62 @@ EXPOSURES = ("auto", "fixed")
 CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 16
 # Settings that change how a run is executed but not one pixel or annotation of its output.
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
-# Settings a lighting mode never reads (the worker's Passes.beauty and jobspec's lamps): changing one
-# cannot change a pixel of that mode, so it must not force a re-render.
-UNUSED_BY_MODE = {
-    "camera": frozenset({"sun_strength", "sky_strength", "lamp_scale", "fill_energy", "portals"}),
-    "natural": frozenset({"light_energy", "light_radius", "ambient", "fill_energy", "exposure"}),
-    "mixed": frozenset({"light_energy", "ambient", "exposure"}),
-}
 
 
 def output_settings(config: dict) -> dict:
     """What fingerprints cover and post compares across houses: every field that can change a byte of
     this config's output."""
-    unused = NOT_IN_FINGERPRINT | UNUSED_BY_MODE.get(config.get("lighting", "camera"), frozenset())
+    unused = NOT_IN_FINGERPRINT | unused_by_mode().get(config.get("lighting", "camera"), frozenset())
     return {k: v for k, v in config.items() if k not in unused}
+
+
+@dataclass(frozen=True)
+class SceneLights:
+    """The lights of a beauty render as its lighting mode sets them. The worker, jobspec and post read
+    these (`RenderConfig.lights()`), never the config's light settings, so which settings a mode ignores
+    is derived from this one function (`unused_by_mode`), not kept by hand beside the renderer."""
+
+    camera_light_w: float  # the point light on the camera: light_energy (camera), fill_energy (mixed), 0 (natural)
+    camera_light_radius_m: float
+    world_strength: float  # the world's background: ambient grey (camera) or the sky texture
+    sun_strength: float  # W/m²; 0 with the camera light
+    lamp_scale: float  # the house's lamps emit in natural and mixed light only: 0 with the camera light
+    portals: bool
+    exposure: str  # natural and mixed light is always exposed per view
+
+
+def _perturbed(value):
+    """Another valid value of a setting (None: not a setting that could be perturbed)."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, (int, float)):
+        return value * 2 + 1
+    return None
+
+
+@functools.cache
+def unused_by_mode() -> dict[str, frozenset[str]]:
+    """Per lighting mode, the settings it never reads: a light setting (one whose change moves some
+    mode's SceneLights) whose change leaves this mode's SceneLights as they were. Changing one cannot
+    change a pixel of that mode, so it must not force a re-render."""
+    moves: dict[str, set[str]] = {}
+    for mode in LIGHTING:
+        base = RenderConfig(lighting=mode)
+        moves[mode] = set()
+        for f in dataclasses.fields(RenderConfig):
+            value = getattr(base, f.name)
+            other = next((c for c in f.metadata.get("choices") or () if c != value), None) \
+                if isinstance(value, str) else _perturbed(value)
+            if f.name == "lighting" or other is None:
+                continue
+            try:
+                changed = dataclasses.replace(base, **{f.name: other})
+            except (UsageError, ValueError):  # out of the setting's bounds: it is no light setting anyway
+                continue
+            if changed.lights() != base.lights():
+                moves[mode].add(f.name)
+    light = set().union(*moves.values())
+    return {mode: frozenset(light - moved) for mode, moved in moves.items()}
 
 
 def setting(default, help: str, *, minimum=None, above=None, choices=None, option: str | None = None,
@@ -149,6 +192,16 @@ class RenderConfig:
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def lights(self) -> SceneLights:
+        """What this config's lighting mode lights the scene with (SceneLights)."""
+        camera, mixed = self.lighting == "camera", self.lighting == "mixed"
+        return SceneLights(
+            camera_light_w=self.light_energy if camera else self.fill_energy if mixed else 0.0,
+            camera_light_radius_m=self.light_radius if camera or mixed else 0.0,
+            world_strength=self.ambient if camera else self.sky_strength,
+            sun_strength=0.0 if camera else self.sun_strength, lamp_scale=0.0 if camera else self.lamp_scale,
+            portals=not camera and self.portals, exposure=self.exposure if camera else "auto")
 
     def output_settings(self) -> dict:
         return output_settings(self.as_dict())

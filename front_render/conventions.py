@@ -38,6 +38,12 @@ CONVENTIONS = {
 }
 
 
+def markdown() -> str:
+    """The table of CONVENTIONS in docs/conventions.md (tests/test_code_map.py keeps the two equal): the
+    text every dataset_info.json carries, the records docs quote and the docs show is written once, here."""
+    return "| | |\n|---|---|\n" + "".join(f"| `{k}` | {v} |\n" for k, v in CONVENTIONS.items())
+
+
 def quat_to_matrix(q) -> np.ndarray:
     """3x3 rotation of a 3D-FRONT quaternion stored as [x, y, z, w] (normalised first)."""
     x, y, z, w = (float(v) for v in q)

@@ -66,7 +66,7 @@ def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, ra
     beauty = read_passes(raw.root / view.files[0])
     ids = read_passes(raw.root / view.files[1])
     index = ids["IndexOB"]
-    rgb, exposure = dataset_srgb(beauty["Combined"], meta.config.lighting, meta.config.exposure)
+    rgb, exposure = dataset_srgb(beauty["Combined"], meta.config.lighting, meta.config.lights().exposure)
     lighting = {}
     if exposure:  # an exposed view records its exposure (and, natural or mixed, its sun and sky)
         lighting = {**(dataclasses.asdict(view.lighting) if view.lighting else {"mode": "camera"}), **exposure}

@@ -120,14 +120,14 @@ def _light_up(spec: ModelSpec, inst: Instance, cfg: RenderConfig) -> str | None:
         area = surface_area(*read_mesh(inst.raw_model))
     except (OSError, ValueError) as e:
         return f"{inst.instance_key}: lamp model {inst.jid} has unreadable faces ({e}); it does not emit"
-    spec.emission = lamp_strength(inst.lamp, area, cfg.lamp_scale)
+    spec.emission = lamp_strength(inst.lamp, area, cfg.lights().lamp_scale)
     spec.emission_color = list(LAMP_COLOR)
     return None
 
 
 def _portals(scene: Scene, cfg: RenderConfig) -> list[PortalSpec]:
     """Natural and mixed light: one portal per window that has a room on exactly one side."""
-    if cfg.lighting == "camera" or not cfg.portals:
+    if not cfg.lights().portals:
         return []
     floors = [m.vertices[m.faces] for m in scene.stuff if m.mesh_type == "Floor"]
     out = []

@@ -39,8 +39,9 @@ def view_lighting(cfg: RenderConfig, view_seed: int) -> ViewLighting | None:
     """What the worker sets for one view and what the image entry records; None with the camera light."""
     if cfg.lighting == "camera":
         return None
-    return ViewLighting(mode=cfg.lighting, **daylight(view_seed), sun_strength=cfg.sun_strength,
-                        sky_strength=cfg.sky_strength, fill_energy=cfg.fill_energy if cfg.lighting == "mixed" else 0.0)
+    lights = cfg.lights()
+    return ViewLighting(mode=cfg.lighting, **daylight(view_seed), sun_strength=lights.sun_strength,
+                        sky_strength=lights.world_strength, fill_energy=lights.camera_light_w)
 
 
 def surface_area(vertices: np.ndarray, triangles: np.ndarray) -> float:

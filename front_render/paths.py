@@ -13,7 +13,6 @@ from .atomic import write_json
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
 from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
-from .records import check_document
 
 SPLITS = ("train", "test")
 
@@ -250,6 +249,8 @@ class Layout:
 
     def load(self, kind: str, split: str) -> dict:
         """An annotation file, its records checked (records.check_document): every reader's way in."""
+        from .records import check_document  # not at import: the CLI's parser needs paths, not numpy
+
         path = self.annotations(kind, split)
         return check_document(path, read_object(path), kind)
 

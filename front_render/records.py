@@ -15,6 +15,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from .conventions import CONVENTIONS
 from .errors import InputError
 
 
@@ -35,7 +36,7 @@ class ImageEntry:
     height: int = doc("pixels")
     house_uid: str = doc("the 3D-FRONT house")
     view_index: int = doc("the view's index in the camera file")
-    K: list[list[float]] = doc("3×3 intrinsics, pixel centres at integer coordinates, cx = (W−1)/2 (docs/conventions.md)")
+    K: list[list[float]] = doc(f"{CONVENTIONS['K']} (docs/conventions.md)")
     world_to_camera: list[list[float]] = doc("4×4: 3D-FRONT world → OpenCV camera (x right, y down, z forward)")
     camera_to_world: list[list[float]] = doc("its inverse")
     near: float = doc("clip range start, m; depth is 0 outside the clip range")

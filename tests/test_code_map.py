@@ -1,6 +1,7 @@
 """The code as a map: layer rules for imports, references that resolve, functions short enough to read."""
 
 import ast
+import dataclasses
 import re
 import subprocess
 import sys
@@ -107,3 +108,49 @@ def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert not [m for m in loaded if not m.startswith("front_render.")], loaded
     assert len(loaded) <= 10, loaded
+
+
+def test_light_settings_are_read_only_through_the_scene_lights():
+    """The settings a lighting mode ignores are derived from `RenderConfig.lights()`; a worker or post line
+    reading `cfg.sun_strength` itself would make that derivation wrong (renders of other settings reused)."""
+    from front_render.config import unused_by_mode
+
+    light = set().union(*unused_by_mode().values())
+    assert {"light_energy", "sun_strength", "exposure", "portals"} <= light
+    found = []
+    for path in [*(REPO / "front_render").glob("*.py"), *(REPO / "blender_scripts").glob("*.py")]:
+        if path.name == "config.py":
+            continue
+        for n in ast.walk(ast.parse(path.read_text())):
+            if isinstance(n, ast.Attribute) and n.attr in light and (
+                    (isinstance(n.value, ast.Name) and n.value.id in ("cfg", "config", "self"))
+                    or (isinstance(n.value, ast.Attribute) and n.value.attr in ("cfg", "config"))):
+                found.append(f"{path.name}:{n.lineno}: .{n.attr}")
+    assert not found, found
+
+
+def test_what_each_lighting_mode_ignores_is_what_its_lights_do_not_show():
+    import dataclasses
+
+    from front_render.config import RenderConfig, unused_by_mode
+
+    for mode, unused in unused_by_mode().items():
+        base = RenderConfig(lighting=mode)
+        for name in unused:  # changing an ignored setting changes neither the lights nor the fingerprint
+            other = dataclasses.replace(base, **{name: not getattr(base, name) if name == "portals" else
+                                                 "fixed" if name == "exposure" else getattr(base, name) + 7})
+            assert other.lights() == base.lights() and other.output_settings() == base.output_settings()
+    assert "light_energy" in unused_by_mode()["natural"] and "light_energy" not in unused_by_mode()["camera"]
+    assert "exposure" not in unused_by_mode()["camera"] and "fill_energy" not in unused_by_mode()["mixed"]
+
+
+def test_the_conventions_doc_holds_the_conventions_every_dataset_states():
+    from front_render import records
+    from front_render.conventions import CONVENTIONS, markdown
+
+    text = (REPO / "docs" / "conventions.md").read_text()
+    table = text.split("<!-- conventions:begin -->\n", 1)[1].split("<!-- conventions:end -->", 1)[0]
+    assert table == markdown(), ("docs/conventions.md is out of date; paste the output of "
+                                 "python -c 'from front_render.conventions import markdown; print(markdown(), end=\"\")'")
+    k_doc = next(f for f in dataclasses.fields(records.ImageEntry) if f.name == "K").metadata["doc"]
+    assert CONVENTIONS["K"] in k_doc and CONVENTIONS["K"] in (REPO / "docs" / "output_contract.md").read_text()
