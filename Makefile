@@ -14,7 +14,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup setup-render browser render test test-pure bench quality exposure sheets volume-cost scale lint sample
+.PHONY: setup setup-render browser render test test-pure coverage-pure bench quality exposure sheets volume-cost scale lint sample
 
 setup: $(STAMP)
 
@@ -54,8 +54,15 @@ browser:
 test: setup browser
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
-test-pure: setup  # the tier that starts no Blender (conftest enforces it): about 20 s
+test-pure: setup  # the tier that starts no Blender (conftest enforces it): about 3 minutes
 	$(BIN)/python -m pytest -q -m "not render" $(PYTEST_ARGS)
+
+COVERED := front_render/post.py,front_render/convert.py,front_render/merge.py,front_render/validate.py,front_render/evaluate.py
+coverage-pure: setup  # line coverage of the tier without Blender (its dataset: tests/fake_worker.py's raw files)
+	$(BIN)/python -m coverage erase
+	$(BIN)/python -m coverage run -m pytest -q -m "not render" $(PYTEST_ARGS)
+	$(BIN)/python -m coverage combine -q
+	$(BIN)/python -m coverage report --include='$(COVERED)'
 
 BENCH_DATA ?= data/bench
 

@@ -11,6 +11,8 @@ from front_render import workers
 from front_render.sample_houses import generate
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
+BLENDER_WORKER = workers.WORKER  # the real one, whatever a fixture swaps in (fake_worker.py)
+FAKE_WORKER = Path(__file__).resolve().parent / "fake_worker.py"
 
 
 def fixture_path(name: str) -> Path:
@@ -45,7 +47,7 @@ def _no_blender_outside_the_render_tier(request, monkeypatch):
     real = workers.subprocess.Popen
 
     def popen(args, *a, **kw):
-        if any(str(x) == str(workers.WORKER) for x in (args if isinstance(args, (list, tuple)) else [args])):
+        if any(str(x) == str(BLENDER_WORKER) for x in (args if isinstance(args, (list, tuple)) else [args])):
             raise BlenderStarted(f"{request.node.nodeid} starts Blender but is not a render test: mark it "
                                  "@pytest.mark.render, or its fixture @renders")
         return real(args, *a, **kw)
@@ -94,3 +96,20 @@ def normals_build(tmp_path_factory) -> Path:
     assert main(["build", "--front", str(front), "--future", str(future), "--cameras", str(cams), "--out", str(out),
                  "--resolution", "128x96", "--samples", "4", "--normals", "--albedo"]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def fake_built(sample_data, tmp_path_factory):
+    """The sample houses built end to end by the real render and post stages, with tests/fake_worker.py
+    (an Embree ray cast in the worker's raw-file contract) in place of Blender: the pure tier's dataset."""
+    from front_render.cli import main
+    from front_render.paths import Layout
+
+    out = tmp_path_factory.mktemp("fake") / "ds"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(workers, "WORKER", FAKE_WORKER)
+        rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                   "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "96x72",
+                   "--samples", "1", "--views-per-house", "4"])
+    assert rc == 0
+    return Layout(out)

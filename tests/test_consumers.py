@@ -23,10 +23,10 @@ BIN = Path(sys.executable).parent
 
 
 @pytest.fixture(scope="module")
-def moved(built_dataset, tmp_path_factory):
+def moved(fake_built, tmp_path_factory):
     """The built dataset copied elsewhere, as a user who moves a dataset would have it."""
     home = tmp_path_factory.mktemp("elsewhere")
-    shutil.copytree(built_dataset.root, home / "out" / "dataset", ignore=shutil.ignore_patterns("raw", "shards"))
+    shutil.copytree(fake_built.root, home / "out" / "dataset", ignore=shutil.ignore_patterns("raw", "shards"))
     return home
 
 
@@ -35,7 +35,6 @@ def _blocks(lang):
     return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
 
 
-@pytest.mark.render
 def test_readme_examples_run_on_a_moved_dataset_from_another_directory(moved):
     env = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ['PATH']}")
     (python,) = _blocks("python")
@@ -50,11 +49,10 @@ def test_readme_examples_run_on_a_moved_dataset_from_another_directory(moved):
     assert (ds / "annotations" / "meshrcnn_train.json").exists() and list((ds / "export3d").rglob("*.glb"))
 
 
-@pytest.mark.render
-def test_torch_view_iterates_with_spawn_workers(built_dataset):
+def test_torch_view_iterates_with_spawn_workers(fake_built):
     import torch
 
-    tv = FrontPanoptic3D(built_dataset.root, "train").torch()
+    tv = FrontPanoptic3D(fake_built.root, "train").torch()
     loader = torch.utils.data.DataLoader(tv, batch_size=2, num_workers=2, multiprocessing_context="spawn",
                                          collate_fn=tv.collate)
     seen = [b["image_id"] for batch in loader for b in batch]
@@ -71,7 +69,6 @@ def exported(moved):
     return ds
 
 
-@pytest.mark.render
 def test_meshrcnn_training_file_holds_only_shape_usable_things(exported):
     for split in ("train", "test"):
         inst = json.loads((exported / "annotations" / f"instances_{split}.json").read_text())
@@ -101,7 +98,6 @@ def test_meshrcnn_metadata_maps_our_34_classes():
         assert sep["stuff_classes"][k] == categories.BY_ID[cid].name  # the value the panoptic_stuff PNG holds
 
 
-@pytest.mark.render
 def test_cocoa_pairwise_order_is_strict(exported):
     for split in ("train", "test"):
         d = json.loads((exported / "annotations" / f"cocoa_{split}.json").read_text())
@@ -115,10 +111,9 @@ def test_cocoa_pairwise_order_is_strict(exported):
                 assert (vis & inv).any()
 
 
-@pytest.mark.render
-def test_panoptic_categories_file_is_the_bare_list(built_dataset):
-    cats = json.loads((built_dataset.root / "annotations" / "panoptic_categories.json").read_text())
-    pan = json.loads((built_dataset.root / "annotations" / "panoptic_test.json").read_text())
+def test_panoptic_categories_file_is_the_bare_list(fake_built):
+    cats = json.loads((fake_built.root / "annotations" / "panoptic_categories.json").read_text())
+    pan = json.loads((fake_built.root / "annotations" / "panoptic_test.json").read_text())
     assert isinstance(cats, list) and cats == pan["categories"]
     assert all({"id", "name", "isthing", "color"} <= set(c) for c in cats)
 

@@ -23,13 +23,12 @@ from .test_seed_metrics import uncompressed
 
 
 @pytest.fixture(scope="module")
-def exported(built_dataset, sample_data):
-    export_meshrcnn(built_dataset.root, sample_data / "3D-FUTURE-model")
-    export_cocoa(built_dataset.root)
-    return built_dataset
+def exported(fake_built, sample_data):
+    export_meshrcnn(fake_built.root, sample_data / "3D-FUTURE-model")
+    export_cocoa(fake_built.root)
+    return fake_built
 
 
-@pytest.mark.render
 def test_meshrcnn_round_trip_lands_on_masks(exported):
     root = exported.root
     for split in ("train", "test"):
@@ -66,7 +65,6 @@ def test_meshrcnn_round_trip_lands_on_masks(exported):
             np.testing.assert_allclose(vext / vext.max(), ext / ext.max(), atol=0.1)
 
 
-@pytest.mark.render
 def test_cocoa_file_reads_like_the_deocclusion_code(exported):
     root = exported.root
     for split in ("train", "test"):
@@ -103,11 +101,10 @@ def test_outer_polygon_of_an_l_shape():
     np.testing.assert_array_equal(back, m)
 
 
-@pytest.mark.render
-def test_glb_has_points_and_meshes_aligned(built_dataset, sample_data):
-    paths = export_3d(built_dataset.root, None, sample_data / "3D-FUTURE-model")
+def test_glb_has_points_and_meshes_aligned(fake_built, sample_data):
+    paths = export_3d(fake_built.root, None, sample_data / "3D-FUTURE-model")
     assert paths
-    root = built_dataset.root
+    root = fake_built.root
     d = json.loads((root / "annotations" / "instances_test.json").read_text())
     im = d["images"][0]
     glb = next(p for p in paths if p.stem == im["file_name"][:-4])
@@ -132,12 +129,11 @@ def test_glb_has_points_and_meshes_aligned(built_dataset, sample_data):
         assert inside.mean() > 0.95
 
 
-@pytest.mark.render
-def test_python_api_and_torch_view(built_dataset):
+def test_python_api_and_torch_view(fake_built):
     import torch
 
-    ds = FrontPanoptic3D(built_dataset.root, "train")
-    inst = json.loads((built_dataset.root / "annotations" / "instances_train.json").read_text())
+    ds = FrontPanoptic3D(fake_built.root, "train")
+    inst = json.loads((fake_built.root / "annotations" / "instances_train.json").read_text())
     assert len(ds) == len(inst["images"]) > 0
     r = ds[0]
     assert r.image().shape == (r.height, r.width, 3) and r.depth().shape == (r.height, r.width)
@@ -159,23 +155,23 @@ def test_python_api_and_torch_view(built_dataset):
     np.testing.assert_allclose(b["K"].numpy(), r.K, rtol=1e-6)
 
 
-def test_torch_view_decodes_only_the_fields_asked_for(built_dataset):
+def test_torch_view_decodes_only_the_fields_asked_for(fake_built):
     import torch
 
     from front_render.dataset import FIELDS, FrontPanoptic3D
     from front_render.errors import UsageError
 
-    full = FrontPanoptic3D(built_dataset.root, "train").torch()[0]
-    light = FrontPanoptic3D(built_dataset.root, "train", fields=("image", "instances")).torch()[0]
+    full = FrontPanoptic3D(fake_built.root, "train").torch()[0]
+    light = FrontPanoptic3D(fake_built.root, "train", fields=("image", "instances")).torch()[0]
     assert {"depth", "layout_depth", "panoptic", "amodal_masks"} <= set(full)
     assert set(light) == {"image_id", "K", "world_to_camera", "image", "boxes", "labels", "masks",
                           "object_to_camera", "usable_for_shape", "iscrowd"}
     for k in light:  # the same tensors as the full sample, nothing else
         assert torch.equal(light[k], full[k]) if torch.is_tensor(light[k]) else light[k] == full[k]
-    only_depth = FrontPanoptic3D(built_dataset.root, "train", fields=("depth",)).torch()[0]
+    only_depth = FrontPanoptic3D(fake_built.root, "train", fields=("depth",)).torch()[0]
     assert set(only_depth) == {"image_id", "K", "world_to_camera", "depth"}
     with pytest.raises(UsageError, match="'rgb' is not one of"):
-        FrontPanoptic3D(built_dataset.root, "train", fields=("rgb",))
+        FrontPanoptic3D(fake_built.root, "train", fields=("rgb",))
     assert "normals" in FIELDS and "albedo" in FIELDS
 
 
@@ -186,11 +182,11 @@ def _perfect(ds_root, split):
             for a in inst["annotations"]]
 
 
-def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_errors(built_dataset, tmp_path, capsys,
+def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_errors(fake_built, tmp_path, capsys,
                                                                                     caplog):
     from front_render.evaluate import evaluate
 
-    root = built_dataset.root
+    root = fake_built.root
     perfect = _perfect(root, "test")
     res = evaluate(root, perfect, "test")
     assert res["box_ap50"] == res["mask_ap50"] == res["mesh_ap50"] == res["box_ap"] == res["mask_ap"] == 1.0
@@ -224,14 +220,13 @@ def _box_polygon(b):
     return [x, y, x + w, y, x + w, y + h, x, y + h]
 
 
-@pytest.mark.render
-def test_evaluate_scores_panoptic_and_layout_depth_predictions(built_dataset, tmp_path):
+def test_evaluate_scores_panoptic_and_layout_depth_predictions(fake_built, tmp_path):
     import shutil
 
     from front_render import exrio
     from front_render.evaluate import evaluate
 
-    root = built_dataset.root
+    root = fake_built.root
     pan = json.loads((root / "annotations" / "panoptic_test.json").read_text())
     shutil.copytree(root / "panoptic" / "test", tmp_path / "pred")
     (tmp_path / "pred.json").write_text(json.dumps({"annotations": pan["annotations"]}))
@@ -274,10 +269,9 @@ def _move_first_vertex(obj) -> None:
     obj.write_text("\n".join(lines) + "\n")
 
 
-@pytest.mark.render
-def test_exports_never_describe_another_set_or_an_edited_model(built_dataset, sample_data, tmp_path):
+def test_exports_never_describe_another_set_or_an_edited_model(fake_built, sample_data, tmp_path):
     out, future = tmp_path / "ds", tmp_path / "future"
-    shutil.copytree(built_dataset.root, out, symlinks=True)
+    shutil.copytree(fake_built.root, out, symlinks=True)
     shutil.copytree(sample_data / "3D-FUTURE-model", future)
     ds = Layout(out)
     export = ["export", "--format", "meshrcnn", str(out), "--future", str(future)]

@@ -226,7 +226,7 @@ def test_resampled_cameras_replace_only_their_own_house(tmp_path):
 def test_obj_reader_fast_and_careful_paths_agree(tmp_path, text, verts, tris):
     p = tmp_path / "m.obj"
     p.write_bytes(text)
-    v, t = objio.read_mesh.__wrapped__(p)
+    v, t = objio.read_mesh(p)
     assert v.shape == (verts, 3) and t.tolist() == tris
 
 
@@ -237,7 +237,7 @@ def test_obj_reader_names_what_is_wrong(tmp_path, text, msg):
     p = tmp_path / "m.obj"
     p.write_bytes(text)
     with pytest.raises(ValueError, match=msg):
-        objio.read_mesh.__wrapped__(p)
+        objio.read_mesh(p)
 
 
 def test_every_mesh_type_becomes_what_the_docs_say():

@@ -175,12 +175,11 @@ def _published(out: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in names}
 
 
-@pytest.mark.render
-def test_a_full_disk_while_post_publishes_leaves_the_old_set_or_the_new_one_never_a_mix(built_dataset, tmp_path,
+def test_a_full_disk_while_post_publishes_leaves_the_old_set_or_the_new_one_never_a_mix(fake_built, tmp_path,
                                                                                       monkeypatch):
     from front_render import atomic, merge
 
-    out = _copy(built_dataset, tmp_path / "ds")
+    out = _copy(fake_built, tmp_path / "ds")
     assert main(["post", str(out), "--post-workers", "1"]) == 0  # the copy's own set, published once
     old = _published(out)
     new_args = ["post", str(out), "--post-workers", "1", "--min-visible-px", "40"]  # other iscrowd: another set
@@ -233,9 +232,8 @@ def test_a_split_whose_houses_give_no_image_fails_unless_allowed(tmp_path, capsy
     assert main(["validate", str(out)]) == 0
 
 
-@pytest.mark.render
-def test_validate_fails_a_dataset_without_images_and_a_flipped_panoptic_iscrowd(built_dataset, tmp_path, capsys):
-    out = _copy(built_dataset, tmp_path / "ds")
+def test_validate_fails_a_dataset_without_images_and_a_flipped_panoptic_iscrowd(fake_built, tmp_path, capsys):
+    out = _copy(fake_built, tmp_path / "ds")
     pan_path = Layout(out).annotations("panoptic", "test")
     pan = json.loads(pan_path.read_text())
     seg = next(s for e in pan["annotations"] for s in e["segments_info"] if "instance_id" in s)
@@ -282,9 +280,8 @@ def _tree(out: Path) -> dict[str, int]:
     return {str(p.relative_to(out)): p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file()}
 
 
-@pytest.mark.render
-def test_post_workers_die_with_a_killed_post_and_write_nothing_after(built_dataset, tmp_path):
-    out = _copy(built_dataset, tmp_path / "ds")
+def test_post_workers_die_with_a_killed_post_and_write_nothing_after(fake_built, tmp_path):
+    out = _copy(fake_built, tmp_path / "ds")
     shutil.rmtree(out / "shards")  # every house is converted again: the workers have work
     for d in ("images", "depth", "panoptic"):
         shutil.rmtree(out / d)
@@ -326,24 +323,22 @@ BAD_FIELDS = [
 ]
 
 
-@pytest.mark.render
 @pytest.mark.parametrize(("field", "value"), BAD_FIELDS, ids=[f"{f}={v!r}"[:40] for f, v in BAD_FIELDS])
-def test_a_bad_prediction_field_is_one_error_naming_the_entry_and_field(built_dataset, tmp_path, field, value,
+def test_a_bad_prediction_field_is_one_error_naming_the_entry_and_field(fake_built, tmp_path, field, value,
                                                                          caplog):
-    preds = _perfect(built_dataset, "test")
+    preds = _perfect(fake_built, "test")
     preds[1][field] = value
     f = tmp_path / "p.json"
     f.write_text(json.dumps(preds))
-    assert main(["evaluate", str(built_dataset.root), str(f)]) == 2
+    assert main(["evaluate", str(fake_built.root), str(f)]) == 2
     assert f"$[1].{field}" in caplog.text and str(f) in caplog.text
 
 
-@pytest.mark.render
-def test_predicted_meshes_are_read_beside_the_predictions_or_under_models_only(built_dataset, tmp_path, capsys):
+def test_predicted_meshes_are_read_beside_the_predictions_or_under_models_only(fake_built, tmp_path, capsys):
     from front_render.evaluate import evaluate
 
-    preds = _perfect(built_dataset, "test")
-    future = built_dataset.future_root()
+    preds = _perfect(fake_built, "test")
+    future = fake_built.future_root()
     mine = tmp_path / "elsewhere"
     mine.mkdir()
     shutil.copy(future / preds[0]["model"], mine / "m.obj")
@@ -351,10 +346,10 @@ def test_predicted_meshes_are_read_beside_the_predictions_or_under_models_only(b
     f = tmp_path / "preds" / "p.json"
     f.parent.mkdir()
     f.write_text(json.dumps(preds))
-    assert main(["evaluate", str(built_dataset.root), str(f)]) == 2
-    assert main(["evaluate", str(built_dataset.root), str(f), "--models", str(mine)]) == 0
+    assert main(["evaluate", str(fake_built.root), str(f)]) == 2
+    assert main(["evaluate", str(fake_built.root), str(f), "--models", str(mine)]) == 0
     assert json.loads(capsys.readouterr().out)["mesh_ap50"] == 1.0
-    assert evaluate(built_dataset.root, preds, "test", models=mine)["mesh_ap50"] == 1.0
+    assert evaluate(fake_built.root, preds, "test", models=mine)["mesh_ap50"] == 1.0
 
 
 def test_a_predictions_file_nested_200000_deep_is_one_error(tmp_path, caplog):
@@ -382,12 +377,11 @@ def test_rle_validation_agrees_with_pycocotools_and_refuses_what_would_hang_it()
 
 # 9. readers of a damaged dataset end in one line naming the file and field
 
-@pytest.mark.render
 @pytest.mark.parametrize("damage", ["no annotations key", "no object_to_camera", "truncated"])
-def test_readers_of_a_damaged_annotation_file_end_in_one_line(built_dataset, tmp_path, damage, caplog):
-    out = _copy(built_dataset, tmp_path / "ds")
+def test_readers_of_a_damaged_annotation_file_end_in_one_line(fake_built, tmp_path, damage, caplog):
+    out = _copy(fake_built, tmp_path / "ds")
     preds = tmp_path / "p.json"
-    preds.write_text(json.dumps(_perfect(built_dataset, "test")))
+    preds.write_text(json.dumps(_perfect(fake_built, "test")))
     for kind in ("instances", "amodal"):
         p = Layout(out).annotations(kind, "test")
         doc = json.loads(p.read_text())

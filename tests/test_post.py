@@ -19,16 +19,16 @@ from front_render.paths import Layout
 from . import raster, scenes
 
 
-@pytest.fixture(scope="module")
-def dataset(built_dataset):
-    return built_dataset
+@pytest.fixture(scope="module", params=["fake", pytest.param("blender", marks=pytest.mark.render)])
+def dataset(request):
+    """Post's output from the fake worker's raw files (pure tier) and from Blender's (render tier)."""
+    return request.getfixturevalue("fake_built" if request.param == "fake" else "built_dataset")
 
 
 def _load(ds, kind, split):
     return json.loads(ds.annotations(kind, split).read_text())
 
 
-@pytest.mark.render
 @pytest.mark.parametrize("kind", ["instances", "amodal"])
 def test_coco_loads_and_self_eval_is_perfect(dataset, kind):
     for split in ("train", "test"):
@@ -42,7 +42,6 @@ def test_coco_loads_and_self_eval_is_perfect(dataset, kind):
         assert ev.stats[0] == pytest.approx(1.0)
 
 
-@pytest.mark.render
 def test_panoptic_png_matches_segments_and_instances(dataset):
     for split in ("train", "test"):
         pan = _load(dataset, "panoptic", split)
@@ -62,7 +61,6 @@ def test_panoptic_png_matches_segments_and_instances(dataset):
             assert len(stuff) == len(set(stuff))  # one segment per stuff class
 
 
-@pytest.mark.render
 def test_pq_of_ground_truth_is_one(dataset, tmp_path):
     from panopticapi.evaluation import pq_compute
 
@@ -71,7 +69,6 @@ def test_pq_of_ground_truth_is_one(dataset, tmp_path):
     assert res["All"]["pq"] == pytest.approx(1.0)
 
 
-@pytest.mark.render
 def test_ids_link_across_files_and_are_unique(dataset):
     img_ids, ann_ids = [], []
     for split in ("train", "test"):
@@ -94,7 +91,6 @@ def test_ids_link_across_files_and_are_unique(dataset):
     assert min(ann_ids) >= 1 and len(set(ann_ids)) == len(ann_ids)
 
 
-@pytest.mark.render
 def test_modal_inside_amodal_after_rle(dataset):
     for split in ("train", "test"):
         for a in _load(dataset, "amodal", split)["annotations"]:
@@ -104,7 +100,6 @@ def test_modal_inside_amodal_after_rle(dataset):
             assert a["occlude_rate"] == pytest.approx(inv.sum() / full.sum(), abs=1e-6)
 
 
-@pytest.mark.render
 def test_shared_models_invalid_on_train_only(dataset):
     shared = set(json.loads(dataset.splits.read_text())["shared_models"])
     assert shared
@@ -115,7 +110,6 @@ def test_shared_models_invalid_on_train_only(dataset):
     assert all(a["valid_3d"] for a in test)
 
 
-@pytest.mark.render
 def test_projected_models_fill_amodal_masks(dataset, sample_data):
     ious = []
     for split in ("train", "test"):
@@ -130,7 +124,6 @@ def test_projected_models_fill_amodal_masks(dataset, sample_data):
     assert len(ious) > 20 and min(ious) >= 0.9
 
 
-@pytest.mark.render
 def test_boundary_flags_match_projection(dataset, sample_data):
     n_boundary = 0
     for split in ("train", "test"):

@@ -95,7 +95,6 @@ def _missing_image(ds):
     next((ds / "images" / "test").glob("*.jpg")).unlink()
 
 
-@pytest.mark.render
 @pytest.mark.parametrize("corrupt, check", [
     (lambda ds: _edit_json(ds, "instances", _shift_pose), "pose_reprojection"),
     (lambda ds: _edit_json(ds, "instances", _wrong_area), "rle"),
@@ -109,9 +108,9 @@ def _missing_image(ds):
     (_layout_in_front, "layout_vs_depth"),
     (_missing_image, "files"),
 ])
-def test_each_corruption_is_caught_by_its_check(built_dataset, tmp_path, corrupt, check):
+def test_each_corruption_is_caught_by_its_check(fake_built, tmp_path, corrupt, check):
     ds = tmp_path / "ds"
-    shutil.copytree(built_dataset.root, ds, ignore=shutil.ignore_patterns("raw", "shards"))
+    shutil.copytree(fake_built.root, ds, ignore=shutil.ignore_patterns("raw", "shards"))
     corrupt(ds)
     rep = validate(ds)
     assert not rep.ok
@@ -202,29 +201,27 @@ MALFORMED = [
 ]
 
 
-@pytest.mark.render
 @pytest.mark.parametrize("corrupt, check", MALFORMED)
-def test_malformed_input_is_a_named_failure_never_a_traceback(built_dataset, tmp_path, corrupt, check):
+def test_malformed_input_is_a_named_failure_never_a_traceback(fake_built, tmp_path, corrupt, check):
     ds = tmp_path / "ds"
-    shutil.copytree(built_dataset.root, ds, ignore=shutil.ignore_patterns("raw", "shards"))
+    shutil.copytree(fake_built.root, ds, ignore=shutil.ignore_patterns("raw", "shards"))
     corrupt(ds)
     rep = validate(ds)  # must not raise
     assert rep.checks[check].failures, rep.as_dict()
     assert main(["validate", str(ds)]) == 1
 
 
-@pytest.mark.render
-def test_stats_agree_with_an_independent_count(built_dataset):
-    s = compute(built_dataset.root)
+def test_stats_agree_with_an_independent_count(fake_built):
+    s = compute(fake_built.root)
     for split in ("train", "test"):
-        inst = json.loads((built_dataset.root / "annotations" / f"instances_{split}.json").read_text())
-        pan = json.loads((built_dataset.root / "annotations" / f"panoptic_{split}.json").read_text())
+        inst = json.loads((fake_built.root / "annotations" / f"instances_{split}.json").read_text())
+        pan = json.loads((fake_built.root / "annotations" / f"panoptic_{split}.json").read_text())
         n_png_segments = 0
         for a in pan["annotations"]:
-            ids = rgb_to_id(np.array(Image.open(built_dataset.root / "panoptic" / split / a["file_name"])))
+            ids = rgb_to_id(np.array(Image.open(fake_built.root / "panoptic" / split / a["file_name"])))
             n_png_segments += len(set(np.unique(ids).tolist()) - {0})
         assert s[split]["panoptic_segments"] == n_png_segments
-        assert s[split]["images"] == len(list((built_dataset.root / "images" / split).glob("*.jpg")))
+        assert s[split]["images"] == len(list((fake_built.root / "images" / split).glob("*.jpg")))
         usable = [a for a in inst["annotations"] if a["valid_3d"] and not a["boundary"]]
         assert s[split]["usable_for_shape"] == len(usable)
         assert s[split]["unique_models"] == len({a["jid"] for a in inst["annotations"]})
