@@ -11,12 +11,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
-from . import categories, coco_stream, masks, records
+from . import categories, coco_stream, masks, outputs, records
 from .errors import InputError, UsageError
-from .exrio import read_depth, read_vectors
-from .image_files import rgb_to_id
 from .paths import Layout
 from .volume_grid import SparseVolume
 
@@ -75,27 +72,32 @@ class ImageRecord:
     lighting: dict | None = None  # built with --lighting natural/mixed: sun, sky and the exposure used
     volume_record: dict | None = None  # built with --volume: the grid's transform, settings and things
     root: Path | None = None
+    files: dict[str, Path] = field(default_factory=dict)  # every per-view file the build wrote (outputs.py)
+
+    def read(self, kind: str):
+        """A per-view file decoded as outputs.decode gives it (None: an optional one this build did not write)."""
+        return outputs.decode(kind, self.files[kind]) if kind in self.files else None
 
     def image(self) -> np.ndarray:
-        return np.asarray(Image.open(self.image_path).convert("RGB"))
+        return self.read("images")
 
     def depth(self) -> np.ndarray:
-        return read_depth(self.depth_path)
+        return self.read("depth")
 
     def layout_depth(self) -> np.ndarray:
-        return read_depth(self.layout_depth_path)
+        return self.read("layout_depth")
 
     def panoptic(self) -> np.ndarray:
         """Segment id per pixel (0 = void); see `segments` for their categories."""
-        return rgb_to_id(np.asarray(Image.open(self.panoptic_path).convert("RGB")))
+        return self.read("panoptic")
 
     def normals(self) -> np.ndarray | None:
         """(H, W, 3) unit normals in the OpenCV camera frame, 0 where there is no surface."""
-        return read_vectors(self.normal_path) if self.normal_path else None
+        return self.read("normals")
 
     def albedo(self) -> np.ndarray | None:
         """(H, W, 3) uint8 sRGB diffuse colour."""
-        return np.asarray(Image.open(self.albedo_path).convert("RGB")) if self.albedo_path else None
+        return self.read("albedo")
 
     def volume(self) -> dict[str, np.ndarray] | None:
         """Built with --volume: dense (size³) grids `distance` (voxels, the truncation where nothing is
@@ -120,10 +122,11 @@ def iter_split(root: str | Path, split: str = "train", future: str | Path | None
     ds.require()
     future_root = ds.future_root(future)
     for im, got in coco_stream.split_groups(ds, split):
-        yield _record(ds, split, records.from_json(records.ImageEntry, im), got, future_root)
+        yield _record(ds, split, im, got, future_root)
 
 
-def _record(ds: Layout, split: str, im: records.ImageEntry, got: dict[str, list[dict]], future_root) -> ImageRecord:
+def _record(ds: Layout, split: str, raw: dict, got: dict[str, list[dict]], future_root) -> ImageRecord:
+    im = records.from_json(records.ImageEntry, raw)
     amodal = {a["id"]: records.from_json(records.AmodalAnnotation, a) for a in got["amodal"]}
     if len(got["panoptic"]) != 1:
         raise InputError(ds.annotations("panoptic", split), "$.annotations", f"image {im.id} has "
@@ -143,7 +146,8 @@ def _record(ds: Layout, split: str, im: records.ImageEntry, got: dict[str, list[
         root / im.depth_file, root / im.layout_depth_file, ds.path("panoptic", split, stem), np.array(im.K),
         np.array(im.world_to_camera), np.array(im.camera_to_world), instances, got["panoptic"][0]["segments_info"],
         root / im.normal_file if im.normal_file else None, root / im.albedo_file if im.albedo_file else None,
-        im.lighting, im.volume, root)
+        im.lighting, im.volume, root,
+        {k: ds.path(k, split, stem) for k in outputs.ALWAYS + outputs.OPTIONAL if outputs.written(raw, k)})
 
 
 class FrontPanoptic3D(Sequence):

@@ -9,6 +9,7 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+from . import outputs
 from .atomic import write_json
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
@@ -256,9 +257,7 @@ class Layout:
 
     # per-view files; `rel` gives the path relative to the dataset root as stored in the JSON
     def rel(self, kind: str, split: str, s: str) -> str:
-        ext = {"images": "jpg", "depth": "exr", "depth_mm": "png", "layout_depth": "exr", "panoptic": "png",
-               "panoptic_stuff": "png", "normals": "exr", "albedo": "png", "volume": "npz"}[kind]
-        return f"{kind}/{split}/{s}.{ext}"
+        return f"{kind}/{split}/{s}.{outputs.BY_KIND[kind].ext}"
 
     def path(self, kind: str, split: str, s: str) -> Path:
         return self.root / self.rel(kind, split, s)
@@ -289,8 +288,8 @@ class Layout:
         for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
             self.path(kind, split, s).unlink(missing_ok=True)
 
-    VIEW_KINDS = ("images", "depth", "depth_mm", "layout_depth", "panoptic", "panoptic_stuff")
-    OPTIONAL_KINDS = ("normals", "albedo", "volume")  # with --normals / --albedo / --volume
+    VIEW_KINDS = outputs.ALWAYS  # the per-view files (outputs.py)
+    OPTIONAL_KINDS = outputs.OPTIONAL  # those written only when asked for
 
 
 def _check_name(house: str) -> None:

@@ -21,10 +21,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import coco_stream
+from . import coco_stream, outputs
 from .atomic import atomic_path, write_json
 from .config import SAMPLES_PER_SHARD
-from .exrio import read_depth, read_vectors
 from .jsonio import read_json
 from .paths import SPLITS, Layout
 
@@ -43,14 +42,12 @@ def _npy(a: np.ndarray) -> bytes:
 
 def _sample(ds: Layout, split: str, image: dict, got: dict[str, list[dict]]) -> dict[str, bytes]:
     key = Path(image["file_name"]).stem
-    files = {"jpg": ds.path("images", split, key).read_bytes(),
-             "depth.npy": _npy(read_depth(ds.root / image["depth_file"])),
-             "layout_depth.npy": _npy(read_depth(ds.root / image["layout_depth_file"])),
-             "panoptic.png": ds.path("panoptic", split, key).read_bytes()}
-    if image.get("normal_file"):
-        files["normals.npy"] = _npy(read_vectors(ds.root / image["normal_file"]))
-    if image.get("albedo_file"):
-        files["albedo.png"] = (ds.root / image["albedo_file"]).read_bytes()
+    files = {}
+    for o in outputs.VIEW_OUTPUTS:  # the ones a sample carries (sample_key), when the build wrote them
+        if o.sample_key is None or not outputs.written(image, o.kind):
+            continue
+        p = ds.path(o.kind, split, key)
+        files[o.sample_key] = _npy(outputs.decode(o.kind, p)) if o.sample_key.endswith(".npy") else p.read_bytes()
     record = {**image, "instances": got["instances"], "amodal": got["amodal"],
               "segments_info": got["panoptic"][0]["segments_info"] if got["panoptic"] else []}
     files["json"] = json.dumps(record, ensure_ascii=False).encode()

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "lock", "volume_grid", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
+             "atomic", "jsonio", "lock", "volume_grid", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
     "sample": {"sample_houses", "shapes"},
     "load": {"front3d", "cameras", "textures", "house_inputs"},
@@ -154,3 +154,15 @@ def test_the_conventions_doc_holds_the_conventions_every_dataset_states():
                                  "python -c 'from front_render.conventions import markdown; print(markdown(), end=\"\")'")
     k_doc = next(f for f in dataclasses.fields(records.ImageEntry) if f.name == "K").metadata["doc"]
     assert CONVENTIONS["K"] in k_doc and CONVENTIONS["K"] in (REPO / "docs" / "output_contract.md").read_text()
+
+
+def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exist():
+    from front_render import outputs, records
+
+    text = (REPO / "docs" / "output_contract.md").read_text()
+    table = text.split("<!-- outputs:begin -->\n", 1)[1].split("<!-- outputs:end -->", 1)[0]
+    assert table == outputs.markdown(), ("docs/output_contract.md is out of date; paste the output of "
+                                         "python -c 'from front_render import outputs; print(outputs.markdown(), end=\"\")'")
+    fields = {f.name for f in dataclasses.fields(records.ImageEntry)}
+    assert all(o.record_field in fields for o in outputs.VIEW_OUTPUTS if o.record_field)
+    assert all(o.record_field for o in outputs.VIEW_OUTPUTS if o.option), "an optional file no record names"

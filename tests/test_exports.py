@@ -297,3 +297,15 @@ def test_a_model_edited_in_place_is_read_again_by_the_same_process(tmp_path):
     assert objio.read_mesh(obj)[0][1, 0] == 1.0
     _move_first_vertex(obj)
     assert objio.read_vertices(obj)[0, 0] == 3.0 and objio.read_mesh(obj)[0][0, 0] == 3.0
+
+
+def test_the_reader_decodes_every_per_view_file_the_build_wrote(fake_built):
+    from front_render import outputs
+
+    r = FrontPanoptic3D(fake_built.root, "train")[0]
+    assert set(r.files) == set(outputs.ALWAYS), "an optional file of a build without it, or one missing"
+    for kind in outputs.ALWAYS:
+        a = r.read(kind) if outputs.BY_KIND[kind].decoder else None
+        assert a is None or a.shape[:2] == (r.height, r.width), kind
+    assert r.read("normals") is None and r.normals() is None
+    assert np.array_equal(r.read("panoptic"), r.panoptic()) and (r.depth() > 0).any()

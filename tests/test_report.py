@@ -23,9 +23,9 @@ _TABLE = ("Object.fromEntries(Array.from(document.querySelectorAll('table tr')).
 
 
 @pytest.fixture
-def dataset(built_dataset, tmp_path) -> Layout:
+def dataset(fake_built, tmp_path) -> Layout:
     out = tmp_path / "ds"
-    shutil.copytree(built_dataset.root, out, symlinks=True)
+    shutil.copytree(fake_built.root, out, symlinks=True)
     return Layout(out)
 
 

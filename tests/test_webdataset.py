@@ -22,9 +22,9 @@ wds = pytest.importorskip("webdataset", reason="pip install webdataset==1.0.2 (t
 
 
 @pytest.fixture
-def dataset(built_dataset, tmp_path) -> Layout:
+def dataset(fake_built, tmp_path) -> Layout:
     out = tmp_path / "ds"
-    shutil.copytree(built_dataset.root, out, symlinks=True)
+    shutil.copytree(fake_built.root, out, symlinks=True)
     return Layout(out)
 
 

@@ -1,0 +1,109 @@
+"""Every per-view file of a dataset, described once: where it lives, what makes it, when it is written,
+which record names it, and how readers decode it. The layout (paths.Layout), the cleanup of a house's
+files, validate's orphan check, the reader (dataset.ImageRecord.read), the WebDataset export and the
+layout table of docs/output_contract.md are made from this table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the decoders import numpy, PIL and OpenEXR when used: paths (and the CLI) need none
+    import numpy as np
+
+
+@dataclass(frozen=True)
+class ViewOutput:
+    kind: str  # the folder: OUT/<kind>/<split>/<stem>.<ext>
+    ext: str
+    holds: str  # what the file holds (the docs)
+    made_by: str  # the pass or stage that makes it
+    option: str | None = None  # the build option that asks for it; None: every view has it
+    record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its record)
+    decoder: str | None = None  # how readers decode it (DECODERS)
+    sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
+
+
+VIEW_OUTPUTS = (
+    ViewOutput("images", "jpg", "RGB, sRGB JPEG q95", "the beauty render, exposed in post", decoder="rgb",
+               sample_key="jpg"),
+    ViewOutput("depth", "exr", "float32 channel Z, planar metres, 0 = no surface", "the id pass",
+               record_field="depth_file", decoder="depth", sample_key="depth.npy"),
+    ViewOutput("depth_mm", "png", "uint16 millimetres", "the id pass"),
+    ViewOutput("layout_depth", "exr", "walls, floors, ceilings only", "ray cast in post",
+               record_field="layout_depth_file", decoder="depth", sample_key="layout_depth.npy"),
+    ViewOutput("panoptic", "png", "COCO panoptic ids (R + 256 G + 256² B), 0 = void", "the id pass",
+               decoder="panoptic", sample_key="panoptic.png"),
+    ViewOutput("panoptic_stuff", "png", "uint8: 0 = thing, 1..3 = wall/floor/ceiling, 4..5 = door/window "
+               "(--classes extended), 255 = void", "the id pass", decoder="gray"),
+    ViewOutput("normals", "exr", "float32 X, Y, Z unit normals, OpenCV camera frame, 0 = no surface", "the id pass",
+               option="--normals", record_field="normal_file", decoder="vectors", sample_key="normals.npy"),
+    ViewOutput("albedo", "png", "sRGB diffuse colour", "the id pass", option="--albedo", record_field="albedo_file",
+               decoder="rgb", sample_key="albedo.png"),
+    ViewOutput("volume", "npz", "the frustum grid (see \"Volume\" below)", "computed in post", option="--volume",
+               record_field="volume"),
+)
+BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
+ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
+OPTIONAL = tuple(o.kind for o in VIEW_OUTPUTS if o.option is not None)
+
+
+def _rgb(p: Path) -> np.ndarray:
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(p).convert("RGB"))
+
+
+def _gray(p: Path) -> np.ndarray:
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(p))
+
+
+def _panoptic(p: Path) -> np.ndarray:
+    from .image_files import rgb_to_id
+
+    return rgb_to_id(_rgb(p))
+
+
+def _depth(p: Path) -> np.ndarray:
+    from .exrio import read_depth
+
+    return read_depth(p)
+
+
+def _vectors(p: Path) -> np.ndarray:
+    from .exrio import read_vectors
+
+    return read_vectors(p)
+
+
+DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,
+                                              "vectors": _vectors}
+
+
+def written(image: dict, kind: str) -> bool:
+    """Whether the build wrote this per-view file for the image entry (`image`: its JSON record)."""
+    o = BY_KIND[kind]
+    return o.option is None or bool(o.record_field and image.get(o.record_field))
+
+
+def decode(kind: str, path: Path) -> Any:
+    """A per-view file as readers see it: (H, W, 3) uint8 RGB, (H, W) float32 metres, segment ids, ..."""
+    name = BY_KIND[kind].decoder
+    if name is None:
+        raise ValueError(f"{kind}: no decoder (its records say how to read it)")
+    return DECODERS[name](path)
+
+
+def markdown() -> str:
+    """The per-view table of docs/output_contract.md (tests/test_code_map.py keeps the two equal)."""
+    rows = ["| file | holds | from | written |", "|---|---|---|---|"]
+    rows += [f"| `{o.kind}/<split>/<stem>.{o.ext}` | {o.holds} | {o.made_by} | "
+             f"{'with `' + o.option + '`' if o.option else 'always'} |" for o in VIEW_OUTPUTS]
+    return "\n".join(rows) + "\n"
