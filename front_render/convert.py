@@ -6,11 +6,12 @@ every file it wrote (by size) are unchanged."""
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import categories, masks
+from . import categories, masks, outputs
 from .atomic import write_json
 from .conventions import FRONT_TO_BLENDER, camera_to_world
 from .errors import InputError
@@ -147,7 +148,25 @@ def _volume(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, im: dic
             "depth_range": [s.depth_min, s.depth_max], "voxels": len(vol.distance), "things": things}
 
 
-def _shard_ok(ds: Layout, house: str, split: str, done: dict, volume: dict | None = None) -> bool:
+@dataclass
+class ViewContext:
+    """What a post output's producer (outputs.py) gets for one view: the shard's image entry (`image`:
+    `stem`, `instances` in annotation order with their masks) and the house's rays against the triangles
+    Blender rendered."""
+
+    ds: Layout
+    meta: RenderedHouse
+    view: ViewSpec
+    split: str
+    image: dict
+    rays: HouseRays
+
+    def path(self, kind: str) -> Path:
+        return self.ds.path(kind, self.split, self.image["stem"])
+
+
+def _shard_ok(ds: Layout, house: str, split: str, done: dict, volume: dict | None = None,
+              post_outputs: frozenset[str] = frozenset()) -> bool:
     """The shard was made from this DONE for this split, and every file it wrote is still there, whole
     (the sizes it recorded: a truncated copy or a half-deleted folder is made again from raw)."""
     p = ds.shard(house)
@@ -158,7 +177,8 @@ def _shard_ok(ds: Layout, house: str, split: str, done: dict, volume: dict | Non
     except InputError:
         return False
     if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
-            or shard.get("fingerprint") != done.get("fingerprint") or shard.get("volume") != volume):
+            or shard.get("fingerprint") != done.get("fingerprint") or shard.get("volume") != volume
+            or shard.get("outputs", []) != sorted(post_outputs)):
         return False
     return all(_size(ds.path(kind, split, im["stem"])) == size for im in shard["images"]
                for kind, size in im["sizes"].items())
@@ -171,10 +191,11 @@ def _size(p: Path) -> int:
         return -1
 
 
-def process_house(ds: Layout, house: str, split: str, future_root: str, volume: VolumeSettings | None = None) -> dict:
+def process_house(ds: Layout, house: str, split: str, future_root: str, volume: VolumeSettings | None = None,
+                  post_outputs: frozenset[str] = frozenset()) -> dict:
     done = ds.raw(house).read_done() or {}
     want = volume.as_dict() if volume else None
-    if _shard_ok(ds, house, split, done, want):
+    if _shard_ok(ds, house, split, done, want, post_outputs):
         return read_object(ds.shard(house))
     ds.remove_house_outputs(house)  # in every split: nothing of an earlier build (other settings) survives
     meta = RenderedHouse.load(ds.raw(house).meta)
@@ -187,9 +208,13 @@ def process_house(ds: Layout, house: str, split: str, future_root: str, volume: 
         if surfaces is not None and volume is not None:
             im["volume"] = _volume(ds, meta, v, split, im, surfaces, volume)
             im["optional"].append("volume")
+        for o in outputs.POST:
+            if o.kind in post_outputs and o.producer:
+                outputs.hook(o.producer)(ViewContext(ds, meta, v, split, im, rays))
+                im["optional"].append(o.kind)
         im["sizes"] = {kind: _size(ds.path(kind, split, im["stem"])) for kind in ds.VIEW_KINDS + tuple(im["optional"])}
         images.append(im)
     shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
-             "volume": want, "images": images}
+             "volume": want, **({"outputs": sorted(post_outputs)} if post_outputs else {}), "images": images}
     write_json(ds.shard(house), shard)
     return shard

@@ -111,8 +111,10 @@ class ImageRecord:
 
 # What the torch view can decode per sample, and what each costs on the sample build at 640x480
 # (`python bench/loader_cost.py`): ask only for what a model trains on.
-FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo", "volume")
-DEFAULT_FIELDS = FIELDS[:-1]  # the volume's dense grids (about 90 MB a sample at 256³) only when asked for
+FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo", "volume",
+          *(o.kind for o in outputs.POST if o.decoder))  # + the post outputs (outputs.py) where built
+DEFAULT_FIELDS = tuple(f for f in FIELDS if f != "volume")  # the volume's dense grids (about 90 MB a sample at
+# 256³) only when asked for
 
 
 def iter_split(root: str | Path, split: str = "train", future: str | Path | None = None) -> Iterator[ImageRecord]:
@@ -204,6 +206,9 @@ class TorchView:
             out["normals"] = torch.from_numpy(n.copy()).permute(2, 0, 1)
         if "albedo" in want and (a := r.albedo()) is not None:
             out["albedo"] = torch.from_numpy(a.copy()).permute(2, 0, 1).float() / 255.0
+        for o in outputs.POST:
+            if o.kind in want and (a := r.read(o.kind)) is not None:
+                out[o.kind] = torch.from_numpy(np.ascontiguousarray(a))
         if "volume" in want and (v := r.volume()) is not None:
             out |= {f"volume_{k}": torch.from_numpy(g.astype(np.int64) if g.dtype == np.uint32 else g)
                     for k, g in v.items()}

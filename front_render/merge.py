@@ -10,7 +10,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import __version__, categories, records
+from . import __version__, categories, outputs, records
 from .atomic import atomic_path, write_json
 from .conventions import CONVENTIONS
 from .jsonio import read_object
@@ -57,7 +57,7 @@ def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int
         depth_file=ds.rel("depth", sp, im["stem"]), layout_depth_file=ds.rel("layout_depth", sp, im["stem"]),
         normal_file=ds.rel("normals", sp, im["stem"]) if "normals" in opt else None,
         albedo_file=ds.rel("albedo", sp, im["stem"]) if "albedo" in opt else None, lighting=im.get("lighting"),
-        volume=volume)
+        volume=volume, files={k: ds.rel(k, sp, im["stem"]) for k in opt if outputs.BY_KIND[k].producer} or None)
     instances, amodal, segments = [], [], []
     for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
         geo = {f.name: inst[f.name] for f in dataclasses.fields(records.Geometry3D)}
@@ -208,6 +208,7 @@ def _write(ds: Layout, streams: dict[str, _Streams], houses, shared, counts, opt
                                          "min_visible_px": opt.min_visible_px,
                                          "min_visible_fraction": opt.min_visible_fraction,
                                          "volume": opt.volume.as_dict() if opt.volume else None,
+                                         **({"outputs": sorted(opt.outputs)} if opt.outputs else {}),
                                          "ignored": "things below either minimum: iscrowd 1 in instances, amodal "
                                                     "and panoptic segments, not usable for shape"},
         "settings_fingerprint": settings_fp,

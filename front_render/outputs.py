@@ -1,11 +1,17 @@
 """Every per-view file of a dataset, described once: where it lives, what makes it, when it is written,
 which record names it, and how readers decode it. The layout (paths.Layout), the cleanup of a house's
-files, validate's orphan check, the reader (dataset.ImageRecord.read), the WebDataset export and the
-layout table of docs/output_contract.md are made from this table.
+files, validate's orphan check, the reader (dataset.ImageRecord.read and its torch view), the WebDataset
+export, preview and the layout table of docs/output_contract.md are made from this table.
+
+A post output (`producer` set) is made in post from the raw renders and the job, so asking for it never
+re-renders: its `option` appears on `post` and `build`, convert calls its producer per view, the image
+entry's `files` names it, and validate calls its `check`. A new ground truth of that kind is an entry
+here and the module with its producer and its check.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +31,13 @@ class ViewOutput:
     record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its record)
     decoder: str | None = None  # how readers decode it (DECODERS)
     sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
+    producer: str | None = None  # a post output's "module:function" (post layer): (ViewContext) -> None
+    check: str | None = None  # "module:function" (consume layer) validate calls per image: (ImageContext, Check)
+
+    @property
+    def dest(self) -> str:
+        """Its option's argparse name."""
+        return (self.option or "").lstrip("-").replace("-", "_")
 
 
 VIEW_OUTPUTS = (
@@ -49,6 +62,14 @@ VIEW_OUTPUTS = (
 BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
 ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
 OPTIONAL = tuple(o.kind for o in VIEW_OUTPUTS if o.option is not None)
+POST = tuple(o for o in VIEW_OUTPUTS if o.producer)  # made in post, asked for on post and build
+
+
+def hook(spec: str) -> Callable:
+    """A producer's or a check's function, imported when first needed (a post module must not load with
+    the reader, nor a validate check with post)."""
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def _rgb(p: Path) -> np.ndarray:
@@ -90,6 +111,8 @@ DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panop
 def written(image: dict, kind: str) -> bool:
     """Whether the build wrote this per-view file for the image entry (`image`: its JSON record)."""
     o = BY_KIND[kind]
+    if o.producer:
+        return kind in (image.get("files") or {})
     return o.option is None or bool(o.record_field and image.get(o.record_field))
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from . import categories, coco_stream, masks
+from . import categories, coco_stream, masks, outputs
 from .atomic import write_bytes
 from .dataset_report import ensure_report
 from .exrio import read_depth, read_vectors
@@ -80,6 +80,12 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
     if "volume" in image:
         tiles.append(_volume_tile(ds, image))
         titles.append("volume seen from the camera")
+    for o in outputs.POST:  # any post output with a decoder: its arrays, nearest first (depth colours)
+        if o.decoder and outputs.written(image, o.kind):
+            arr = np.asarray(outputs.decode(o.kind, ds.path(o.kind, split, s)), dtype=np.float64)
+            near = np.where(arr > 0, arr, np.inf).min(axis=0) if arr.ndim == 3 else arr
+            tiles.append(colorize_depth(np.where(np.isfinite(near), near, 0), dmax))
+            titles.append(o.kind.replace("_", " "))
     sheet = Image.new("RGB", (w * len(tiles), h + 16), "black")
     draw = ImageDraw.Draw(sheet)
     for k, (t, title) in enumerate(zip(tiles, titles, strict=True)):

@@ -51,6 +51,8 @@ class ImageEntry:
     volume: dict[str, Any] | None = doc("with `--volume`: the view's frustum grid (see below): `file`, "
                                         "`grid_to_camera`, `voxel_size`, `size`, `truncation`, `depth_range`, "
                                         "`voxels`, `things`", None)
+    files: dict[str, str] | None = doc("the post outputs the build asked for (`front_render/outputs.py`, the table "
+                                       "above): kind → path relative to OUT", None)
 
 
 @dataclass

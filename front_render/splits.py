@@ -27,6 +27,7 @@ class SplitOptions:
     min_visible_fraction: float = 0.0
     allow_empty_split: bool = False  # a split given houses that ends with no image is a failure unless asked
     volume: VolumeSettings | None = None  # --volume: the frustum grid per view (volume.py)
+    outputs: frozenset[str] = frozenset()  # the post outputs asked for (outputs.POST)
 
     def ignored(self, inst: dict) -> bool:
         return is_sliver(inst["area"], inst["amodal_area"], self.min_visible_px, self.min_visible_fraction)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, coco_stream, masks, objio, raycast, records
+from . import categories, coco_stream, masks, objio, outputs, raycast, records
 from .config import EXPOSURES, IOU_MIN, LIGHTING
 from .errors import InputError
 from .exrio import read_depth, read_vectors
@@ -26,7 +26,7 @@ from .volume_check import check_volume
 
 CHECKS = ("files", "structure", "json_fields", "categories", "id_links", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
-          "pose_reprojection", "volume")
+          "pose_reprojection", "volume", *(o.kind for o in outputs.POST if o.check))
 
 
 def _stuff_png_values(classes: str) -> set[int]:
@@ -55,6 +55,7 @@ class Report:
     exposure: str = "fixed"  # datasets from before per-view exposure in camera mode have no setting
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
     sliver: tuple[int, float] = (0, 0.0)  # the build's --min-visible-px and --min-visible-fraction
+    post_outputs: tuple[str, ...] = ()  # the post outputs the build asked for (dataset_info.json's post.outputs)
 
     @property
     def ok(self) -> bool:
@@ -223,6 +224,10 @@ def _read_settings(info, rep: Report) -> None:
     post = info.get("post") if isinstance(info, dict) else None
     post = post if isinstance(post, dict) else {}
     rep.sliver = (post.get("min_visible_px") or 0, post.get("min_visible_fraction") or 0.0)
+    asked = post.get("outputs") or []
+    if rep.checks["structure"](isinstance(asked, list) and set(asked) <= {o.kind for o in outputs.POST},
+                               lambda: f"dataset_info.json: post.outputs {asked!r} are not post outputs (outputs.py)"):
+        rep.post_outputs = tuple(asked)
 
 
 def _check_categories(split, cats: dict[str, list], c: Check, classes: str) -> None:
@@ -320,6 +325,32 @@ def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses:
     for pa in got["panoptic"]:
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
     _volumes(ds, split, images, inst_by_id, got["panoptic"], rep)
+    _post_outputs(ImageContext(ds, split, im, got), rep)
+
+
+@dataclass
+class ImageContext:
+    """What a post output's check (outputs.py) gets: one image entry and its records of the three files."""
+
+    ds: Layout
+    split: str
+    image: dict
+    got: dict[str, list[dict]]  # instances, amodal, panoptic
+
+    def path(self, kind: str) -> Path:
+        return self.ds.path(kind, self.split, Path(self.image["file_name"]).stem)
+
+
+def _post_outputs(ctx: ImageContext, rep: Report) -> None:
+    """Each post output the build asked for: the image names it where the layout puts it, and its check."""
+    files = ctx.image.get("files") or {}
+    for kind in rep.post_outputs:
+        want = ctx.ds.rel(kind, ctx.split, Path(ctx.image["file_name"]).stem)
+        if not rep.checks["json_fields"](files.get(kind) == want, lambda kind=kind, want=want: f"{ctx.split} image "
+                                         f"{ctx.image['id']}: files.{kind} is {files.get(kind)!r}, not {want!r}"):
+            continue
+        if (o := outputs.BY_KIND[kind]).check:
+            outputs.hook(o.check)(ctx, rep.checks[kind])
 
 
 def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, c: Check) -> None:
