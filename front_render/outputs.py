@@ -58,6 +58,11 @@ VIEW_OUTPUTS = (
                decoder="rgb", sample_key="albedo.png"),
     ViewOutput("volume", "npz", "the frustum grid (see \"Volume\" below)", "computed in post", option="--volume",
                record_field="volume"),
+    ViewOutput("amodal_depth", "npz", "per thing, in annotation order, the planar depth in metres of its own surface "
+               "over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], `boxes` (N, 4) x, y, w, "
+               "h and `values`, the boxes' float32 crops one after another", "ray cast in post",
+               option="--amodal-depth", decoder="amodal_depth", sample_key="amodal_depth.npy",
+               producer="front_render.amodal_depth:produce", check="front_render.amodal_depth_check:check"),
 )
 BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
 ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
@@ -104,8 +109,22 @@ def _vectors(p: Path) -> np.ndarray:
     return read_vectors(p)
 
 
+def _amodal_depth(p: Path) -> np.ndarray:
+    """(N, H, W) float32: the k-th thing's depth over its amodal mask."""
+    import numpy as np
+
+    with np.load(p) as z:
+        h, w = (int(v) for v in z["size"])
+        out = np.zeros((len(z["boxes"]), h, w), np.float32)
+        start = 0
+        for k, (x, y, bw, bh) in enumerate(z["boxes"].tolist()):
+            out[k, y:y + bh, x:x + bw] = z["values"][start:start + bw * bh].reshape(bh, bw)
+            start += bw * bh
+    return out
+
+
 DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,
-                                              "vectors": _vectors}
+                                              "vectors": _vectors, "amodal_depth": _amodal_depth}
 
 
 def written(image: dict, kind: str) -> bool:

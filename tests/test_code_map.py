@@ -19,8 +19,8 @@ LAYERS = {
     "load": {"front3d", "cameras", "textures", "house_inputs"},
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
                "certify"},
-    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume"},
-    "consume": {"dataset", "coco_stream", "validate", "volume_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
+    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth"},
+    "consume": {"dataset", "coco_stream", "validate", "volume_check", "amodal_depth_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},
 }
@@ -165,4 +165,17 @@ def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exis
                                          "python -c 'from front_render import outputs; print(outputs.markdown(), end=\"\")'")
     fields = {f.name for f in dataclasses.fields(records.ImageEntry)}
     assert all(o.record_field in fields for o in outputs.VIEW_OUTPUTS if o.record_field)
-    assert all(o.record_field for o in outputs.VIEW_OUTPUTS if o.option), "an optional file no record names"
+    assert all(o.record_field or o.producer for o in outputs.VIEW_OUTPUTS if o.option), "an optional file no record names"
+
+
+def test_registry_hooks_resolve_and_keep_to_their_layers():
+    """Producers and checks are imported by name when used (outputs.hook): each must exist and live in the
+    layer that may run it (a producer in post, a check in consume)."""
+    from front_render import outputs
+
+    layer_of = {m: layer for layer, mods in LAYERS.items() for m in mods}
+    for o in outputs.POST:
+        for spec, layer in ((o.producer, "post"), (o.check, "consume")):
+            if spec:
+                assert callable(outputs.hook(spec)), spec
+                assert layer_of[spec.split(":")[0].rsplit(".", 1)[-1]] == layer, spec
