@@ -26,6 +26,7 @@ from .config import (
     parse_resolution,
 )
 from .errors import FrontRenderError, InputError, UsageError
+from .exporters import EXPORTERS
 from .paths import Layout
 
 log = logging.getLogger("front_render")
@@ -406,26 +407,11 @@ def cmd_export_3d(a) -> int:
 
 
 def cmd_export(a) -> int:
-    from .consumer_exports import export_cocoa, export_meshrcnn
+    from .exporters import export
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
-    if a.format == "webdataset":
-        from .webdataset_export import export_webdataset
-
-        paths = export_webdataset(a.out, a.samples_per_shard)
-    elif a.format == "panoptic-reconstruction":
-        from .pan3d_export import export_panoptic_reconstruction
-
-        paths = [export_panoptic_reconstruction(a.out, a.pan3d_classes)]
-    elif a.format == "meshrcnn":
-        future = Layout(a.out).future_root(a.future)
-        if future is None:
-            raise UsageError(f"{a.out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
-        paths = export_meshrcnn(a.out, future, a.masks)
-    else:
-        paths = export_cocoa(a.out)
-    for p in paths:
+    for p in export(a.format, a.out, a):
         print(f"export {a.format}: {p}")
     return 0
 
@@ -471,10 +457,9 @@ def _reader_commands(sub) -> None:
     p.add_argument("--all", action="store_true")
     p.add_argument("--future", type=Path, help="3D-FUTURE root the models are read from (default: the one the build recorded in dataset_info.json)")
     p.set_defaults(fn=cmd_export_3d)
-    p = sub.add_parser("export", help="consumer formats: meshrcnn (Pix3D-style), cocoa (de-occlusion), "
-                       "webdataset (tar shards for streamed training, under OUT/webdataset), "
-                       "panoptic-reconstruction (PAN3D's files, from a --volume build)")
-    p.add_argument("--format", choices=("meshrcnn", "cocoa", "webdataset", "panoptic-reconstruction"), required=True)
+    p = sub.add_parser("export", help="consumer formats: " + ", ".join(f"{e.name} ({e.help}, under OUT/{e.writes})"
+                                                                          for e in EXPORTERS))
+    p.add_argument("--format", choices=[e.name for e in EXPORTERS], required=True)
     p.add_argument("--pan3d-classes", choices=("pan3d", "ours"), default="pan3d",
                    help="panoptic-reconstruction: PAN3D's 13 labels (default) or our class ids")
     p.add_argument("--samples-per-shard", type=_int_at_least(1), default=SAMPLES_PER_SHARD,

@@ -166,6 +166,20 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
     return written
 
 
+def run_meshrcnn(out: Path, a) -> list[Path]:
+    """`export --format meshrcnn` (exporters.py)."""
+    from .errors import UsageError
+
+    future = Layout(out).future_root(a.future)
+    if future is None:
+        raise UsageError(f"{out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
+    return export_meshrcnn(out, future, a.masks)
+
+
+def run_cocoa(out: Path, a) -> list[Path]:
+    return export_cocoa(out)
+
+
 def outer_polygon(mask: np.ndarray) -> list[float]:
     """One flat polygon [x1, y1, ...] around the largest component (holes filled), at pixel corners."""
     lab, n = ndimage.label(ndimage.binary_fill_holes(mask))

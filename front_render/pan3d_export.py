@@ -124,3 +124,8 @@ def _frame(ds: Layout, sp: str, im: dict, pan: dict, folder: Path, key: str, cla
     sem = to_class[vol.semantic[band]]
     _sparse(folder / f"segmentation_{key}.mapped.sem", dims, vol.locations[band], sem * 1000 + lut[vol.segment[band]], "<u4")
     _sparse(folder / f"weighting_{key}.df", dims, np.zeros((0, 3)), np.zeros(0), "<f4")
+
+
+def run(out: Path, a) -> list[Path]:
+    """`export --format panoptic-reconstruction` (exporters.py)."""
+    return [export_panoptic_reconstruction(out, a.pan3d_classes)]

@@ -88,3 +88,8 @@ def export_webdataset(out: Path, samples_per_shard: int = SAMPLES_PER_SHARD, pro
     write_json(ds.webdataset_manifest, {"version": ds.published_version(), "samples_per_shard": samples_per_shard,
                                         "splits": per_split}, indent=1)
     return written
+
+
+def run(out: Path, a) -> list[Path]:
+    """`export --format webdataset` (exporters.py)."""
+    return export_webdataset(out, a.samples_per_shard)

@@ -20,7 +20,7 @@ LAYERS = {
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
                "certify"},
     "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth"},
-    "consume": {"dataset", "coco_stream", "validate", "volume_check", "amodal_depth_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
+    "consume": {"dataset", "coco_stream", "exporters", "validate", "volume_check", "amodal_depth_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},
 }
@@ -179,3 +179,17 @@ def test_registry_hooks_resolve_and_keep_to_their_layers():
             if spec:
                 assert callable(outputs.hook(spec)), spec
                 assert layer_of[spec.split(":")[0].rsplit(".", 1)[-1]] == layer, spec
+
+
+def test_every_exporter_resolves_and_what_it_writes_goes_with_its_set():
+    """An export's folder is derived (removed when post publishes another set) or it lies in annotations/
+    (the set's own folder); models/ alone is kept, made again from the raw model it records."""
+    from front_render.exporters import EXPORTERS
+    from front_render.outputs import hook
+    from front_render.paths import Layout
+
+    ds = Layout(Path("/OUT"))
+    for e in EXPORTERS:
+        assert callable(hook(e.run)), e.run
+        for part in e.writes.split(", "):
+            assert part.startswith("annotations/") or part == "models/" or ds.root / part.rstrip("/") in ds.derived(), part

@@ -1,0 +1,35 @@
+"""The `front-render export --format` formats, one entry each: what it is for, where its files go (a
+derived folder of Layout.derived(), removed when post publishes another set, or the set's own
+annotations/ folder, which goes with it), and the function that writes them, imported when used.
+A new exporter is an entry here and its module."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import outputs
+
+
+@dataclass(frozen=True)
+class Exporter:
+    name: str
+    help: str
+    writes: str  # where, relative to OUT
+    run: str  # "module:function" (out: Path, args: argparse.Namespace) -> list[Path]
+
+
+EXPORTERS = (
+    Exporter("meshrcnn", "Pix3D-style JSON for Mesh R-CNN", "annotations/meshrcnn_*.json, masks/, models/",
+             "front_render.consumer_exports:run_meshrcnn"),
+    Exporter("cocoa", "the de-occlusion code's COCOA file", "annotations/cocoa_*.json",
+             "front_render.consumer_exports:run_cocoa"),
+    Exporter("webdataset", "tar shards for streamed training", "webdataset/", "front_render.webdataset_export:run"),
+    Exporter("panoptic-reconstruction", "PAN3D's files, from a --volume build", "panoptic_reconstruction/",
+             "front_render.pan3d_export:run"),
+)
+BY_NAME = {e.name: e for e in EXPORTERS}
+
+
+def export(name: str, out: Path, args) -> list[Path]:
+    return outputs.hook(BY_NAME[name].run)(out, args)
