@@ -42,9 +42,9 @@ sys.path.insert(0, str(REPO))
 from front_render import categories, coco_stream, masks  # noqa: E402
 from front_render.atomic import write_json  # noqa: E402
 from front_render.config import RenderConfig  # noqa: E402
-from front_render.convert import SHARD_VERSION  # noqa: E402
 from front_render.image_files import save_depth, save_gray, save_jpeg, save_panoptic  # noqa: E402
 from front_render.paths import Layout, stem  # noqa: E402
+from front_render.shard import VERSION as SHARD_VERSION  # noqa: E402
 from front_render.splits import SplitOptions, assign_splits  # noqa: E402
 
 W, H, VIEWS, MODELS = 320, 240, 20, 16563
@@ -157,15 +157,15 @@ def post(out: Path, keep_empty: int = 1) -> None:
     are kept even without a usable thing (`keep_empty`): models drawn uniformly from 16,563 leave almost
     none valid on the train side at full size (the test houses show nearly every model), and the point
     here is the dataset's full size."""
-    from front_render.jsonio import read_object
     from front_render.lock import OutLock
     from front_render.merge import ShardSummary, merge
+    from front_render.shard import Shard
 
     ds = Layout(out)
     houses = json.loads(ds.settings.read_text())["houses"]
     config = RenderConfig(width=W, height=H).as_dict() | {"future_root": None, "exposure": "auto"}
     with OutLock(out):
-        summaries = [ShardSummary.of(read_object(ds.shard(h))) for h in houses]
+        summaries = [ShardSummary.of(Shard.read(ds.shard(h))) for h in houses]
         merge(ds, summaries, SplitOptions(keep_empty=bool(keep_empty)), config, None)
 
 

@@ -27,9 +27,9 @@ def produce(ctx: ViewContext) -> None:
     depth = read_depth(ctx.path("depth"))
     by_pass = {i.pass_index: i for i in ctx.meta.instances if i.thing}
     boxes, crops = [], []
-    for thing in ctx.image["instances"]:
-        full, modal = masks.decode(thing["amodal_segmentation"]), masks.decode(thing["segmentation"])
-        inst = by_pass[thing["pass_index"]]
+    for thing in ctx.image.instances:
+        full, modal = masks.decode(thing.amodal_segmentation), masks.decode(thing.segmentation)
+        inst = by_pass[thing.pass_index]
         scene, _ = model_bvh(str(ctx.rays.model_path(inst)))
         o2c = np.array(v.world_to_camera) @ np.array(inst.object_to_world)
         d = depth_image(scene, np.array(v.K), o2c, W, H, v.near, v.far, only=full)

@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories, masks, outputs
-from .atomic import write_json
+from . import categories, masks, outputs, shard
 from .conventions import FRONT_TO_BLENDER, camera_to_world
 from .errors import InputError
 from .exrio import read_passes, write_vectors
@@ -27,14 +26,11 @@ from .image_files import (
     save_png_rgb,
 )
 from .instance3d import instance_3d
-from .jsonio import read_object
 from .objio import read_vertices
 from .paths import Layout, stem
 from .raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec
 from .volume import LabelledSurfaces, view_volume
 from .volume_grid import VolumeSettings
-
-SHARD_VERSION = 4  # 4: window labels seen through openings, camera-mode exposure records
 
 
 def _depth(z: np.ndarray, far: float) -> np.ndarray:
@@ -43,24 +39,22 @@ def _depth(z: np.ndarray, far: float) -> np.ndarray:
 
 
 def _thing(inst: InstanceSpec, obj: Path, modal: np.ndarray, full: np.ndarray, view: ViewSpec, W: int,
-           H: int) -> dict:
+           H: int) -> shard.Thing:
     """One thing's shard entry: its masks (modal, amodal, invisible) and its 3D annotation."""
     verts = read_vertices(obj)
     o2w = np.array(inst.object_to_world)
     geo = instance_3d(o2w, np.array(view.world_to_camera), np.array(view.K), verts, W, H, view.near)
     occl = full & ~modal
     a_area = int(full.sum())
-    return {
-        "pass_index": inst.pass_index, "instance_key": inst.instance_key, "category_id": inst.category_id,
-        "jid": inst.jid, "model": inst.model,
-        "segmentation": masks.encode(modal), "area": int(modal.sum()), "bbox": masks.bbox(modal),
-        "amodal_segmentation": masks.encode(full), "amodal_area": a_area, "amodal_bbox": masks.bbox(full),
-        "invisible_mask": masks.encode(occl), "occlude_rate": round(int(occl.sum()) / max(a_area, 1), 6),
-        "scale": _scale(o2w), **geo,
-    }
+    return shard.Thing(
+        pass_index=inst.pass_index, instance_key=inst.instance_key, category_id=inst.category_id, jid=inst.jid,
+        model=inst.model, segmentation=masks.encode(modal), area=int(modal.sum()), bbox=masks.bbox(modal),
+        amodal_segmentation=masks.encode(full), amodal_area=a_area, amodal_bbox=masks.bbox(full),
+        invisible_mask=masks.encode(occl), occlude_rate=round(int(occl.sum()) / max(a_area, 1), 6),
+        scale=_scale(o2w), **geo)
 
 
-def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, rays: HouseRays) -> dict:
+def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, rays: HouseRays) -> shard.View:
     raw = ds.raw(meta.house)
     W, H = meta.config.width, meta.config.height
     s = stem(meta.house, view.index)
@@ -97,17 +91,14 @@ def process_view(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, ra
         if m.any():
             pan[m] = categories.STUFF_PASS_BASE + cid
             sem[m] = categories.stuff_index(cid)
-            stuff.append({"id": categories.STUFF_PASS_BASE + cid, "category_id": cid, "area": int(m.sum()), "bbox": masks.bbox(m)})
+            stuff.append(shard.Stuff(categories.STUFF_PASS_BASE + cid, cid, int(m.sum()), masks.bbox(m)))
     save_panoptic(pan, ds.path("panoptic", split, s))
     save_gray(sem, ds.path("panoptic_stuff", split, s))
     w2c = np.array(view.world_to_camera)
-    return {
-        "stem": s, "house_uid": meta.house, "view_index": view.index, "width": W, "height": H,
-        "K": view.K, "world_to_camera": view.world_to_camera,
-        "camera_to_world": camera_to_world(w2c).round(9).tolist(),
-        "near": view.near, "far": view.far, "instances": instances, "stuff": stuff, "optional": extra,
-        **({"lighting": lighting} if lighting else {}),
-    }
+    return shard.View(stem=s, house_uid=meta.house, view_index=view.index, width=W, height=H, K=view.K,
+                      world_to_camera=view.world_to_camera, camera_to_world=camera_to_world(w2c).round(9).tolist(),
+                      near=view.near, far=view.far, instances=instances, stuff=stuff, optional=extra,
+                      lighting=lighting or None)
 
 
 def _optional_files(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, s: str, beauty: dict, ids: dict) -> list:
@@ -132,18 +123,18 @@ def _scale(o2w: np.ndarray) -> list[float]:
     return np.linalg.norm(o2w[:3, :3], axis=0).round(6).tolist()
 
 
-def _volume(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, im: dict, surfaces: LabelledSurfaces,
-            s: VolumeSettings) -> dict:
+def _volume(ds: Layout, meta: RenderedHouse, view: ViewSpec, split: str, im: shard.View,
+            surfaces: LabelledSurfaces, s: VolumeSettings) -> dict:
     """The view's grid file and its record: the transform, and every thing with voxels (its segment id,
     the one its panoptic pixels carry; `visible` when it has a modal mask: merge gives it the annotation's
     id, and the others ids of their own)."""
     vol, g2c = view_volume(surfaces, view, meta.config.width, meta.config.height, s)
-    vol.save(ds.path("volume", split, im["stem"]), s.size, s.truncation)
-    visible = {i["pass_index"] for i in im["instances"]}
+    vol.save(ds.path("volume", split, im.stem), s.size, s.truncation)
+    visible = {i.pass_index for i in im.instances}
     by_pass = {i.pass_index: i for i in meta.instances if i.thing}
     things = [{"segment_id": int(p), "category_id": by_pass[p].category_id, "jid": by_pass[p].jid,
                "visible": int(p) in visible} for p in np.unique(vol.segment) if p]
-    return {"file": ds.rel("volume", split, im["stem"]), "grid_to_camera": g2c.round(9).tolist(),
+    return {"file": ds.rel("volume", split, im.stem), "grid_to_camera": g2c.round(9).tolist(),
             "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation,
             "depth_range": [s.depth_min, s.depth_max], "voxels": len(vol.distance), "things": things}
 
@@ -158,11 +149,11 @@ class ViewContext:
     meta: RenderedHouse
     view: ViewSpec
     split: str
-    image: dict
+    image: shard.View
     rays: HouseRays
 
     def path(self, kind: str) -> Path:
-        return self.ds.path(kind, self.split, self.image["stem"])
+        return self.ds.path(kind, self.split, self.image.stem)
 
 
 def _shard_ok(ds: Layout, house: str, split: str, done: dict, volume: dict | None = None,
@@ -173,15 +164,13 @@ def _shard_ok(ds: Layout, house: str, split: str, done: dict, volume: dict | Non
     if not p.exists() or p.stat().st_mtime < ds.raw(house).done.stat().st_mtime:
         return False
     try:
-        shard = read_object(p)
-    except InputError:
+        old = shard.Shard.read(p)
+    except (InputError, TypeError):  # unreadable, or of another layout: made again
         return False
-    if (shard.get("version") != SHARD_VERSION or shard.get("split") != split
-            or shard.get("fingerprint") != done.get("fingerprint") or shard.get("volume") != volume
-            or shard.get("outputs", []) != sorted(post_outputs)):
+    if (old.version != shard.VERSION or old.split != split or old.fingerprint != done.get("fingerprint")
+            or old.volume != volume or (old.outputs or []) != sorted(post_outputs)):
         return False
-    return all(_size(ds.path(kind, split, im["stem"])) == size for im in shard["images"]
-               for kind, size in im["sizes"].items())
+    return all(_size(ds.path(kind, split, im.stem)) == size for im in old.images for kind, size in im.sizes.items())
 
 
 def _size(p: Path) -> int:
@@ -192,11 +181,11 @@ def _size(p: Path) -> int:
 
 
 def process_house(ds: Layout, house: str, split: str, future_root: str, volume: VolumeSettings | None = None,
-                  post_outputs: frozenset[str] = frozenset()) -> dict:
+                  post_outputs: frozenset[str] = frozenset()) -> shard.Shard:
     done = ds.raw(house).read_done() or {}
     want = volume.as_dict() if volume else None
     if _shard_ok(ds, house, split, done, want, post_outputs):
-        return read_object(ds.shard(house))
+        return shard.Shard.read(ds.shard(house))
     ds.remove_house_outputs(house)  # in every split: nothing of an earlier build (other settings) survives
     meta = RenderedHouse.load(ds.raw(house).meta)
     job = Job.load(ds.raw(house).job)
@@ -206,15 +195,15 @@ def process_house(ds: Layout, house: str, split: str, future_root: str, volume: 
     for v in meta.views:
         im = process_view(ds, meta, v, split, rays)
         if surfaces is not None and volume is not None:
-            im["volume"] = _volume(ds, meta, v, split, im, surfaces, volume)
-            im["optional"].append("volume")
+            im.volume = _volume(ds, meta, v, split, im, surfaces, volume)
+            im.optional.append("volume")
         for o in outputs.POST:
             if o.kind in post_outputs and o.producer:
                 outputs.hook(o.producer)(ViewContext(ds, meta, v, split, im, rays))
-                im["optional"].append(o.kind)
-        im["sizes"] = {kind: _size(ds.path(kind, split, im["stem"])) for kind in ds.VIEW_KINDS + tuple(im["optional"])}
+                im.optional.append(o.kind)
+        im.sizes = {kind: _size(ds.path(kind, split, im.stem)) for kind in ds.VIEW_KINDS + tuple(im.optional)}
         images.append(im)
-    shard = {"version": SHARD_VERSION, "house": house, "split": split, "fingerprint": done.get("fingerprint"),
-             "volume": want, **({"outputs": sorted(post_outputs)} if post_outputs else {}), "images": images}
-    write_json(ds.shard(house), shard)
-    return shard
+    out = shard.Shard(house, split, images, fingerprint=done.get("fingerprint"), volume=want,
+                      outputs=sorted(post_outputs) or None)
+    out.write(ds.shard(house))
+    return out

@@ -9,11 +9,11 @@ import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from . import __version__, categories, outputs, records
+from . import __version__, categories, outputs, records, shard
 from .atomic import atomic_path, write_json
 from .conventions import CONVENTIONS
-from .jsonio import read_object
 from .paths import SPLITS, Layout
 from .publish import publish
 from .splits import SplitOptions
@@ -27,53 +27,67 @@ def _categories(things_only: bool, classes: str) -> list[dict]:
     return cats
 
 
-def _volume_record(vol: dict | None, im: dict, first_ann_id: int) -> tuple[dict | None, int]:
+def _volume_record(vol: dict | None, im: shard.View, first_ann_id: int) -> tuple[dict | None, int]:
     """The image's volume record with global ids: a visible thing's is its annotation's; a thing in the
     grid that no pixel sees gets the next free one (it is in no annotation file). Returns how many of
     those it took."""
     if vol is None:
         return None, 0
-    ann_of = {inst["pass_index"]: k for k, inst in enumerate(im["instances"], start=first_ann_id)}
-    next_id, things = first_ann_id + len(im["instances"]), []
+    ann_of = {inst.pass_index: k for k, inst in enumerate(im.instances, start=first_ann_id)}
+    next_id, things = first_ann_id + len(im.instances), []
     for t in vol["things"]:
         if t["visible"]:
             things.append({**t, "id": ann_of[t["segment_id"]]})
         else:
             things.append({**t, "id": next_id})
             next_id += 1
-    return {**vol, "things": things}, next_id - first_ann_id - len(im["instances"])
+    return {**vol, "things": things}, next_id - first_ann_id - len(im.instances)
 
 
-def _image_entries(ds: Layout, sp: str, im: dict, img_id: int, first_ann_id: int) -> tuple[dict[str, list | dict], int]:
+def _image_entries(ds: Layout, sp: str, im: shard.View, kept: list[Kept], img_id: int,
+                   first_ann_id: int) -> tuple[dict[str, list | dict], int]:
     """One kept image in all three files (records.py), and the ids it took; annotation ids count up from
     `first_ann_id`, one id per instance shared by instances, amodal and the panoptic segment's instance_id
     (then one per thing of the volume that no pixel sees)."""
-    opt = im.get("optional", [])
-    volume, unseen = _volume_record(im.get("volume"), im, first_ann_id)
+    volume, unseen = _volume_record(im.volume, im, first_ann_id)
     image = records.ImageEntry(
-        id=img_id, file_name=f"{im['stem']}.jpg", width=im["width"], height=im["height"], house_uid=im["house_uid"],
-        view_index=im["view_index"], K=im["K"], world_to_camera=im["world_to_camera"],
-        camera_to_world=im["camera_to_world"], near=im["near"], far=im["far"],
-        depth_file=ds.rel("depth", sp, im["stem"]), layout_depth_file=ds.rel("layout_depth", sp, im["stem"]),
-        normal_file=ds.rel("normals", sp, im["stem"]) if "normals" in opt else None,
-        albedo_file=ds.rel("albedo", sp, im["stem"]) if "albedo" in opt else None, lighting=im.get("lighting"),
-        volume=volume, files={k: ds.rel(k, sp, im["stem"]) for k in opt if outputs.BY_KIND[k].producer} or None)
+        id=img_id, file_name=f"{im.stem}.jpg", width=im.width, height=im.height, house_uid=im.house_uid,
+        view_index=im.view_index, K=im.K, world_to_camera=im.world_to_camera, camera_to_world=im.camera_to_world,
+        near=im.near, far=im.far, depth_file=ds.rel("depth", sp, im.stem),
+        layout_depth_file=ds.rel("layout_depth", sp, im.stem),
+        normal_file=ds.rel("normals", sp, im.stem) if "normals" in im.optional else None,
+        albedo_file=ds.rel("albedo", sp, im.stem) if "albedo" in im.optional else None, lighting=im.lighting,
+        volume=volume, files={k: ds.rel(k, sp, im.stem) for k in im.optional if outputs.BY_KIND[k].producer} or None)
     instances, amodal, segments = [], [], []
-    for ann_id, inst in enumerate(im["instances"], start=first_ann_id):
-        geo = {f.name: inst[f.name] for f in dataclasses.fields(records.Geometry3D)}
-        base = {"id": ann_id, "image_id": img_id, "category_id": inst["category_id"], "iscrowd": inst["iscrowd"]}
-        instances.append(records.ThingAnnotation(**base, segmentation=inst["segmentation"], area=inst["area"],
-                                                 bbox=inst["bbox"], **geo))
-        amodal.append(records.AmodalAnnotation(**base, segmentation=inst["amodal_segmentation"],
-                                               area=inst["amodal_area"], bbox=inst["amodal_bbox"],
-                                               visible_mask=inst["segmentation"], invisible_mask=inst["invisible_mask"],
-                                               occlude_rate=inst["occlude_rate"], **geo))
-        segments.append(records.Segment(id=inst["pass_index"], category_id=inst["category_id"], area=inst["area"],
-                                        bbox=inst["bbox"], iscrowd=inst["iscrowd"], instance_id=ann_id))
-    segments += [records.Segment(**s, iscrowd=0) for s in im["stuff"]]
-    pan = records.PanopticEntry(image_id=img_id, file_name=f"{im['stem']}.png", segments_info=segments)
+    for ann_id, (t, k) in enumerate(zip(im.instances, kept, strict=True), start=first_ann_id):
+        geo: dict[str, Any] = {f.name: getattr(t, f.name) for f in dataclasses.fields(records.Geometry3D)
+                               if f.name != "valid_3d"}
+        base: dict[str, Any] = {"id": ann_id, "image_id": img_id, "category_id": t.category_id, "iscrowd": k.iscrowd}
+        instances.append(records.ThingAnnotation(**base, segmentation=t.segmentation, area=t.area, bbox=t.bbox,
+                                                 **geo, valid_3d=k.valid_3d))
+        amodal.append(records.AmodalAnnotation(**base, segmentation=t.amodal_segmentation, area=t.amodal_area,
+                                               bbox=t.amodal_bbox, visible_mask=t.segmentation,
+                                               invisible_mask=t.invisible_mask, occlude_rate=t.occlude_rate, **geo,
+                                               valid_3d=k.valid_3d))
+        segments.append(records.Segment(id=t.pass_index, category_id=t.category_id, area=t.area, bbox=t.bbox,
+                                        iscrowd=k.iscrowd, instance_id=ann_id))
+    segments += [records.Segment(id=s.id, category_id=s.category_id, area=s.area, bbox=s.bbox, iscrowd=0)
+                 for s in im.stuff]
+    pan = records.PanopticEntry(image_id=img_id, file_name=f"{im.stem}.png", segments_info=segments)
     return {"images": records.to_json(image), "instances": [records.to_json(a) for a in instances],
             "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}, len(instances) + unseen
+
+
+@dataclass(frozen=True)
+class Kept:
+    """What merge decides of a thing: whether its model may train shape (valid_3d) and whether it is an
+    ignored sliver (iscrowd)."""
+
+    valid_3d: bool
+    iscrowd: int
+
+    def usable_for_shape(self, boundary: bool) -> bool:
+        return records.usable_for_shape({"valid_3d": self.valid_3d, "boundary": boundary, "iscrowd": self.iscrowd})
 
 
 @dataclass(frozen=True)
@@ -86,9 +100,8 @@ class ShardSummary:
     jids: frozenset[str]
 
     @classmethod
-    def of(cls, shard: dict) -> ShardSummary:
-        return cls(shard["house"], shard["split"],
-                   frozenset(i["jid"] for im in shard["images"] for i in im["instances"]))
+    def of(cls, sh: shard.Shard) -> ShardSummary:
+        return cls(sh.house, sh.split, frozenset(t.jid for im in sh.images for t in im.instances))
 
 
 class _Streams:
@@ -152,12 +165,12 @@ def merge(ds: Layout, shards: list[ShardSummary], opt: SplitOptions, config: dic
         ids = [0, 0]  # the last image id, the last annotation id
         try:
             for s in shards:
-                for im in read_object(ds.shard(s.house))["images"]:
+                for im in shard.Shard.read(ds.shard(s.house)).images:
                     if entries := _keep(ds, s.split, im, shared_set, opt, ids, counts[s.split]):
                         for kind, entry in entries.items():
                             streams[s.split].add(kind, entry if isinstance(entry, list) else [entry])
                     else:
-                        dropped.append((s.split, im["stem"]))
+                        dropped.append((s.split, im.stem))
             _write(version, streams, houses, shared, counts, opt, config, settings_fp)
         finally:
             for st in streams.values():
@@ -169,23 +182,22 @@ def merge(ds: Layout, shards: list[ShardSummary], opt: SplitOptions, config: dic
     return {"counts": counts, "shared_models": shared, "houses": houses}
 
 
-def _keep(ds: Layout, sp: str, im: dict, shared: set[str], opt: SplitOptions, ids: list[int],
+def _keep(ds: Layout, sp: str, im: shard.View, shared: set[str], opt: SplitOptions, ids: list[int],
           counts: dict) -> dict | None:
     """The image's entries with the next global ids, or None when it is dropped (no usable thing)."""
-    for inst in im["instances"]:
-        inst["valid_3d"] = not (sp == "train" and inst["jid"] in shared)
-        inst["iscrowd"] = int(opt.ignored(inst))
-    usable = [i for i in im["instances"] if records.usable_for_shape(i)]
+    kept = [Kept(not (sp == "train" and t.jid in shared), int(records.is_sliver(
+        t.area, t.amodal_area, opt.min_visible_px, opt.min_visible_fraction))) for t in im.instances]
+    usable = sum(k.usable_for_shape(t.boundary) for t, k in zip(im.instances, kept, strict=True))
     if not usable and not opt.keep_empty:
         counts["dropped"] += 1
         return None
     ids[0] += 1
-    entries, taken = _image_entries(ds, sp, im, ids[0], ids[1] + 1)
+    entries, taken = _image_entries(ds, sp, im, kept, ids[0], ids[1] + 1)
     ids[1] += taken
     counts["images"] += 1
-    counts["instances"] += len(im["instances"])
-    counts["usable_for_shape"] += len(usable)
-    counts["ignored"] += sum(i["iscrowd"] for i in im["instances"])
+    counts["instances"] += len(im.instances)
+    counts["usable_for_shape"] += usable
+    counts["ignored"] += sum(k.iscrowd for k in kept)
     return entries
 
 

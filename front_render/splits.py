@@ -9,7 +9,6 @@ from pathlib import Path
 from .errors import InputError, UsageError
 from .jsonio import read_json
 from .paths import SPLITS
-from .records import is_sliver
 from .volume_grid import VolumeSettings
 
 
@@ -28,9 +27,6 @@ class SplitOptions:
     allow_empty_split: bool = False  # a split given houses that ends with no image is a failure unless asked
     volume: VolumeSettings | None = None  # --volume: the frustum grid per view (volume.py)
     outputs: frozenset[str] = frozenset()  # the post outputs asked for (outputs.POST)
-
-    def ignored(self, inst: dict) -> bool:
-        return is_sliver(inst["area"], inst["amodal_area"], self.min_visible_px, self.min_visible_fraction)
 
 
 def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:

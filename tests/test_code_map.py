@@ -19,7 +19,7 @@ LAYERS = {
     "load": {"front3d", "cameras", "textures", "house_inputs"},
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
                "certify"},
-    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth"},
+    "post": {"post", "splits", "convert", "shard", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth"},
     "consume": {"dataset", "coco_stream", "exporters", "validate", "volume_check", "amodal_depth_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},
