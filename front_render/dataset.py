@@ -139,17 +139,20 @@ def _record(ds: Layout, split: str, raw: dict, got: dict[str, list[dict]], futur
             raise InputError(ds.annotations("amodal", split), "$.annotations", f"annotation {a.id} of image "
                              f"{im.id} (in instances_{split}.json) is missing")
         instances.append(InstanceRecord(
-            a.id, a.category_id, a.bbox, am.bbox, a.jid, Path(future_root) / a.model if future_root else None,
-            np.array(a.object_to_camera), a.boundary, a.valid_3d, am.occlude_rate, a.z_center, a.segmentation,
-            am.segmentation, a.iscrowd))
+            id=a.id, category_id=a.category_id, bbox=a.bbox, amodal_bbox=am.bbox, jid=a.jid,
+            model=Path(future_root) / a.model if future_root else None, object_to_camera=np.array(a.object_to_camera),
+            boundary=a.boundary, valid_3d=a.valid_3d, occlude_rate=am.occlude_rate, z_center=a.z_center,
+            _rle=a.segmentation, _amodal_rle=am.segmentation, iscrowd=a.iscrowd))
     stem, root = Path(im.file_name).stem, ds.root
     return ImageRecord(
-        im.id, im.house_uid, im.view_index, im.width, im.height, ds.path("images", split, stem),
-        root / im.depth_file, root / im.layout_depth_file, ds.path("panoptic", split, stem), np.array(im.K),
-        np.array(im.world_to_camera), np.array(im.camera_to_world), instances, got["panoptic"][0]["segments_info"],
-        root / im.normal_file if im.normal_file else None, root / im.albedo_file if im.albedo_file else None,
-        im.lighting, im.volume, root,
-        {k: ds.path(k, split, stem) for k in outputs.ALWAYS + outputs.OPTIONAL if outputs.written(raw, k)})
+        id=im.id, house_uid=im.house_uid, view_index=im.view_index, width=im.width, height=im.height,
+        image_path=ds.path("images", split, stem), depth_path=root / im.depth_file,
+        layout_depth_path=root / im.layout_depth_file, panoptic_path=ds.path("panoptic", split, stem),
+        K=np.array(im.K), world_to_camera=np.array(im.world_to_camera), camera_to_world=np.array(im.camera_to_world),
+        instances=instances, segments=got["panoptic"][0]["segments_info"],
+        normal_path=root / im.normal_file if im.normal_file else None,
+        albedo_path=root / im.albedo_file if im.albedo_file else None, lighting=im.lighting, volume_record=im.volume,
+        root=root, files={k: ds.path(k, split, stem) for k in outputs.ALWAYS + outputs.OPTIONAL if outputs.written(raw, k)})
 
 
 class FrontPanoptic3D(Sequence):
