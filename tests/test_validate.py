@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import masks
+from front_render import masks, outputs
 from front_render.cli import main
 from front_render.exrio import read_depth, write_depth
 from front_render.image_files import rgb_to_id, save_panoptic
@@ -16,12 +16,18 @@ from front_render.stats import compute
 from front_render.validate import validate
 
 
-@pytest.mark.render
-def test_good_dataset_is_valid(built_dataset):
-    rep = validate(built_dataset.root)
+@pytest.fixture(params=["fake", pytest.param("blender", marks=pytest.mark.render)])
+def good(request):
+    """The pure tier's build (tests/fake_worker.py) and Blender's."""
+    return request.getfixturevalue("fake_built" if request.param == "fake" else "built_dataset")
+
+
+def test_good_dataset_is_valid(good):
+    rep = validate(good.root)
     assert rep.ok, rep.as_dict()
-    assert all(c.checked > 0 for name, c in rep.checks.items() if name != "normals")  # normals: --normals only
-    assert main(["validate", str(built_dataset.root)]) == 0
+    asked_only = {"normals", *(o.kind for o in outputs.POST)}  # --normals, --amodal-depth, ... only
+    assert all(c.checked > 0 for name, c in rep.checks.items() if name not in asked_only)
+    assert main(["validate", str(good.root)]) == 0
 
 
 def _edit_json(ds, kind, fn):
