@@ -23,7 +23,7 @@ from .errors import InputError
 # ijson's event for the start of each JSON type
 _TYPES = {"start_map": "object", "start_array": "list", "string": "str", "number": "number", "boolean": "bool",
           "null": "null"}
-KEPT = ("info", "categories")  # the small top-level values an outline holds
+KEPT = ("categories",)  # the small top-level values an outline holds
 
 
 @dataclass

@@ -121,6 +121,11 @@ def _sampler_rooms(ds: Layout) -> list[dict]:
 _COLOURS = {"train": "#3b75af", "test": "#ef8636", ALL: "#555555"}
 
 
+def _legend(ax) -> None:
+    if ax.get_legend_handles_labels()[0]:  # an empty split has no line to name
+        ax.legend(fontsize=8)
+
+
 def _hists(ax, facts, attr: str, bins, xlabel: str, log: bool = False) -> None:
     for name, f in facts.items():
         values = getattr(f, attr)
@@ -130,7 +135,7 @@ def _hists(ax, facts, attr: str, bins, xlabel: str, log: bool = False) -> None:
     ax.set_ylabel("count")
     if log:
         ax.set_xscale("log")
-    ax.legend(fontsize=8)
+    _legend(ax)
 
 
 def _plot_classes(fig, facts) -> str:
@@ -187,7 +192,7 @@ def _plot_depth(fig, facts) -> str:
             if h.sum():
                 ax.plot(mid, h / h.sum(), color=_COLOURS.get(name), lw=1.8, label=f"{name} ({f.depth_views} views)")
         ax.set_xlabel(f"{title}, m")
-        ax.legend(fontsize=8)
+        _legend(ax)
     a.set_ylabel("share of pixels with a surface")
     return (f"Distributions of depth and layout depth over the pixels with a surface, read from at most "
             f"{DEPTH_VIEWS} evenly spaced views per split.")
@@ -294,10 +299,14 @@ def write_report(out: Path) -> Path:
             "margin:auto;padding:1em}img{max-width:100%}td,th{padding:2px 10px;text-align:right}</style>"
             f"<h1>Dataset report</h1><p>{html.escape(str(ds.root.resolve()))} · annotation set "
             f"{html.escape(version or 'unversioned')} · <a href='../preview/index.html'>contact sheets</a></p>"
-            f"{_table(facts)}\n{figures}</html>")
+            f"{_EMPTY if not facts[ALL].images else ''}{_table(facts)}\n{figures}</html>")
     write_bytes(folder / "index.html", page.encode())
     write_json(folder / "report.json", {"version": version, "plots": [n for n, _, _ in plots]}, indent=1)
     return folder / "index.html"
+
+
+_EMPTY = ("<p><strong>This annotation set has no image</strong>: every plot below is empty (post's summary and "
+          "failures.jsonl say why).</p>")
 
 
 def is_current(ds: Layout) -> bool:

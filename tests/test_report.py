@@ -67,3 +67,13 @@ def test_a_post_that_publishes_another_set_removes_the_report_and_preview_makes_
         images = page.evaluate(_IMAGES)
     assert version == dataset.published_version()
     assert all(complete and w > 100 for _, complete, w, _ in images) and len(images) == len(PLOTS)
+
+
+def test_a_set_without_images_says_so_above_its_empty_plots(dataset, capsys):
+    assert main(["post", str(dataset.root), "--min-visible-px", "1000000"]) == 1  # every view dropped
+    said = capsys.readouterr()
+    assert "has no image" in said.out + said.err
+    assert main(["report", str(dataset.root)]) == 0
+    page = (dataset.report_root / "index.html").read_text()
+    assert "This annotation set has no image" in page
+    assert all((dataset.report_root / f"{name}.png").is_file() for name, _, _ in PLOTS)
