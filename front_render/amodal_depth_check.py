@@ -7,8 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import masks, outputs
-from .exrio import read_depth
+from . import masks
 
 if TYPE_CHECKING:
     from .validate import Check, ImageContext
@@ -21,7 +20,7 @@ def check(ctx: ImageContext, c: Check) -> None:
 
     amodal, where = ctx.got["amodal"], f"{ctx.split} image {ctx.image['id']}"
     try:
-        arr, depth = outputs.decode("amodal_depth", ctx.path("amodal_depth")), read_depth(ctx.path("depth"))
+        arr, depth = ctx.read("amodal_depth"), ctx.read("depth")
     except (OSError, ValueError, KeyError) as e:
         c(False, f"{ctx.path('amodal_depth')}: {type(e).__name__}: {e}")
         return

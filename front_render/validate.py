@@ -10,6 +10,7 @@ import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -17,10 +18,10 @@ from PIL import Image
 from . import categories, coco_stream, masks, objio, outputs, raycast, records
 from .config import EXPOSURES, IOU_MIN, LIGHTING
 from .errors import InputError
-from .exrio import read_depth, read_vectors
+from .exrio import read_vectors
 from .image_files import rgb_to_id
 from .jsonio import read_json
-from .paths import SPLITS, Layout, by_image
+from .paths import SPLITS, Layout
 from .pools import spawn_pool
 from .volume_check import check_volume
 
@@ -305,10 +306,35 @@ def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
                   f"first at $.images[{differ[0] if differ else 0}])")
 
 
+@dataclass
+class ImageContext:
+    """One image entry and its records of the three files, for the per-view checks (and a post output's
+    check, outputs.py); each per-view file is decoded once however many checks read it."""
+
+    ds: Layout
+    split: str
+    image: dict
+    got: dict[str, list[dict]]  # instances, amodal, panoptic
+    _decoded: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def stem(self) -> str:
+        return Path(self.image["file_name"]).stem
+
+    def path(self, kind: str) -> Path:
+        return self.ds.path(kind, self.split, self.stem)
+
+    def read(self, kind: str):
+        """outputs.decode of the image's file of that kind (its errors propagate, and are not cached)."""
+        if kind not in self._decoded:
+            self._decoded[kind] = outputs.decode(kind, self.path(kind))
+        return self._decoded[kind]
+
+
 def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses: _Poses) -> None:
-    c = rep.checks
+    c, ctx = rep.checks, ImageContext(ds, split, im, got)
     acc.houses.add(im["house_uid"])
-    acc.stems.add(Path(im["file_name"]).stem)
+    acc.stems.add(ctx.stem)
     images = {im["id"]: im}
     amodal_by_id = {a["id"]: a for a in got["amodal"]
                     if _types(a, records.AmodalAnnotation, f"amodal_{split} annotation {a.get('id')}", c["json_fields"])}
@@ -317,35 +343,22 @@ def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses:
         _model_split(a, split, seen.shared, acc, c["splits"])
         if _annotation(a, split, images, amodal_by_id, seen.annotations, c, rep.sliver):
             inst_by_id[a["id"]] = a
-    _image_files(ds, split, im, rep)
+    _image_files(ctx, rep)
     for a in inst_by_id.values():
         _masks_and_pose(a, amodal_by_id.get(a["id"]), im, split, future, poses, c)
     c["id_links"](len(got["panoptic"]) == 1, lambda: f"panoptic_{split}: image {im['id']} has {len(got['panoptic'])} "
                   "entries, not 1")
     for pa in got["panoptic"]:
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
-    _volumes(ds, split, images, inst_by_id, got["panoptic"], rep)
-    _post_outputs(ImageContext(ds, split, im, got), rep)
-
-
-@dataclass
-class ImageContext:
-    """What a post output's check (outputs.py) gets: one image entry and its records of the three files."""
-
-    ds: Layout
-    split: str
-    image: dict
-    got: dict[str, list[dict]]  # instances, amodal, panoptic
-
-    def path(self, kind: str) -> Path:
-        return self.ds.path(kind, self.split, Path(self.image["file_name"]).stem)
+    _volume(ctx, inst_by_id, rep)
+    _post_outputs(ctx, rep)
 
 
 def _post_outputs(ctx: ImageContext, rep: Report) -> None:
     """Each post output the build asked for: the image names it where the layout puts it, and its check."""
     files = ctx.image.get("files") or {}
     for kind in rep.post_outputs:
-        want = ctx.ds.rel(kind, ctx.split, Path(ctx.image["file_name"]).stem)
+        want = ctx.ds.rel(kind, ctx.split, ctx.stem)
         if not rep.checks["json_fields"](files.get(kind) == want, lambda kind=kind, want=want: f"{ctx.split} image "
                                          f"{ctx.image['id']}: files.{kind} is {files.get(kind)!r}, not {want!r}"):
             continue
@@ -363,22 +376,18 @@ def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, 
       f"splits.json says {want} for model {a.get('jid')}")
 
 
-def _volumes(ds, split, images, inst_by_id, pan_entries, rep) -> None:
-    """--volume: each image's grid against its file, record, annotations and 2D labels (volume_check.py)."""
-    by_img = by_image(list(inst_by_id.values()))
-    for pa in pan_entries:
-        im = images.get(pa.get("image_id"))
-        if not isinstance(im, dict) or im.get("volume") is None:
-            continue
-        stem = Path(im["file_name"]).stem
-        depth: np.ndarray | None
-        ids: np.ndarray | None
-        try:
-            depth = read_depth(ds.path("depth", split, stem))
-            ids = rgb_to_id(np.array(Image.open(ds.path("panoptic", split, stem)).convert("RGB")))
-        except (OSError, ValueError):  # already a finding of the files check
-            depth = ids = None
-        check_volume(ds.root, im, by_img.get(im["id"], []), depth, ids, pa.get("segments_info", []),
+def _volume(ctx: ImageContext, inst_by_id: dict, rep: Report) -> None:
+    """--volume: the image's grid against its file, record, annotations and 2D labels (volume_check.py)."""
+    if ctx.image.get("volume") is None:
+        return
+    depth: np.ndarray | None
+    ids: np.ndarray | None
+    try:
+        depth, ids = ctx.read("depth"), ctx.read("panoptic")
+    except (OSError, ValueError):  # already a finding of the files check
+        depth = ids = None
+    for pa in ctx.got["panoptic"]:
+        check_volume(ctx.ds.root, ctx.image, list(inst_by_id.values()), depth, ids, pa.get("segments_info", []),
                      rep.checks["volume"], rep.classes, rep.unseen_ids)
 
 
@@ -545,17 +554,16 @@ def _open_image(p: Path, c: Check):
         return None
 
 
-def _image_files(ds, split, im, rep: Report) -> None:
+def _image_files(ctx: ImageContext, rep: Report) -> None:
     """Every per-view file opens, has the image's size and sane content."""
-    c = rep.checks
-    stem = Path(im["file_name"]).stem
+    c, ds, split, im, stem = rep.checks, ctx.ds, ctx.split, ctx.image, ctx.stem
     W, H = im["width"], im["height"]
     rgb = _open_image(ds.path("images", split, stem), c["files"])
     if rgb is not None and c["image_sizes"](rgb.size == (W, H), lambda: f"{im['file_name']}: {rgb.size} != {(W, H)}"):
         arr = np.asarray(rgb.convert("RGB"))
         c["files"](int(arr.max()) > 8 and float(arr.std()) > 1.0,
                    lambda: f"images/{split}/{im['file_name']}: image is black or uniform")
-    depth = {kind: _depth_file(ds.path(kind, split, stem), W, H, c) for kind in ("depth", "layout_depth")}
+    depth = {kind: _depth_file(ctx, kind, W, H, c) for kind in ("depth", "layout_depth")}
     mm = _png(ds.path("depth_mm", split, stem), W, H, c)
     if mm is not None and depth["depth"] is not None:
         want = np.clip(np.round(depth["depth"] * 1000.0), 0, 65535)
@@ -579,10 +587,11 @@ def _image_files(ds, split, im, rep: Report) -> None:
     _optional_files(ds, im, W, H, c, d)
 
 
-def _depth_file(p: Path, W: int, H: int, c) -> np.ndarray | None:
+def _depth_file(ctx: ImageContext, kind: str, W: int, H: int, c) -> np.ndarray | None:
     """The depth EXR when it opens, has the size and holds finite, non-negative values."""
+    p = ctx.path(kind)
     try:
-        d = read_depth(p)
+        d = ctx.read(kind)
     except Exception as e:  # OpenEXR raises several types for missing / foreign files
         c["files"](False, f"{p}: {type(e).__name__}: {e}")
         return None
