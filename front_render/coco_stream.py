@@ -19,6 +19,7 @@ import ijson
 
 from . import records
 from .errors import InputError
+from .jsonio import reading
 
 # ijson's event for the start of each JSON type
 _TYPES = {"start_map": "object", "start_array": "list", "string": "str", "number": "number", "boolean": "bool",
@@ -36,15 +37,12 @@ class Outline:
 
 @contextmanager
 def _errors(path: Path):
-    """ijson's and the file system's errors as the InputError every reader raises."""
-    try:
-        yield
-    except FileNotFoundError:
-        raise InputError(path, "$", "file not found") from None
-    except ijson.JSONError as e:
-        raise InputError(path, "$", f"malformed JSON: {str(e).strip()}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(path, "$", f"cannot read: {e}") from None
+    """ijson's errors, and the file system's (jsonio.reading), as the InputError every reader raises."""
+    with reading(path):
+        try:
+            yield
+        except ijson.JSONError as e:
+            raise InputError(path, "$", f"malformed JSON: {str(e).strip()}") from None
 
 
 def outline(path: Path) -> Outline:

@@ -11,7 +11,7 @@ from scipy import ndimage
 
 from . import categories, masks, objio, records
 from .atomic import atomic_path, write_json
-from .errors import InputError
+from .errors import InputError, UsageError
 from .image_files import save_gray
 from .jsonio import read_json
 from .paths import SPLITS, Layout, by_image
@@ -168,8 +168,6 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
 
 def run_meshrcnn(out: Path, a) -> list[Path]:
     """`export --format meshrcnn` (exporters.py)."""
-    from .errors import UsageError
-
     future = Layout(out).future_root(a.future)
     if future is None:
         raise UsageError(f"{out}: no 3D-FUTURE root recorded in dataset_info.json; pass --future")
