@@ -57,7 +57,7 @@ test: setup browser
 test-pure: setup  # the tier that starts no Blender (conftest enforces it): about 3 minutes
 	$(BIN)/python -m pytest -q -m "not render" $(PYTEST_ARGS)
 
-COVERED := front_render/post.py,front_render/convert.py,front_render/merge.py,front_render/validate.py,front_render/evaluate.py
+COVERED := front_render/post.py,front_render/convert.py,front_render/merge.py,front_render/validate.py,front_render/evaluate.py,front_render/outputs.py,front_render/pass_outputs.py,front_render/pass_output_checks.py,front_render/image_context.py,front_render/typed_json.py
 coverage-pure: setup  # line coverage of the tier without Blender (its dataset: tests/fake_worker.py's raw files)
 	$(BIN)/python -m coverage erase
 	$(BIN)/python -m coverage run -m pytest -q -m "not render" $(PYTEST_ARGS)

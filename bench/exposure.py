@@ -53,7 +53,7 @@ def main() -> None:
             for v in json.loads(raw.meta.read_text())["views"]:
                 combined = read_passes(raw.beauty(v["index"]))["Combined"]
                 for mode in EXPOSURES:
-                    j = _jpeg(dataset_srgb(combined, "camera", mode)[0])
+                    j = _jpeg(dataset_srgb(combined, mode)[0])
                     per_mode[mode].append({"image": f"{r.house}_{v['index']}", "mean": round(float(j.mean()), 1),
                                            "clipped": round(float((j.max(-1) == 255).mean()), 5)})
         summary = {"resolution": a.resolution, "samples": a.samples, "band": BAND}

@@ -63,7 +63,7 @@ def render_set(data: Path, out: Path, houses: list[str], cfg: RenderConfig) -> t
         secs += meta["timing_s"]["beauty"]
         for v in meta["views"]:
             combined = read_passes(raw.beauty(v["index"]))["Combined"]  # as post turns it into the dataset's RGB
-            imgs[(r.house, v["index"])] = dataset_srgb(combined, cfg.lighting, cfg.exposure)[0]
+            imgs[(r.house, v["index"])] = dataset_srgb(combined, cfg.lights().exposure)[0]
             n += 1
     return imgs, secs / max(n, 1)
 

@@ -315,7 +315,7 @@ class Passes:
         self.exr.exr_codec = "NONE"
         lights = cfg.lights()  # never the config's light settings: the fingerprint knows what a mode ignores
         self.light.data.energy = lights.camera_light_w
-        self.light.hide_render = cfg.lighting == "natural"
+        self.light.hide_render = cfg.mode.camera_light is None
         self.background.default_value = lights.world_strength
         if self.daylight:
             self.daylight.sun.hide_render = self.daylight.ground.hide_render = False
@@ -384,7 +384,7 @@ def build_scene(job: Job, warnings: list[str]):
     stuff = add_stuff(sc, job, warnings)
     things = add_instances(sc, job, warnings)
     cam, light = add_camera_and_light(sc, cfg)
-    daylight = Daylight(sc, cfg, job) if cfg.lighting != "camera" else None
+    daylight = Daylight(sc, cfg, job) if cfg.mode.house_light else None
     passes = Passes(sc, cfg, light, job.gt_filter_width, daylight)
     seconds = time.perf_counter() - t0
     say(f"scene built in {seconds:.2f}s by process {os.getpid()}: {len(stuff)} stuff, {len(things)} instances")

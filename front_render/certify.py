@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import outputs
 from .exrio import read_passes
 from .lock import ensure_held
 from .paths import RawHouse
@@ -22,9 +23,8 @@ from .raw_contract import ContractError, RenderedHouse
 
 def expected_passes(meta: RenderedHouse) -> tuple[set[str], set[str]]:
     """(beauty passes, id-pass passes) post reads for this config."""
-    ids = {"IndexOB", "Depth"} | ({"Normal"} if meta.config.normals else set()) \
-        | ({"Diffuse Color"} if meta.config.albedo else set())
-    return {"Combined"}, ids
+    asked = {o.render_pass or "" for o in outputs.RENDERED if getattr(meta.config, o.dest)}
+    return {"Combined"}, {"IndexOB", "Depth", *asked}
 
 
 def decode_problem(raw: RawHouse) -> str | None:

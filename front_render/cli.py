@@ -128,7 +128,7 @@ def _post_args(p: argparse.ArgumentParser) -> None:
                    help="the frustum's depth range in m (default 0.4,6.0)")
     p.add_argument("--volume-truncation", type=_number(1),
                    help="distances stored up to this many voxels (default 12, PAN3D's on disk)")
-    for o in outputs.POST:
+    for o in outputs.FLAGS:
         p.add_argument(o.option or f"--{o.kind}", action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
     p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
                    help="post processes, one house each (default: the cores, here %(default)s)")
@@ -271,7 +271,7 @@ def _post_options(a):
         volume = VolumeSettings(**given)
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
                         a.min_visible_px, a.min_visible_fraction, a.allow_empty_split, volume,
-                        frozenset(o.kind for o in outputs.POST if getattr(a, o.dest)))
+                        frozenset(o.kind for o in outputs.FLAGS if getattr(a, o.dest)))
 
 
 def _post_failed(s) -> bool:

@@ -11,7 +11,6 @@ from .categories import CLASS_SETS
 from .errors import UsageError
 
 MIN_SIDE, MAX_SIDE = 8, 8192
-LIGHTING = ("camera", "natural", "mixed")
 EXPOSURES = ("auto", "fixed")
 CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 16
 # Settings that change how a run is executed but not one pixel or annotation of its output.
@@ -38,6 +37,41 @@ class SceneLights:
     lamp_scale: float  # the house's lamps emit in natural and mixed light only: 0 with the camera light
     portals: bool
     exposure: str  # natural and mixed light is always exposed per view
+
+
+@dataclass(frozen=True)
+class LightingMode:
+    """A lighting mode: what it adds to the scene (its SceneLights, from the settings it reads) and to the
+    record (with the house's light, every image entry records the view's sun and sky; an exposed view its
+    exposure). The worker, jobspec, post and validate ask the mode, never its name."""
+
+    name: str
+    camera_light: str | None  # the setting that powers the point light on the camera; None: no camera light
+    house_light: bool  # sun and sky through the openings, drawn per view, and the house's lamps emitting
+    samples: int  # the default --samples: noisier light needs more
+    help: str
+
+    def lights(self, cfg: RenderConfig) -> SceneLights:
+        day = self.house_light
+        return SceneLights(
+            camera_light_w=getattr(cfg, self.camera_light) if self.camera_light else 0.0,
+            camera_light_radius_m=cfg.light_radius if self.camera_light else 0.0,
+            world_strength=cfg.sky_strength if day else cfg.ambient, sun_strength=cfg.sun_strength if day else 0.0,
+            lamp_scale=cfg.lamp_scale if day else 0.0, portals=day and cfg.portals,
+            exposure="auto" if day else cfg.exposure)
+
+    def exposed(self, exposure: str) -> bool:
+        """Whether each view is exposed on its own (and its image entry records the exposure)."""
+        return self.house_light or exposure == "auto"
+
+
+MODES = {m.name: m for m in (
+    LightingMode("camera", "light_energy", False, CAMERA_SAMPLES, "the seed's point light at the camera"),
+    LightingMode("natural", None, True, NATURAL_SAMPLES, "the house's lamps plus sky and sun through its openings, "
+                 "sun and sky varied per view"),
+    LightingMode("mixed", "fill_energy", True, NATURAL_SAMPLES, "natural plus a weak camera fill"),
+)}
+LIGHTING = tuple(MODES)
 
 
 def _perturbed(value):
@@ -144,9 +178,7 @@ class RenderConfig:
     exposure: str = setting("auto", "camera lighting: auto exposes each view to middle grey with a highlight "
                             "roll-off, as natural lighting always does (recorded per image); fixed keeps the "
                             "seed's one tone curve for every view", choices=EXPOSURES)
-    lighting: str = setting("camera", "camera: the seed's point light at the camera; natural: the house's "
-                            "lamps plus sky and sun through its openings, sun and sky varied per view; mixed: "
-                            "natural plus a weak camera fill", choices=LIGHTING)
+    lighting: str = setting("camera", "; ".join(f"{m.name}: {m.help}" for m in MODES.values()), choices=LIGHTING)
     # natural/mixed: only relative strengths matter (post exposes each view to middle grey). On the sample
     # houses' 21 views, sky 1 / sun 4 left the sky through a window at 0.6-1.3x the image's mean brightness
     # (the lamps outshone the day); sky 6 / sun 24 gives 1.2-2.0x, sunlit patches, and lamps stay brightest.
@@ -172,11 +204,6 @@ class RenderConfig:
                                          "models are missing (default: that house fails)")
 
     def __post_init__(self):
-        camera = self.lighting == "camera"
-        if self.samples is None:
-            self.samples = CAMERA_SAMPLES if camera else NATURAL_SAMPLES
-        if self.light_tree is None:
-            self.light_tree = camera
         if not (MIN_SIDE <= self.width <= MAX_SIDE and MIN_SIDE <= self.height <= MAX_SIDE):
             raise UsageError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
         for f in dataclasses.fields(self):
@@ -189,19 +216,21 @@ class RenderConfig:
                 raise UsageError(f"--{option_name(f)}: must be > {m['above']}, got {v}")
             if m.get("choices") and v not in m["choices"]:
                 raise UsageError(f"--{option_name(f)}: must be one of {', '.join(m['choices'])}, not {v!r}")
+        if self.samples is None:  # the mode's defaults, once it is known to be one
+            self.samples = self.mode.samples
+        if self.light_tree is None:
+            self.light_tree = not self.mode.house_light
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @property
+    def mode(self) -> LightingMode:
+        return MODES[self.lighting]
+
     def lights(self) -> SceneLights:
         """What this config's lighting mode lights the scene with (SceneLights)."""
-        camera, mixed = self.lighting == "camera", self.lighting == "mixed"
-        return SceneLights(
-            camera_light_w=self.light_energy if camera else self.fill_energy if mixed else 0.0,
-            camera_light_radius_m=self.light_radius if camera or mixed else 0.0,
-            world_strength=self.ambient if camera else self.sky_strength,
-            sun_strength=0.0 if camera else self.sun_strength, lamp_scale=0.0 if camera else self.lamp_scale,
-            portals=not camera and self.portals, exposure=self.exposure if camera else "auto")
+        return self.mode.lights(self)
 
     def output_settings(self) -> dict:
         return output_settings(self.as_dict())

@@ -122,8 +122,6 @@ def _meshrcnn_annotation(ds: Layout, split: str, a: dict, im: dict, future: Path
             "usable": records.usable_for_shape(a)}
 
 
-MESHRCNN_FILES = {"train": "meshrcnn_{split}.json", "all": "meshrcnn_{split}_all.json",
-                  "eval1": "meshrcnn_{split}_eval1.json"}
 MESHRCNN_MASKS = ("amodal", "modal")
 
 
@@ -155,7 +153,7 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
             eval_anns.append(a | {"image_id": k})
         for kind, (im_list, ann_list) in {"train": (imgs, usable), "all": (imgs, anns),
                                           "eval1": (eval_imgs, eval_anns)}.items():
-            p = ds.root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
+            p = ds.meshrcnn(split, kind)
             write_json(p, {"info": info, "images": im_list, "annotations": ann_list, "categories": cats})
             written.append(p)
         made |= {ds.root / a["segmentation"] for a in anns}
@@ -260,7 +258,7 @@ def export_cocoa(out: Path) -> list[Path]:
             images.append({"id": im["id"], "file_name": im["file_name"], "width": im["width"], "height": im["height"]})
             anns.append({"id": im["id"], "image_id": im["id"], "size": len(regions), "regions": regions,
                          "depth_constraint": ",".join(pairs)})
-        p = ds.root / "annotations" / f"cocoa_{split}.json"
+        p = ds.annotations("cocoa", split)
         write_json(p, {"images": images, "annotations": anns})
         written.append(p)
     return written

@@ -67,8 +67,6 @@ class ImageRecord:
     camera_to_world: np.ndarray
     instances: list[InstanceRecord]
     segments: list[dict]
-    normal_path: Path | None = None  # built with --normals
-    albedo_path: Path | None = None  # built with --albedo
     lighting: dict | None = None  # built with --lighting natural/mixed: sun, sky and the exposure used
     volume_record: dict | None = None  # built with --volume: the grid's transform, settings and things
     root: Path | None = None
@@ -77,6 +75,14 @@ class ImageRecord:
     def read(self, kind: str):
         """A per-view file decoded as outputs.decode gives it (None: an optional one this build did not write)."""
         return outputs.decode(kind, self.files[kind]) if kind in self.files else None
+
+    @property
+    def normal_path(self) -> Path | None:  # built with --normals
+        return self.files.get("normals")
+
+    @property
+    def albedo_path(self) -> Path | None:  # built with --albedo
+        return self.files.get("albedo")
 
     def image(self) -> np.ndarray:
         return self.read("images")
@@ -111,8 +117,8 @@ class ImageRecord:
 
 # What the torch view can decode per sample, and what each costs on the sample build at 640x480
 # (`python bench/loader_cost.py`): ask only for what a model trains on.
-FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic", "normals", "albedo", "volume",
-          *(o.kind for o in outputs.POST if o.decoder))  # + the post outputs (outputs.py) where built
+FIELDS = ("image", "instances", "amodal", "depth", "layout_depth", "panoptic",
+          *(o.kind for o in outputs.VIEW_OUTPUTS if o.option and o.decoder), "volume")  # the optional ones where built
 DEFAULT_FIELDS = tuple(f for f in FIELDS if f != "volume")  # the volume's dense grids (about 90 MB a sample at
 # 256³) only when asked for
 
@@ -149,10 +155,9 @@ def _record(ds: Layout, split: str, raw: dict, got: dict[str, list[dict]], futur
         image_path=ds.path("images", split, stem), depth_path=root / im.depth_file,
         layout_depth_path=root / im.layout_depth_file, panoptic_path=ds.path("panoptic", split, stem),
         K=np.array(im.K), world_to_camera=np.array(im.world_to_camera), camera_to_world=np.array(im.camera_to_world),
-        instances=instances, segments=got["panoptic"][0]["segments_info"],
-        normal_path=root / im.normal_file if im.normal_file else None,
-        albedo_path=root / im.albedo_file if im.albedo_file else None, lighting=im.lighting, volume_record=im.volume,
-        root=root, files={k: ds.path(k, split, stem) for k in outputs.ALWAYS + outputs.OPTIONAL if outputs.written(raw, k)})
+        instances=instances, segments=got["panoptic"][0]["segments_info"], lighting=im.lighting,
+        volume_record=im.volume, root=root,
+        files={k: ds.path(k, split, stem) for k in outputs.BY_KIND if outputs.written(raw, k)})
 
 
 class FrontPanoptic3D(Sequence):
@@ -205,13 +210,9 @@ class TorchView:
             out |= self._instances(r, torch)
         if "amodal" in want:
             out["amodal_masks"] = self._stack([x.amodal_mask() for x in r.instances], r, torch)
-        if "normals" in want and (n := r.normals()) is not None:
-            out["normals"] = torch.from_numpy(n.copy()).permute(2, 0, 1)
-        if "albedo" in want and (a := r.albedo()) is not None:
-            out["albedo"] = torch.from_numpy(a.copy()).permute(2, 0, 1).float() / 255.0
-        for o in outputs.POST:
-            if o.kind in want and (a := r.read(o.kind)) is not None:
-                out[o.kind] = torch.from_numpy(np.ascontiguousarray(a))
+        for o in outputs.VIEW_OUTPUTS:
+            if o.option and o.decoder and o.kind in want and (a := r.read(o.kind)) is not None:
+                out[o.kind] = _tensor(o, a, torch)
         if "volume" in want and (v := r.volume()) is not None:
             out |= {f"volume_{k}": torch.from_numpy(g.astype(np.int64) if g.dtype == np.uint32 else g)
                     for k, g in v.items()}
@@ -236,3 +237,11 @@ class TorchView:
     def collate(batch: list[dict]) -> list[dict]:
         """Images differ in instance count: keep a list of dicts."""
         return batch
+
+
+def _tensor(o: outputs.ViewOutput, a: np.ndarray, torch):
+    """An optional output as a tensor: (H, W, C) images channels first, colours in [0, 1]."""
+    t = torch.from_numpy(np.array(a))  # a writable copy (PIL gives read-only arrays)
+    if o.decoder in ("rgb", "vectors"):
+        t = t.permute(2, 0, 1)
+    return t.float() / 255.0 if o.decoder == "rgb" else t

@@ -75,10 +75,10 @@ def exposed_to_srgb(combined: np.ndarray) -> tuple[np.ndarray, dict]:
                                                        "middle_grey": MIDDLE_GREY}
 
 
-def dataset_srgb(combined: np.ndarray, lighting: str, exposure: str) -> tuple[np.ndarray, dict | None]:
+def dataset_srgb(combined: np.ndarray, exposure: str) -> tuple[np.ndarray, dict | None]:
     """A beauty render's RGB as the dataset has it, and the exposure record when the view was exposed on
-    its own (natural and mixed light always, the camera light with `--exposure auto`)."""
-    if lighting != "camera" or exposure == "auto":
+    its own (`exposure`: SceneLights.exposure, auto with the house's light and with `--exposure auto`)."""
+    if exposure == "auto":
         return exposed_to_srgb(combined)
     return beauty_to_srgb(combined), None
 

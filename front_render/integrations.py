@@ -10,7 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import categories
-from .consumer_exports import MESHRCNN_FILES
 from .paths import SPLITS, Layout
 
 
@@ -41,7 +40,7 @@ def register_meshrcnn(root: str | Path, prefix: str = "front3d_meshrcnn") -> lis
     names = []
     for split in SPLITS:
         kind = "train" if split == "train" else "eval1"
-        json_file = root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
+        json_file = Layout(root).meshrcnn(split, kind)
         if not json_file.is_file():
             raise FileNotFoundError(f"{json_file}: run `front-render export --format meshrcnn {root}` first")
         name = f"{prefix}_{split}"
@@ -62,8 +61,7 @@ def register_panoptic_separated(root: str | Path, prefix: str = "front3d_panopti
     for split in SPLITS:
         register_coco_panoptic_separated(
             f"{prefix}_{split}", panoptic_separated_metadata(ds.built_with("classes", "seed")),
-            str(ds.root / "images" / split),
-            str(ds.root / "panoptic" / split), str(ds.annotations("panoptic", split)),
-            str(ds.root / "panoptic_stuff" / split), str(ds.annotations("instances", split)))
+            str(ds.folder("images", split)), str(ds.folder("panoptic", split)), str(ds.annotations("panoptic", split)),
+            str(ds.folder("panoptic_stuff", split)), str(ds.annotations("instances", split)))
         names.append(f"{prefix}_{split}_separated")
     return names

@@ -102,7 +102,7 @@ def _instance_specs(scene: Scene, cfg: RenderConfig, inputs: Path, warnings: lis
         except (OSError, ValueError, IndexError) as e:
             warnings.append(f"{inst.instance_key}: model {inst.jid} unreadable ({e}); skipped")
             continue
-        if cfg.lighting != "camera" and inst.lamp and not models[inst.jid].emission:
+        if cfg.mode.house_light and inst.lamp and not models[inst.jid].emission:
             if why := _light_up(models[inst.jid], inst, cfg):
                 warnings.append(why)
         instances.append(InstanceSpec(

@@ -37,7 +37,7 @@ def daylight(view_seed: int) -> dict:
 
 def view_lighting(cfg: RenderConfig, view_seed: int) -> ViewLighting | None:
     """What the worker sets for one view and what the image entry records; None with the camera light."""
-    if cfg.lighting == "camera":
+    if not cfg.mode.house_light:
         return None
     lights = cfg.lights()
     return ViewLighting(mode=cfg.lighting, **daylight(view_seed), sun_strength=lights.sun_strength,

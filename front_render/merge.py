@@ -27,37 +27,17 @@ def _categories(things_only: bool, classes: str) -> list[dict]:
     return cats
 
 
-def _volume_record(vol: dict | None, im: shard.View, first_ann_id: int) -> tuple[dict | None, int]:
-    """The image's volume record with global ids: a visible thing's is its annotation's; a thing in the
-    grid that no pixel sees gets the next free one (it is in no annotation file). Returns how many of
-    those it took."""
-    if vol is None:
-        return None, 0
-    ann_of = {inst.pass_index: k for k, inst in enumerate(im.instances, start=first_ann_id)}
-    next_id, things = first_ann_id + len(im.instances), []
-    for t in vol["things"]:
-        if t["visible"]:
-            things.append({**t, "id": ann_of[t["segment_id"]]})
-        else:
-            things.append({**t, "id": next_id})
-            next_id += 1
-    return {**vol, "things": things}, next_id - first_ann_id - len(im.instances)
-
-
 def _image_entries(ds: Layout, sp: str, im: shard.View, kept: list[Kept], img_id: int,
                    first_ann_id: int) -> tuple[dict[str, list | dict], int]:
     """One kept image in all three files (records.py), and the ids it took; annotation ids count up from
     `first_ann_id`, one id per instance shared by instances, amodal and the panoptic segment's instance_id
-    (then one per thing of the volume that no pixel sees)."""
-    volume, unseen = _volume_record(im.volume, im, first_ann_id)
+    (then one per thing of a record that names things no pixel sees: outputs.ViewOutput.global_ids)."""
+    named, next_id = _optional_outputs(ds, sp, im, first_ann_id)
     image = records.ImageEntry(
         id=img_id, file_name=f"{im.stem}.jpg", width=im.width, height=im.height, house_uid=im.house_uid,
         view_index=im.view_index, K=im.K, world_to_camera=im.world_to_camera, camera_to_world=im.camera_to_world,
         near=im.near, far=im.far, depth_file=ds.rel("depth", sp, im.stem),
-        layout_depth_file=ds.rel("layout_depth", sp, im.stem),
-        normal_file=ds.rel("normals", sp, im.stem) if "normals" in im.optional else None,
-        albedo_file=ds.rel("albedo", sp, im.stem) if "albedo" in im.optional else None, lighting=im.lighting,
-        volume=volume, files={k: ds.rel(k, sp, im.stem) for k in im.optional if outputs.BY_KIND[k].producer} or None)
+        layout_depth_file=ds.rel("layout_depth", sp, im.stem), lighting=im.lighting, **named)
     instances, amodal, segments = [], [], []
     for ann_id, (t, k) in enumerate(zip(im.instances, kept, strict=True), start=first_ann_id):
         geo: dict[str, Any] = {f.name: getattr(t, f.name) for f in dataclasses.fields(records.Geometry3D)
@@ -75,7 +55,24 @@ def _image_entries(ds: Layout, sp: str, im: shard.View, kept: list[Kept], img_id
                  for s in im.stuff]
     pan = records.PanopticEntry(image_id=img_id, file_name=f"{im.stem}.png", segments_info=segments)
     return {"images": records.to_json(image), "instances": [records.to_json(a) for a in instances],
-            "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}, len(instances) + unseen
+            "amodal": [records.to_json(a) for a in amodal], "panoptic": records.to_json(pan)}, next_id - first_ann_id
+
+
+def _optional_outputs(ds: Layout, sp: str, im: shard.View, first_ann_id: int) -> tuple[dict[str, Any], int]:
+    """The image entry's fields naming its optional outputs (their record, or their path: in `record_field`
+    or `files`), and the next free annotation id."""
+    ann_of = {inst.pass_index: k for k, inst in enumerate(im.instances, start=first_ann_id)}
+    next_id, fields, files = first_ann_id + len(im.instances), {}, {}
+    for kind in im.optional:
+        o, record = outputs.BY_KIND[kind], (im.records or {}).get(kind)
+        if record is not None and o.global_ids:
+            record, next_id = outputs.hook(o.global_ids)(record, ann_of, next_id)
+        value: str | dict = ds.rel(kind, sp, im.stem) if record is None else record
+        if o.record_field:
+            fields[o.record_field] = value
+        else:
+            files[kind] = value
+    return {**fields, "files": files or None}, next_id
 
 
 @dataclass(frozen=True)
@@ -219,14 +216,21 @@ def _write(ds: Layout, streams: dict[str, _Streams], houses, shared, counts, opt
                                          "allow_empty_split": opt.allow_empty_split,
                                          "min_visible_px": opt.min_visible_px,
                                          "min_visible_fraction": opt.min_visible_fraction,
-                                         "volume": opt.volume.as_dict() if opt.volume else None,
-                                         **({"outputs": sorted(opt.outputs)} if opt.outputs else {}),
+                                         **_post_outputs_info(opt),
                                          "ignored": "things below either minimum: iscrowd 1 in instances, amodal "
                                                     "and panoptic segments, not usable for shape"},
         "settings_fingerprint": settings_fp,
         "conventions": CONVENTIONS, "categories": _categories(False, classes), "counts": counts,
         "shared_models": len(shared), **_class_notes(classes),
     }, indent=1)
+
+
+def _post_outputs_info(opt: SplitOptions) -> dict:
+    """dataset_info's `post` says which post outputs were asked for (outputs.asked reads it): one with
+    settings under its kind (None when not asked for), the others in `outputs` (when any)."""
+    asked = opt.post_outputs()
+    flags = sorted(o.kind for o in outputs.FLAGS if o.kind in asked)
+    return {**{o.kind: asked.get(o.kind) for o in outputs.POST if o.settings}, **({"outputs": flags} if flags else {})}
 
 
 def _class_notes(classes: str) -> dict:

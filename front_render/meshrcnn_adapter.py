@@ -23,9 +23,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import categories
-from .consumer_exports import MESHRCNN_FILES
 from .jsonio import read_object
-from .paths import SPLITS
+from .paths import SPLITS, Layout
 
 INSTALL_HINT = ("detectron2, pytorch3d and Mesh R-CNN are installed from their sources: see README, "
                 "'Training Mesh R-CNN' (pip install --no-build-isolation -e <detectron2> <pytorch3d> <meshrcnn>)")
@@ -72,7 +71,7 @@ def register(root: str | Path, prefix: str = "front3d_meshrcnn") -> list[str]:
     names = []
     for split in SPLITS:
         for kind, name in (("all", f"{prefix}_{split}"), ("eval1", f"{prefix}_{split}_eval1")):
-            json_file = root / "annotations" / MESHRCNN_FILES[kind].format(split=split)
+            json_file = Layout(root).meshrcnn(split, kind)
             if not json_file.is_file():
                 raise FileNotFoundError(f"{json_file}: run `front-render export --format meshrcnn {root}` first")
             if name in DatasetCatalog.list():

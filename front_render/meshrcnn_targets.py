@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import meshrcnn_adapter
+from .paths import Layout
 
 V, M, SUB = 24, 28, 32  # Mesh R-CNN's Pix3D voxel side and mask side; samples per cell side (8 misses thin legs)
 
@@ -65,7 +66,7 @@ def targets(root: Path, split: str, prefix: str) -> list[dict]:
     from meshrcnn.structures.voxel import VoxelInstances, batch_crop_voxels_within_box
 
     meshrcnn_adapter.register(root, prefix=prefix)
-    records = meshrcnn_adapter.load(root / "annotations" / f"meshrcnn_{split}_all.json", root)
+    records = meshrcnn_adapter.load(Layout(root).meshrcnn(split, "all"), root)
     name = f"{prefix}_{split}"
     cfg = meshrcnn_adapter.config(name, size=(records[0]["width"], records[0]["height"]))
     mapper = meshrcnn_adapter.mapper(cfg, True, (name,))

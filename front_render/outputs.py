@@ -1,12 +1,15 @@
 """Every per-view file of a dataset, described once: where it lives, what makes it, when it is written,
-which record names it, and how readers decode it. The layout (paths.Layout), the cleanup of a house's
-files, validate's orphan check, the reader (dataset.ImageRecord.read and its torch view), the WebDataset
-export, preview and the layout table of docs/output_contract.md are made from this table.
+which record names it, and how readers decode, check and show it. The layout (paths.Layout), convert's
+producers, merge's image entries, the cleanup of a house's files, validate (its per-output checks and
+orphans), the reader (dataset.ImageRecord.read and its torch view), the WebDataset export, preview and the
+layout table of docs/output_contract.md are made from this table.
 
-A post output (`producer` set) is made in post from the raw renders and the job, so asking for it never
-re-renders: its `option` appears on `post` and `build`, convert calls its producer per view, the image
-entry's `files` names it, and validate calls its `check`. A new ground truth of that kind is an entry
-here and the module with its producer and its check.
+An optional output is asked for by its `option`. One that needs a Blender pass (`render_pass`) is a
+render setting (asking for it re-renders); any other is made in post from the raw renders and the job,
+so asking for it never re-renders: its flag appears on `post` and `build` (by hand in the CLI when it
+has settings of its own: `settings`). Convert calls its `producer` per view, merge names it in the image
+entry (`record_field`, else `files`), validate calls its `check` and preview its `tile`. A new ground
+truth is an entry here and the module with its producer and its check.
 """
 
 from __future__ import annotations
@@ -28,11 +31,19 @@ class ViewOutput:
     holds: str  # what the file holds (the docs)
     made_by: str  # the pass or stage that makes it
     option: str | None = None  # the build option that asks for it; None: every view has it
-    record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its record)
+    render_pass: str | None = None  # the id-pass pass Blender must write for it (`option` is a RenderConfig field)
+    settings: str | None = None  # "module:Class" of its settings (SplitOptions.<kind>, dataset_info post.<kind>)
+    record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its
+    # record); an optional output without one is named in the entry's `files`
     decoder: str | None = None  # how readers decode it (DECODERS)
     sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
-    producer: str | None = None  # a post output's "module:function" (post layer): (ViewContext) -> None
-    check: str | None = None  # "module:function" (consume layer) validate calls per image: (ImageContext, Check)
+    producer: str | None = None  # "module:function" (post layer), per view: (convert.ViewContext) -> its record
+    # when it has one (a dict for `record_field`), else None
+    global_ids: str | None = None  # "module:function" (post): (record, {pass index: annotation id}, next free
+    # id) -> (record, next free id): merge's global ids in a record that names things
+    check: str | None = None  # "module:function" (consume) validate calls per image: (ImageContext, Check)
+    tile: str | None = None  # "module:function" (consume): (ImageContext, dmax) -> (title, (H, W, 3) uint8), its
+    # preview tile; None: the decoded image as it is (uint8) or in depth colours (metres, nearest first)
 
     @property
     def dest(self) -> str:
@@ -53,11 +64,16 @@ VIEW_OUTPUTS = (
     ViewOutput("panoptic_stuff", "png", "uint8: 0 = thing, 1..3 = wall/floor/ceiling, 4..5 = door/window "
                "(--classes extended), 255 = void", "the id pass", decoder="gray"),
     ViewOutput("normals", "exr", "float32 X, Y, Z unit normals, OpenCV camera frame, 0 = no surface", "the id pass",
-               option="--normals", record_field="normal_file", decoder="vectors", sample_key="normals.npy"),
-    ViewOutput("albedo", "png", "sRGB diffuse colour", "the id pass", option="--albedo", record_field="albedo_file",
-               decoder="rgb", sample_key="albedo.png"),
+               option="--normals", render_pass="Normal", record_field="normal_file", decoder="vectors",
+               sample_key="normals.npy", producer="front_render.pass_outputs:normals",
+               check="front_render.pass_output_checks:normals", tile="front_render.preview:normals_tile"),
+    ViewOutput("albedo", "png", "sRGB diffuse colour", "the id pass", option="--albedo", render_pass="Diffuse Color",
+               record_field="albedo_file", decoder="rgb", sample_key="albedo.png",
+               producer="front_render.pass_outputs:albedo", check="front_render.pass_output_checks:albedo"),
     ViewOutput("volume", "npz", "the frustum grid (see \"Volume\" below)", "computed in post", option="--volume",
-               record_field="volume"),
+               settings="front_render.volume_grid:VolumeSettings", record_field="volume",
+               producer="front_render.volume:produce", global_ids="front_render.volume:global_ids",
+               check="front_render.volume_check:check", tile="front_render.preview:volume_tile"),
     ViewOutput("amodal_depth", "npz", "per thing, in annotation order, the planar depth in metres of its own surface "
                "over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], `boxes` (N, 4) x, y, w, "
                "h and `values`, the boxes' float32 crops one after another", "ray cast in post",
@@ -67,7 +83,9 @@ VIEW_OUTPUTS = (
 BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
 ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
 OPTIONAL = tuple(o.kind for o in VIEW_OUTPUTS if o.option is not None)
-POST = tuple(o for o in VIEW_OUTPUTS if o.producer)  # made in post, asked for on post and build
+RENDERED = tuple(o for o in VIEW_OUTPUTS if o.render_pass)  # asked for by a render setting
+POST = tuple(o for o in VIEW_OUTPUTS if o.option and not o.render_pass)  # made in post alone, asked for on post
+FLAGS = tuple(o for o in POST if not o.settings)  # ... by a flag of their own (the others: their settings)
 
 
 def hook(spec: str) -> Callable:
@@ -130,9 +148,23 @@ DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panop
 def written(image: dict, kind: str) -> bool:
     """Whether the build wrote this per-view file for the image entry (`image`: its JSON record)."""
     o = BY_KIND[kind]
-    if o.producer:
-        return kind in (image.get("files") or {})
-    return o.option is None or bool(o.record_field and image.get(o.record_field))
+    if o.option is None:
+        return True
+    return bool(image.get(o.record_field)) if o.record_field else kind in (image.get("files") or {})
+
+
+def named(image: dict, kind: str) -> object:
+    """The path (relative to OUT) the image entry gives its file of this kind, or None."""
+    o = BY_KIND[kind]
+    value = image.get(o.record_field) if o.record_field else (image.get("files") or {}).get(kind)
+    return value.get("file") if isinstance(value, dict) else value
+
+
+def asked(config: dict, post: dict) -> frozenset[str]:
+    """The optional outputs a build asked for, from dataset_info's `config` and `post` (merge writes them)."""
+    flags = post.get("outputs") or []
+    return frozenset(o.kind for o in RENDERED if config.get(o.dest)) | frozenset(
+        o.kind for o in POST if (post.get(o.kind) if o.settings else o.kind in flags))
 
 
 def decode(kind: str, path: Path) -> Any:

@@ -16,6 +16,8 @@ from .jsonio import read_object
 from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
 
 SPLITS = ("train", "test")
+MESHRCNN_FILES = {"train": "meshrcnn_{split}.json", "all": "meshrcnn_{split}_all.json",
+                  "eval1": "meshrcnn_{split}_eval1.json"}
 
 
 class NotADatasetError(FrontRenderError, ValueError):
@@ -239,14 +241,22 @@ class Layout:
     def shard(self, house: str) -> Path:
         return self.shards_root / f"{house}.json"
 
+    @property
+    def annotations_root(self) -> Path:
+        return self.root / "annotations"
+
     def annotations(self, kind: str, split: str) -> Path:
-        """kind: instances | amodal | panoptic"""
-        return self.root / "annotations" / f"{kind}_{split}.json"
+        """kind: instances | amodal | panoptic, and the exports' beside them: cocoa (consumer_exports.py)"""
+        return self.annotations_root / f"{kind}_{split}.json"
+
+    def meshrcnn(self, split: str, kind: str = "train") -> Path:
+        """`export --format meshrcnn`'s files: train (the usable things), all, eval1 (one thing per image)."""
+        return self.annotations_root / MESHRCNN_FILES[kind].format(split=split)
 
     @property
     def panoptic_categories(self) -> Path:
         """The bare category list panopticapi's converters read (`--categories_json_file`)."""
-        return self.root / "annotations" / "panoptic_categories.json"
+        return self.annotations_root / "panoptic_categories.json"
 
     def load(self, kind: str, split: str) -> dict:
         """An annotation file, its records checked (records.check_document): every reader's way in."""
@@ -262,12 +272,16 @@ class Layout:
     def path(self, kind: str, split: str, s: str) -> Path:
         return self.root / self.rel(kind, split, s)
 
+    def folder(self, kind: str, split: str) -> Path:
+        """One split's files of a per-view kind (an image root for detectron2)."""
+        return self.root / kind / split
+
     def remove_house_outputs(self, house: str) -> None:
         """Every per-view file of the house in every split, and its shard (not its raw renders)."""
         pattern = re.compile(rf"{re.escape(house)}_\d+")  # not house_b's files for house "house"
         for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
             for split in SPLITS:
-                folder = self.root / kind / split
+                folder = self.folder(kind, split)
                 for p in folder.glob(f"{house}_*") if folder.is_dir() else ():
                     if pattern.fullmatch(p.stem):
                         p.unlink(missing_ok=True)

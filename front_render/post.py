@@ -74,10 +74,9 @@ def _shard_job(job: tuple) -> tuple[str, ShardSummary | HousePostError]:
     """One house in a post worker: its shard's summary (the shard stays on disk: merge reads it again), or
     the error (an unforeseen one included) as a value, since it crosses the process boundary and must not
     stop the pool's other houses."""
-    root, house, split, future_root, volume, post_outputs = job
+    root, house, split, future_root, post_outputs = job
     try:
-        return house, ShardSummary.of(process_house(Layout(Path(root)), house, split, future_root, volume,
-                                                    post_outputs))
+        return house, ShardSummary.of(process_house(Layout(Path(root)), house, split, future_root, post_outputs))
     except Exception as e:
         return house, HousePostError(f"{type(e).__name__}: {e}")
 
@@ -115,7 +114,7 @@ def _post_locked(ds: Layout, opt: SplitOptions, progress: bool) -> dict:
                                    "leave them out with --splits")
     config = _resolved_config({h: RenderedHouse.load(ds.raw(h).meta) for h in ready}, future_root)
     shards, failed = [], list(missing)
-    jobs = [(str(ds.root), h, splits[h], config["future_root"], opt.volume, opt.outputs) for h in ready]
+    jobs = [(str(ds.root), h, splits[h], config["future_root"], opt.post_outputs()) for h in ready]
     for house, shard in tqdm(_shards(jobs, opt.workers), total=len(jobs), desc="post", unit="house",
                              disable=not progress):
         ensure_held(ds.root)

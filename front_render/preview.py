@@ -1,6 +1,7 @@
 """`front-render preview OUT`: a contact sheet per image and an index.html, to judge a dataset by eye.
 
-Sheet: RGB | depth | layout depth | panoptic colours with class names | amodal outlines.
+Sheet: RGB | depth | layout depth | panoptic colours with class names | amodal outlines | a tile per
+optional output the build wrote (outputs.py's `tile`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from PIL import Image, ImageDraw
 from . import categories, coco_stream, masks, outputs
 from .atomic import write_bytes
 from .dataset_report import ensure_report
-from .exrio import read_depth, read_vectors
+from .exrio import read_depth
+from .image_context import ImageContext
 from .image_files import rgb_to_id, save_pil
 from .paths import SPLITS, Layout
 from .volume_grid import SparseVolume, first_surface, settings_of
@@ -69,23 +71,12 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
     h, w = rgb.shape[:2]
     tiles = [rgb, colorize_depth(depth, dmax), colorize_depth(layout, dmax), pan, outl]
     titles = ["RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic", "amodal (colour) / visible (white)"]
-    if "normal_file" in image:  # x right -> red, y down -> green, towards the camera -> blue
-        n = read_vectors(ds.root / image["normal_file"])
-        tiles.append(np.where(np.abs(n).sum(-1, keepdims=True) > 0, (n * [0.5, 0.5, -0.5] + 0.5) * 255, 0)
-                     .astype(np.uint8))
-        titles.append("normals (camera frame)")
-    if "albedo_file" in image:
-        tiles.append(np.array(Image.open(ds.root / image["albedo_file"]).convert("RGB")))
-        titles.append("albedo")
-    if "volume" in image:
-        tiles.append(_volume_tile(ds, image))
-        titles.append("volume seen from the camera")
-    for o in outputs.POST:  # any post output with a decoder: its arrays, nearest first (depth colours)
-        if o.decoder and outputs.written(image, o.kind):
-            arr = np.asarray(outputs.decode(o.kind, ds.path(o.kind, split, s)), dtype=np.float64)
-            near = np.where(arr > 0, arr, np.inf).min(axis=0) if arr.ndim == 3 else arr
-            tiles.append(colorize_depth(np.where(np.isfinite(near), near, 0), dmax))
-            titles.append(o.kind.replace("_", " "))
+    ctx = ImageContext(ds, split, image, {"amodal": amodal_anns, "panoptic": [pan_ann]})
+    for o in outputs.VIEW_OUTPUTS:
+        if o.option and (o.tile or o.decoder) and outputs.written(image, o.kind):
+            title, tile = outputs.hook(o.tile)(ctx, dmax) if o.tile else _decoded_tile(ctx, o.kind, dmax)
+            tiles.append(tile)
+            titles.append(title)
     sheet = Image.new("RGB", (w * len(tiles), h + 16), "black")
     draw = ImageDraw.Draw(sheet)
     for k, (t, title) in enumerate(zip(tiles, titles, strict=True)):
@@ -97,19 +88,37 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
     return sheet
 
 
-def _volume_tile(ds: Layout, image: dict) -> np.ndarray:
+def _decoded_tile(ctx: ImageContext, kind: str, dmax: float) -> tuple[str, np.ndarray]:
+    """A colour image as it is; metres in depth colours (per thing: the nearest)."""
+    arr = np.asarray(ctx.read(kind))
+    if arr.dtype != np.uint8:
+        arr = arr.astype(np.float64)
+        near = np.where(arr > 0, arr, np.inf).min(axis=0) if arr.ndim == 3 else arr
+        arr = colorize_depth(np.where(np.isfinite(near), near, 0), dmax)
+    return kind.replace("_", " "), arr
+
+
+def normals_tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
+    """x right -> red, y down -> green, towards the camera -> blue."""
+    n = ctx.read("normals")
+    tile = np.where(np.abs(n).sum(-1, keepdims=True) > 0, (n * [0.5, 0.5, -0.5] + 0.5) * 255, 0)
+    return "normals (camera frame)", tile.astype(np.uint8)
+
+
+def volume_tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
     """The frustum grid's first surface along every pixel's ray, in class colours: it lines up with the
     panoptic tile where the grid is right."""
+    image = ctx.image
     rec = image["volume"]
     s = settings_of(rec)
-    grids = SparseVolume.load(ds.root / rec["file"]).dense(s.size, s.truncation)
+    grids = SparseVolume.load(ctx.ds.root / rec["file"]).dense(s.size, s.truncation)
     cls, _ = first_surface(grids["distance"], grids["semantic"], np.asarray(rec["grid_to_camera"]), image["K"],
                            image["width"], image["height"], s)
     out = np.zeros(cls.shape + (3,), np.uint8)
     for c in np.unique(cls):
         if c:
             out[cls == c] = categories.BY_ID[int(c)].color
-    return out
+    return "volume seen from the camera", out
 
 
 def _light_caption(image: dict) -> str:

@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import typed_json
 from .config import RenderConfig
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
@@ -235,57 +233,15 @@ def _read(path: Path) -> dict:
 
 
 def from_json(cls, d, where: str):
-    """`cls` built from parsed JSON, every field present and checked against its type hint (nested
-    dataclasses, lists, dicts, unions); ContractError names the first field that is missing, unknown or
-    mistyped.
-    Values are kept as they are (an int stays an int in a float field), so a round trip is byte-exact."""
-    if not isinstance(d, dict):
-        raise ContractError(f"{where}: expected an object, got {type(d).__name__}")
-    hints = typing.get_type_hints(cls)
-    known = {f.name for f in dataclasses.fields(cls)}
-    if unknown := sorted(set(d) - known):
-        raise ContractError(f"{where}.{unknown[0]}: unknown field (format {FORMAT})")
-    kw = {}
-    for f in dataclasses.fields(cls):  # all of them: the writer (dataclasses.asdict) writes every field
-        if f.name not in d:
-            raise ContractError(f"{where}.{f.name}: missing (format {FORMAT})")
-        kw[f.name] = _value(hints[f.name], d[f.name], f"{where}.{f.name}")
+    """`cls` built from parsed JSON by typed_json.py's strict rules: every field present and checked against
+    its type hint all the way down; ContractError names the first field that is missing, unknown or
+    mistyped."""
+    if bad := typed_json.problems(cls, d, where, strict=True):
+        raise ContractError(f"{bad[0]} (format {FORMAT})")
     try:
-        return cls(**kw)
-    except ValueError as e:  # RenderConfig's own bounds
-        raise ContractError(f"{where}: {e}") from None
-
-
-def _value(tp, v, where: str):
-    origin, args = typing.get_origin(tp), typing.get_args(tp)
-    if origin in (typing.Union, types.UnionType):
-        if v is None and type(None) in args:
-            return None
-        options = [a for a in args if a is not type(None)]
-        for a in options[:-1]:
-            try:
-                return _value(a, v, where)
-            except ContractError:
-                continue
-        return _value(options[-1], v, where)
-    if dataclasses.is_dataclass(tp):
-        return from_json(tp, v, where)
-    if origin is list:
-        if not isinstance(v, list):
-            raise ContractError(f"{where}: expected a list, got {type(v).__name__}")
-        return [_value(args[0], x, f"{where}[{i}]") for i, x in enumerate(v)]
-    if origin is dict:
-        if not isinstance(v, dict):
-            raise ContractError(f"{where}: expected an object, got {type(v).__name__}")
-        return {k: _value(args[1], x, f"{where}.{k}") for k, x in v.items()}
-    if tp is Any:
-        return v
-    ok = {float: (int, float), int: (int,), str: (str,), bool: (bool,)}.get(tp)
-    if ok is None:
-        raise TypeError(f"{where}: no JSON rule for {tp}")
-    if not isinstance(v, ok) or (tp is not bool and isinstance(v, bool)):
-        raise ContractError(f"{where}: expected {tp.__name__}, got {type(v).__name__} {json.dumps(v)[:40]}")
-    return v
+        return typed_json.build(cls, d, where)
+    except typed_json.RecordError as e:  # RenderConfig's own bounds
+        raise ContractError(str(e)) from None
 
 
 def _check_format(d: dict, what: str) -> None:

@@ -1,6 +1,7 @@
 """The output records — image entries, thing annotations, panoptic entries — as one schema.
 
-Post writes them (`to_json`), validate checks them (`problems`), the reader reads them (`from_json`)
+Post writes them (`to_json`), validate checks them (`problems`), the reader reads them (`from_json`:
+typed_json.py's lenient rules, the worker contract's walker)
 and docs/output_contract.md's field tables are generated from them (`markdown`; a test keeps the doc in
 sync). A field renamed here is renamed for all four, and a type checker finds every use.
 JSON keys follow the field order; an optional field that is None is left out.
@@ -9,12 +10,12 @@ JSON keys follow the field order; an optional field that is None is left out.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import types
 import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from . import typed_json
 from .conventions import CONVENTIONS
 from .errors import InputError
 
@@ -135,42 +136,18 @@ RECORDS = {"image entries": ImageEntry, "thing annotations (instances)": ThingAn
 
 def to_json(record) -> dict:
     """The record as written: keys in field order, optional Nones left out."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(record):
-        v = getattr(record, f.name)
-        if v is None and _optional(f):
-            continue
-        out[f.name] = [to_json(x) if dataclasses.is_dataclass(x) else x for x in v] if isinstance(v, list) else v
-    return out
+    return typed_json.to_json(record)
 
 
 def from_json(cls, d: dict):
     """The record of a written dict (unknown keys are ignored: readers accept newer files)."""
-    kw = {}
-    for name, optional, _, item in _fields(cls):  # the type hints, read once per class (a reader's index
-        if name in d or optional:  # of a full-scale split makes millions of records)
-            v = d.get(name)
-            kw[name] = [from_json(item, x) for x in v] if item is not None and isinstance(v, list) else v
-    return cls(**kw)
+    return typed_json.build(cls, d)
 
 
 def problems(cls, d) -> list[str]:
     """What makes `d` not a `cls` record: missing fields and fields of the wrong JSON type (in the
     records a list field holds, too)."""
-    if not isinstance(d, dict):
-        return [f"expected an object, got {type(d).__name__}"]
-    out = []
-    for name, optional, kinds, item in _fields(cls):
-        if name not in d:
-            if not optional:
-                out.append(f"field {name!r} missing")
-            continue
-        v = d[name]
-        if not isinstance(v, kinds) or (bool not in kinds and isinstance(v, bool)):
-            out.append(f"field {name!r} is {type(v).__name__}, not {'/'.join(k.__name__ for k in kinds)}")
-        elif item is not None and isinstance(v, list):
-            out += [f"{name}[{i}]: {p}" for i, x in enumerate(v) for p in problems(item, x)[:1]]
-    return out
+    return typed_json.problems(cls, d)
 
 
 ANNOTATION_RECORDS = {"instances": ThingAnnotation, "amodal": AmodalAnnotation, "panoptic": PanopticEntry}
@@ -191,18 +168,6 @@ def check_document(path, doc: dict, kind: str) -> dict:
     return doc
 
 
-@functools.cache
-def _fields(cls) -> list[tuple[str, bool, tuple[type, ...], type | None]]:
-    """(name, optional, JSON kinds, record class of its list items or None) per field, once per class."""
-    hints = typing.get_type_hints(cls)
-    out = []
-    for f in dataclasses.fields(cls):
-        item = _list_item(hints[f.name])
-        out.append((f.name, _optional(f), _json_kinds(hints[f.name]),
-                    item if isinstance(item, type) and dataclasses.is_dataclass(item) else None))
-    return out
-
-
 def _optional(f: dataclasses.Field) -> bool:
     return f.default is None
 
@@ -217,12 +182,6 @@ def _strip_none(tp):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return args[0] if len(args) == 1 else tp
     return tp
-
-
-def _json_kinds(tp) -> tuple[type, ...]:
-    tp = _strip_none(tp)
-    origin = typing.get_origin(tp) or tp
-    return {float: (int, float), int: (int,), str: (str,), bool: (bool,), list: (list,), dict: (dict,)}[origin]
 
 
 def _type_name(tp) -> str:

@@ -13,7 +13,8 @@ from . import records
 from .atomic import write_json
 from .jsonio import read_object
 
-VERSION = 4  # 4: window labels seen through openings, camera-mode exposure records
+VERSION = 5  # 4: window labels seen through openings, camera-mode exposure records; 5: records and
+# outputs by kind (outputs.py)
 
 
 @dataclass
@@ -67,7 +68,8 @@ class View:
     stuff: list[Stuff]
     optional: list[str]  # the optional per-view files written (outputs.OPTIONAL)
     lighting: dict[str, Any] | None = None  # the exposure applied and, natural or mixed, the view's sun and sky
-    volume: dict[str, Any] | None = None  # --volume: the grid's record (segment ids local)
+    records: dict[str, dict[str, Any]] | None = None  # an optional output's record, by kind (the producer's:
+    # segment ids local)
     sizes: dict[str, int] = field(default_factory=dict)  # bytes of every file written: a shard is reused only
     # while they are all there, whole
 
@@ -78,8 +80,8 @@ class Shard:
     split: str
     images: list[View]
     fingerprint: str | None = None  # the render's (DONE): another render makes the shard again
-    volume: dict[str, Any] | None = None  # --volume's settings
-    outputs: list[str] | None = None  # the post outputs asked for (outputs.POST), when any
+    outputs: dict[str, dict[str, Any] | None] | None = None  # the post outputs asked for (outputs.POST), each
+    # with its settings, when any
     version: int = VERSION
 
     def write(self, path: Path) -> None:

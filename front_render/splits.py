@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from . import outputs
 from .errors import InputError, UsageError
 from .jsonio import read_json
 from .paths import SPLITS
@@ -26,7 +27,18 @@ class SplitOptions:
     min_visible_fraction: float = 0.0
     allow_empty_split: bool = False  # a split given houses that ends with no image is a failure unless asked
     volume: VolumeSettings | None = None  # --volume: the frustum grid per view (volume.py)
-    outputs: frozenset[str] = frozenset()  # the post outputs asked for (outputs.POST)
+    outputs: frozenset[str] = frozenset()  # the post outputs asked for by their flags (outputs.FLAGS)
+
+    def post_outputs(self) -> dict[str, dict | None]:
+        """Every post output asked for (outputs.POST), with its settings: those with settings are asked for
+        by the field named after them."""
+        out: dict[str, dict | None] = {}
+        for o in outputs.POST:
+            if o.settings and (given := getattr(self, o.kind)) is not None:
+                out[o.kind] = given.as_dict()
+            elif o.kind in self.outputs:
+                out[o.kind] = None
+        return out
 
 
 def assign_splits(houses: list[str], opt: SplitOptions) -> dict[str, str]:

@@ -10,24 +10,22 @@ import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from PIL import Image
 
 from . import categories, coco_stream, masks, objio, outputs, raycast, records
-from .config import EXPOSURES, IOU_MIN, LIGHTING
+from .config import EXPOSURES, IOU_MIN, LIGHTING, MODES
 from .errors import InputError
-from .exrio import read_vectors
+from .image_context import ImageContext
 from .image_files import rgb_to_id
 from .jsonio import read_json
 from .paths import SPLITS, Layout
 from .pools import spawn_pool
-from .volume_check import check_volume
 
 CHECKS = ("files", "structure", "json_fields", "categories", "id_links", "rle", "panoptic", "thing_segments",
-          "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "normals", "splits", "orphans",
-          "pose_reprojection", "volume", *(o.kind for o in outputs.POST if o.check))
+          "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "splits", "orphans", "pose_reprojection",
+          *(o.kind for o in outputs.VIEW_OUTPUTS if o.check))  # + one per optional output with a check
 
 
 def _stuff_png_values(classes: str) -> set[int]:
@@ -51,12 +49,12 @@ class Check:
 class Report:
     checks: dict[str, Check] = field(default_factory=lambda: {c: Check() for c in CHECKS})
     classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
-    unseen_ids: list[int] = field(default_factory=list)  # --volume: things in a grid that no pixel sees
+    unseen_ids: list[int] = field(default_factory=list)  # ids merge gave things no pixel sees (global_ids)
     lighting: str = "camera"
     exposure: str = "fixed"  # datasets from before per-view exposure in camera mode have no setting
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
     sliver: tuple[int, float] = (0, 0.0)  # the build's --min-visible-px and --min-visible-fraction
-    post_outputs: tuple[str, ...] = ()  # the post outputs the build asked for (dataset_info.json's post.outputs)
+    asked: frozenset[str] | None = None  # the optional outputs the build asked for (None: dataset_info unusable)
 
     @property
     def ok(self) -> bool:
@@ -157,8 +155,8 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     rep.checks["structure"](bool(seen.images) or not per_split, "the dataset has no image")
     _check_orphans(ds, per_split, c["orphans"])
     clash = sorted(set(rep.unseen_ids) & seen.annotations)
-    c["volume"](not clash and len(set(rep.unseen_ids)) == len(rep.unseen_ids), lambda: "volume: ids of things no "
-                f"pixel sees repeat or are annotation ids ({clash[:3]})")
+    c["id_links"](not clash and len(set(rep.unseen_ids)) == len(rep.unseen_ids), lambda: "ids of things no pixel "
+                  f"sees (in --volume's records) repeat or are annotation ids ({clash[:3]})")
     return rep
 
 
@@ -178,7 +176,7 @@ class _SplitSeen:
     categories: list
     houses: set = field(default_factory=set)
     jids: set = field(default_factory=set)
-    stems: set[str] = field(default_factory=set)
+    stems: dict[str, set[str]] = field(default_factory=dict)  # per kind of per-view file, the images naming one
 
 
 class _Poses:
@@ -225,10 +223,10 @@ def _read_settings(info, rep: Report) -> None:
     post = info.get("post") if isinstance(info, dict) else None
     post = post if isinstance(post, dict) else {}
     rep.sliver = (post.get("min_visible_px") or 0, post.get("min_visible_fraction") or 0.0)
-    asked = post.get("outputs") or []
-    if rep.checks["structure"](isinstance(asked, list) and set(asked) <= {o.kind for o in outputs.POST},
-                               lambda: f"dataset_info.json: post.outputs {asked!r} are not post outputs (outputs.py)"):
-        rep.post_outputs = tuple(asked)
+    flags = post.get("outputs") or []
+    if rep.checks["structure"](isinstance(flags, list) and set(flags) <= {o.kind for o in outputs.FLAGS},
+                               lambda: f"dataset_info.json: post.outputs {flags!r} are not post outputs (outputs.py)"):
+        rep.asked = outputs.asked(config, post) if isinstance(info, dict) else None
 
 
 def _check_categories(split, cats: dict[str, list], c: Check, classes: str) -> None:
@@ -289,7 +287,7 @@ def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
             continue
         if not _types(im, records.ImageEntry, f"instances_{split} image {im.get('id')}", c["json_fields"]):
             continue
-        if rep.lighting != "camera" or rep.exposure == "auto":
+        if MODES[rep.lighting].exposed(rep.exposure):
             c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting
                              and isinstance(im["lighting"].get("exposure"), (int, float)),
                              lambda im=im: f"instances_{split} image {im['id']}: no lighting record (mode, exposure) "
@@ -306,35 +304,12 @@ def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
                   f"first at $.images[{differ[0] if differ else 0}])")
 
 
-@dataclass
-class ImageContext:
-    """One image entry and its records of the three files, for the per-view checks (and a post output's
-    check, outputs.py); each per-view file is decoded once however many checks read it."""
-
-    ds: Layout
-    split: str
-    image: dict
-    got: dict[str, list[dict]]  # instances, amodal, panoptic
-    _decoded: dict[str, Any] = field(default_factory=dict, repr=False)
-
-    @property
-    def stem(self) -> str:
-        return Path(self.image["file_name"]).stem
-
-    def path(self, kind: str) -> Path:
-        return self.ds.path(kind, self.split, self.stem)
-
-    def read(self, kind: str):
-        """outputs.decode of the image's file of that kind (its errors propagate, and are not cached)."""
-        if kind not in self._decoded:
-            self._decoded[kind] = outputs.decode(kind, self.path(kind))
-        return self._decoded[kind]
-
-
 def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses: _Poses) -> None:
-    c, ctx = rep.checks, ImageContext(ds, split, im, got)
+    c, ctx = rep.checks, ImageContext(ds, split, im, got, report=rep)
     acc.houses.add(im["house_uid"])
-    acc.stems.add(ctx.stem)
+    for kind in outputs.BY_KIND:
+        if outputs.written(im, kind):
+            acc.stems.setdefault(kind, set()).add(ctx.stem)
     images = {im["id"]: im}
     amodal_by_id = {a["id"]: a for a in got["amodal"]
                     if _types(a, records.AmodalAnnotation, f"amodal_{split} annotation {a.get('id')}", c["json_fields"])}
@@ -350,20 +325,28 @@ def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses:
                   "entries, not 1")
     for pa in got["panoptic"]:
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
-    _volume(ctx, inst_by_id, rep)
-    _post_outputs(ctx, rep)
+    ctx.things = list(inst_by_id.values())
+    _optional_outputs(ctx, rep)
 
 
-def _post_outputs(ctx: ImageContext, rep: Report) -> None:
-    """Each post output the build asked for: the image names it where the layout puts it, and its check."""
-    files = ctx.image.get("files") or {}
-    for kind in rep.post_outputs:
-        want = ctx.ds.rel(kind, ctx.split, ctx.stem)
-        if not rep.checks["json_fields"](files.get(kind) == want, lambda kind=kind, want=want: f"{ctx.split} image "
-                                         f"{ctx.image['id']}: files.{kind} is {files.get(kind)!r}, not {want!r}"):
+def _optional_outputs(ctx: ImageContext, rep: Report) -> None:
+    """The image names exactly the optional outputs the build asked for, where the layout puts them, and
+    each passes its check (outputs.py)."""
+    c, where = rep.checks["json_fields"], f"{ctx.split} image {ctx.image['id']}"
+    for o in outputs.VIEW_OUTPUTS:
+        if o.option is None:
             continue
-        if (o := outputs.BY_KIND[kind]).check:
-            outputs.hook(o.check)(ctx, rep.checks[kind])
+        has = outputs.written(ctx.image, o.kind)
+        if rep.asked is not None and not c(has == (o.kind in rep.asked), lambda o=o, has=has: f"{where}: "
+                                           f"{'names' if has else 'does not name'} its {o.kind} file, but the build "
+                                           f"{'did not ask' if has else 'asked'} for {o.option} (dataset_info.json)"):
+            continue
+        if not has:
+            continue
+        got, want = outputs.named(ctx.image, o.kind), ctx.ds.rel(o.kind, ctx.split, ctx.stem)
+        if c(got == want, lambda o=o, got=got, want=want: f"{where}: its {o.kind} file is {got!r}, not {want!r}") \
+                and o.check:
+            outputs.hook(o.check)(ctx, rep.checks[o.kind])
 
 
 def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, c: Check) -> None:
@@ -374,21 +357,6 @@ def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, 
     want = not (split == "train" and a.get("jid") in shared)
     c(a.get("valid_3d") is want, lambda: f"{split} annotation {a.get('id')}: valid_3d is {a.get('valid_3d')}, but "
       f"splits.json says {want} for model {a.get('jid')}")
-
-
-def _volume(ctx: ImageContext, inst_by_id: dict, rep: Report) -> None:
-    """--volume: the image's grid against its file, record, annotations and 2D labels (volume_check.py)."""
-    if ctx.image.get("volume") is None:
-        return
-    depth: np.ndarray | None
-    ids: np.ndarray | None
-    try:
-        depth, ids = ctx.read("depth"), ctx.read("panoptic")
-    except (OSError, ValueError):  # already a finding of the files check
-        depth = ids = None
-    for pa in ctx.got["panoptic"]:
-        check_volume(ctx.ds.root, ctx.image, list(inst_by_id.values()), depth, ids, pa.get("segments_info", []),
-                     rep.checks["volume"], rep.classes, rep.unseen_ids)
 
 
 def _annotation(a, split, images, amodal_by_id, ann_ids, c, sliver: tuple[int, float]) -> bool:
@@ -485,7 +453,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
     im = images.get(pa["image_id"])
     if not c["id_links"](im is not None, lambda: f"panoptic_{split}: unknown image_id {pa['image_id']}"):
         return
-    p = ds.root / "panoptic" / split / Path(pa["file_name"]).name
+    p = ds.folder("panoptic", split) / Path(pa["file_name"]).name
     try:
         ids = rgb_to_id(np.array(Image.open(p).convert("RGB")))
     except (OSError, ValueError) as e:
@@ -525,7 +493,7 @@ def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
 
 def _stuff_matches_panoptic(ds, split, pan_png: Path, ids: np.ndarray, segments, c: Check, classes: str) -> None:
     """panoptic_stuff holds what the panoptic PNG says: each stuff segment's index, 0 on things, 255 on void."""
-    p = ds.root / "panoptic_stuff" / split / pan_png.name
+    p = ds.folder("panoptic_stuff", split) / pan_png.name
     try:
         st = np.asarray(Image.open(p))
     except (OSError, ValueError):
@@ -584,7 +552,6 @@ def _image_files(ctx: ImageContext, rep: Report) -> None:
                              f"than 1 cm, not isolated seam pixels ({_worst(lay - d, bad)})")
         if bad.any():
             rep.notes.append(f"{im['layout_depth_file']}: {int(bad.sum())} seam pixels allowed ({_worst(lay - d, bad)})")
-    _optional_files(ds, im, W, H, c, d)
 
 
 def _depth_file(ctx: ImageContext, kind: str, W: int, H: int, c) -> np.ndarray | None:
@@ -608,39 +575,6 @@ def _png(p: Path, W: int, H: int, c) -> np.ndarray | None:
     if img is None or not c["image_sizes"](img.size == (W, H), lambda: f"{p}: {img.size} != {(W, H)}"):
         return None
     return np.asarray(img)
-
-
-def _optional_files(ds, im, W, H, c, depth: np.ndarray | None) -> None:
-    """Normals: finite, unit length on every surface (0 only where there is none), facing the camera;
-    albedo: an image of the size that is not black."""
-    if isinstance(im.get("normal_file"), str):
-        p = ds.root / Path(im["normal_file"])
-        try:
-            n = read_vectors(p)
-        except Exception as e:  # OpenEXR raises several types for missing / foreign files
-            c["files"](False, f"{p}: {type(e).__name__}: {e}")
-            return
-        if not c["image_sizes"](n.shape == (H, W, 3), f"{p}: shape {n.shape} != {(H, W, 3)}"):
-            return
-        if not c["normals"](bool(np.isfinite(n).all()), f"{p}: {int((~np.isfinite(n)).any(-1).sum())} normals are NaN "
-                            "or infinite"):
-            return
-        length = np.linalg.norm(n, axis=-1)
-        surf = length > 0
-        c["normals"](bool(np.all(np.abs(length[surf] - 1) < 1e-3)), f"{p}: normals not of unit length")
-        if depth is not None:
-            missing = int(((depth > 0) & ~surf).sum())
-            c["normals"](missing <= max(SEAM_MIN, SEAM_FRACTION * depth.size), f"{p}: {missing} pixels with a "
-                         "surface (depth > 0) have no normal")
-        K = np.array(im["K"], dtype=float)
-        vs, us = np.nonzero(surf)
-        rays = np.column_stack([us, vs, np.ones(len(us))]) @ np.linalg.inv(K).T
-        facing = float(np.mean(np.einsum("ij,ij->i", n[surf], rays) < 0)) if len(us) else 1.0
-        c["normals"](facing >= 0.99, f"{p}: only {facing:.1%} of the normals face the camera")
-    if isinstance(im.get("albedo_file"), str):
-        a = _png(ds.root / Path(im["albedo_file"]), W, H, c)
-        if a is not None:
-            c["files"](int(a.max()) > 8, f"{im['albedo_file']}: albedo is black")
 
 
 def _rle(rle, ann, im, chk, where):
@@ -694,7 +628,7 @@ def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:
             got = per_split.get(sub.name)
             if sub.name in SPLITS and got is None:
                 continue  # that split's annotation files are broken: already a failure, nothing to compare
-            stems = got.stems if got else set()
+            stems = got.stems.get(kind, set()) if got else set()
             for p in sorted(sub.iterdir()) if sub.is_dir() else [sub]:
                 c(sub.name in SPLITS and p.stem in stems, lambda p=p: f"{p.relative_to(ds.root)}: no image entry "
                   "refers to it")

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
@@ -28,6 +29,9 @@ from .conventions import FRONT_TO_BLENDER
 from .objio import read_mesh
 from .raw_contract import Job, ViewSpec
 from .volume_grid import SparseVolume, VolumeSettings, grid_to_camera, in_frustum
+
+if TYPE_CHECKING:
+    from .convert import ViewContext
 
 SPACING = 0.8  # lattice spacing along the longest edge, in voxels: distances within 0.4 voxel (+1/32 stored)
 
@@ -130,3 +134,33 @@ def view_volume(surfaces: LabelledSurfaces, view: ViewSpec, width: int, height: 
 def _empty() -> SparseVolume:
     return SparseVolume(np.zeros((0, 3), np.int64), np.zeros(0, np.float32), np.zeros(0, np.uint8),
                         np.zeros(0, np.uint16))
+
+
+def produce(ctx: ViewContext) -> dict:
+    """The hook convert calls (outputs.py): the view's grid file, and its record: the transform, and every
+    thing with voxels (its segment id, the one its panoptic pixels carry; `visible` when it has a modal
+    mask: merge gives it the annotation's id, global_ids the others ids of their own)."""
+    s = VolumeSettings(**(ctx.settings or {}))
+    surfaces = ctx.per_house("volume", lambda: LabelledSurfaces.of_house(ctx.job, ctx.rays.future))
+    vol, g2c = view_volume(surfaces, ctx.view, ctx.meta.config.width, ctx.meta.config.height, s)
+    vol.save(ctx.path("volume"), s.size, s.truncation)
+    visible = {i.pass_index for i in ctx.image.instances}
+    by_pass = {i.pass_index: i for i in ctx.meta.instances if i.thing}
+    things = [{"segment_id": int(p), "category_id": by_pass[p].category_id, "jid": by_pass[p].jid,
+               "visible": int(p) in visible} for p in np.unique(vol.segment) if p]
+    return {"file": ctx.ds.rel("volume", ctx.split, ctx.image.stem), "grid_to_camera": g2c.round(9).tolist(),
+            "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation,
+            "depth_range": [s.depth_min, s.depth_max], "voxels": len(vol.distance), "things": things}
+
+
+def global_ids(record: dict, ann_of: dict[int, int], next_id: int) -> tuple[dict, int]:
+    """merge's ids in the record: a visible thing's is its annotation's; a thing in the grid that no pixel
+    sees gets the next free one (it is in no annotation file)."""
+    things = []
+    for t in record["things"]:
+        if t["visible"]:
+            things.append({**t, "id": ann_of[t["segment_id"]]})
+        else:
+            things.append({**t, "id": next_id})
+            next_id += 1
+    return {**record, "things": things}, next_id

@@ -11,14 +11,33 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import categories
 from .volume_grid import SparseVolume, in_frustum, settings_of
 
+if TYPE_CHECKING:
+    from .image_context import ImageContext
+
 ON_SURFACE = 1.5  # voxels
 RECORD_KEYS = ("file", "grid_to_camera", "voxel_size", "size", "truncation", "depth_range", "voxels", "things")
+
+
+def check(ctx: ImageContext, c) -> None:
+    """The hook validate calls (outputs.py): the depth and panoptic files it compares with are those the
+    files check read (unreadable ones are that check's finding)."""
+    assert ctx.report is not None
+    depth: np.ndarray | None
+    ids: np.ndarray | None
+    try:
+        depth, ids = ctx.read("depth"), ctx.read("panoptic")
+    except (OSError, ValueError):
+        depth = ids = None
+    for pa in ctx.got["panoptic"]:
+        check_volume(ctx.ds.root, ctx.image, ctx.things, depth, ids, pa.get("segments_info", []), c,
+                     ctx.report.classes, ctx.report.unseen_ids)
 
 
 def check_volume(root: Path, im: dict, anns: list[dict], depth: np.ndarray | None, pan_ids: np.ndarray | None,

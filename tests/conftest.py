@@ -110,6 +110,6 @@ def fake_built(sample_data, tmp_path_factory):
         mp.setattr(workers, "WORKER", FAKE_WORKER)
         rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
                    "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "96x72",
-                   "--samples", "1", "--views-per-house", "4"])
+                   "--samples", "1", "--views-per-house", "4", "--normals", "--albedo"])
     assert rc == 0
     return Layout(out)

@@ -1,7 +1,7 @@
 """A render worker without Blender, for the pure tier: it serves houses like `render_house.py --serve FD`
 (a "JOB<TAB>LOG" line per house on stdin, "ok|failed <rss>" back on FD) and writes exactly the raw files of
 the worker contract (docs/raw_contract.md): per view a beauty EXR (`Combined`) and an id pass (`Depth`,
-`Object Index`), then meta.json and RENDERED.
+`Object Index`, and `Normal` / `Diffuse Color` when the config asks), then meta.json and RENDERED.
 
 The id pass is an Embree ray cast through the pixel centres of every triangle the job holds (the stuff
 meshes and the placed models, clipped at `near` like Blender's camera), each labelled with the pass
@@ -53,7 +53,8 @@ def _write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
         f.write(str(path))
 
 
-def _view(scene: RayScene, tris: np.ndarray, labels: np.ndarray, v, W: int, H: int) -> tuple[dict, dict]:
+def _view(scene: RayScene, tris: np.ndarray, labels: np.ndarray, v, W: int, H: int, normals: bool = False,
+          albedo: bool = False) -> tuple[dict, dict]:
     o, d = pixel_rays(np.array(v.K), np.array(v.world_to_camera), W, H)  # a hit at t: planar depth t
     t, tri = scene.first_hits(o + v.near * d, d)
     z = v.near + t
@@ -68,6 +69,13 @@ def _view(scene: RayScene, tris: np.ndarray, labels: np.ndarray, v, W: int, H: i
     beauty["Combined.A"] = np.ones((H, W), np.float32)
     ids = {"Depth.Z": np.where(hit, z, MISS_DEPTH).astype(np.float32).reshape(H, W),
            "Object Index.X": index.reshape(H, W)}
+    if normals:  # Cycles' Normal pass: world (Blender frame) normals turned to face the ray, 0 on a miss
+        facing = n[np.maximum(tri, 0)] * -np.sign(np.einsum("ij,ij->i", n[np.maximum(tri, 0)], d))[:, None]
+        world = np.where(hit[:, None], facing @ FRONT_TO_BLENDER[:3, :3].T, 0.0).astype(np.float32)
+        ids |= {f"Normal.{c}": world[:, i].reshape(H, W) for i, c in enumerate("XYZ")}
+    if albedo:  # the Diffuse Color pass: the flat tint, linear, 0 on a miss
+        ids |= {f"Diffuse Color.{c}": np.where(hit, tint[:, i], 0.0).astype(np.float32).reshape(H, W)
+                for i, c in enumerate("RGB")}
     return beauty, ids
 
 
@@ -77,7 +85,7 @@ def render(job_path: Path) -> None:
     tris, labels = _triangles(job)
     scene = RayScene(tris)
     for v in job.views:
-        beauty, ids = _view(scene, tris, labels, v, cfg.width, cfg.height)
+        beauty, ids = _view(scene, tris, labels, v, cfg.width, cfg.height, cfg.normals, cfg.albedo)
         _write_exr(out / v.files[0], beauty)
         _write_exr(out / v.files[1], ids)
     meta = RenderedHouse(job.house, cfg, "fake worker (tests/fake_worker.py)", job.future_root, job.views,

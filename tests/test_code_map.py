@@ -13,14 +13,16 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "lock", "volume_grid", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
+             "atomic", "jsonio", "typed_json", "lock", "volume_grid", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
     "sample": {"sample_houses", "shapes"},
     "load": {"front3d", "cameras", "textures", "house_inputs"},
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
                "certify"},
-    "post": {"post", "splits", "convert", "shard", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth"},
-    "consume": {"dataset", "coco_stream", "exporters", "validate", "volume_check", "amodal_depth_check", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
+    "post": {"post", "splits", "convert", "shard", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth",
+             "pass_outputs"},
+    "consume": {"dataset", "coco_stream", "exporters", "validate", "image_context", "volume_check", "amodal_depth_check",
+                "pass_output_checks", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},
 }
@@ -107,7 +109,7 @@ def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
             "or m.startswith('front_render.'))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert not [m for m in loaded if not m.startswith("front_render.")], loaded
-    assert len(loaded) <= 10, loaded
+    assert len(loaded) <= 11, loaded  # small, stdlib-only modules (of 80)
 
 
 def test_light_settings_are_read_only_through_the_scene_lights():
@@ -169,13 +171,14 @@ def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exis
 
 
 def test_registry_hooks_resolve_and_keep_to_their_layers():
-    """Producers and checks are imported by name when used (outputs.hook): each must exist and live in the
-    layer that may run it (a producer in post, a check in consume)."""
+    """Producers, checks and tiles are imported by name when used (outputs.hook): each must exist and live
+    in the layer that may run it (a producer and its ids in post, a check and a tile in consume)."""
     from front_render import outputs
 
     layer_of = {m: layer for layer, mods in LAYERS.items() for m in mods}
-    for o in outputs.POST:
-        for spec, layer in ((o.producer, "post"), (o.check, "consume")):
+    for o in outputs.VIEW_OUTPUTS:
+        assert bool(o.option) == bool(o.producer), f"{o.kind}: an optional output has a producer, no other has"
+        for spec, layer in ((o.producer, "post"), (o.global_ids, "post"), (o.check, "consume"), (o.tile, "consume")):
             if spec:
                 assert callable(outputs.hook(spec)), spec
                 assert layer_of[spec.split(":")[0].rsplit(".", 1)[-1]] == layer, spec

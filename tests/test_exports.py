@@ -303,9 +303,10 @@ def test_the_reader_decodes_every_per_view_file_the_build_wrote(fake_built):
     from front_render import outputs
 
     r = FrontPanoptic3D(fake_built.root, "train")[0]
-    assert set(r.files) == set(outputs.ALWAYS), "an optional file of a build without it, or one missing"
-    for kind in outputs.ALWAYS:
+    built = {*outputs.ALWAYS, "normals", "albedo"}  # the fake build asks for --normals --albedo
+    assert set(r.files) == built, "an optional file of a build without it, or one missing"
+    for kind in built:
         a = r.read(kind) if outputs.BY_KIND[kind].decoder else None
         assert a is None or a.shape[:2] == (r.height, r.width), kind
-    assert r.read("normals") is None and r.normals() is None
+    assert r.read("amodal_depth") is None and r.normal_path == r.files["normals"]
     assert np.array_equal(r.read("panoptic"), r.panoptic()) and (r.depth() > 0).any()

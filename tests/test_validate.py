@@ -10,7 +10,7 @@ from PIL import Image
 
 from front_render import masks, outputs
 from front_render.cli import main
-from front_render.exrio import read_depth, write_depth
+from front_render.exrio import read_depth, read_vectors, write_depth, write_vectors
 from front_render.image_files import rgb_to_id, save_panoptic
 from front_render.stats import compute
 from front_render.validate import validate
@@ -25,8 +25,10 @@ def good(request):
 def test_good_dataset_is_valid(good):
     rep = validate(good.root)
     assert rep.ok, rep.as_dict()
-    asked_only = {"normals", *(o.kind for o in outputs.POST)}  # --normals, --amodal-depth, ... only
-    assert all(c.checked > 0 for name, c in rep.checks.items() if name not in asked_only)
+    info = json.loads((good.root / "dataset_info.json").read_text())
+    asked = outputs.asked(info["config"], info["post"])
+    for name, c in rep.checks.items():  # an optional output's check runs exactly when the build asked for it
+        assert (c.checked > 0) == (name not in outputs.OPTIONAL or name in asked), (name, c.checked, asked)
     assert main(["validate", str(good.root)]) == 0
 
 
@@ -101,6 +103,24 @@ def _missing_image(ds):
     next((ds / "images" / "test").glob("*.jpg")).unlink()
 
 
+def _flip_normals(ds):
+    p = next((ds / "normals" / "test").glob("*.exr"))
+    write_vectors(p, -read_vectors(p))
+
+
+def _black_albedo(ds):
+    p = next((ds / "albedo" / "test").glob("*.png"))
+    Image.fromarray(np.zeros_like(np.asarray(Image.open(p)))).save(p)
+
+
+def _unnamed_normals(d):
+    d["images"][0].pop("normal_file")
+
+
+def _unasked_file(d):
+    d["images"][0]["files"] = {"amodal_depth": "amodal_depth/test/x.npz"}
+
+
 @pytest.mark.parametrize("corrupt, check", [
     (lambda ds: _edit_json(ds, "instances", _shift_pose), "pose_reprojection"),
     (lambda ds: _edit_json(ds, "instances", _wrong_area), "rle"),
@@ -113,6 +133,11 @@ def _missing_image(ds):
     (_nan_depth, "depth"),
     (_layout_in_front, "layout_vs_depth"),
     (_missing_image, "files"),
+    (_flip_normals, "normals"),
+    (_black_albedo, "albedo"),
+    (lambda ds: [_edit_json(ds, k, _unnamed_normals) for k in ("instances", "amodal", "panoptic")], "json_fields"),
+    (lambda ds: [_edit_json(ds, k, _unnamed_normals) for k in ("instances", "amodal", "panoptic")], "orphans"),
+    (lambda ds: [_edit_json(ds, k, _unasked_file) for k in ("instances", "amodal", "panoptic")], "json_fields"),
 ])
 def test_each_corruption_is_caught_by_its_check(fake_built, tmp_path, corrupt, check):
     ds = tmp_path / "ds"

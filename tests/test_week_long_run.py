@@ -365,7 +365,7 @@ def _zero_bbox3d(ds):
     (_cats_edited, "categories"),
     (lambda ds: (ds / "annotations" / "panoptic_categories.json").unlink(), "files"),
     (_half_nan_normals, "normals"),
-    (lambda ds: _set_png(ds, "albedo", 0), "files"),
+    (lambda ds: _set_png(ds, "albedo", 0), "albedo"),
     (lambda ds: _set_png(ds, "depth_mm", 0), "depth"),
     (lambda ds: _set_png(ds, "panoptic_stuff", 255), "panoptic"),
     (_zero_bbox3d, "pose_reprojection"),
