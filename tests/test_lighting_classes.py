@@ -10,7 +10,7 @@ from PIL import Image
 
 from front_render import categories
 from front_render.cli import main
-from front_render.config import CAMERA_SAMPLES, NATURAL_SAMPLES, RenderConfig
+from front_render.config import CAMERA_SAMPLES, MODES, NATURAL_SAMPLES, RenderConfig
 from front_render.conventions import FRONT_TO_BLENDER, transform_points
 from front_render.front3d import load_house, load_model_info
 from front_render.image_files import CLIP_QUANTILE, MIDDLE_GREY, beauty_to_srgb, exposed_to_srgb
@@ -47,6 +47,22 @@ def test_lighting_modes_and_their_defaults():
         RenderConfig(lighting="sunny")
     with pytest.raises(ValueError, match="--classes"):
         RenderConfig(classes="all")
+
+
+def test_every_lighting_mode_says_what_it_adds_to_the_scene_and_the_record():
+    """What the worker, post and validate see of a mode follows from its MODES entry alone."""
+    for m in MODES.values():
+        cfg = RenderConfig(lighting=m.name, exposure="fixed", portals=True)
+        lights = cfg.lights()
+        assert lights.camera_light_w == (getattr(cfg, m.camera_light) if m.camera_light else 0.0)
+        assert (lights.camera_light_radius_m > 0) == bool(m.camera_light)
+        day = view_lighting(cfg, 3)
+        assert (day is not None) == m.house_light  # the record's sun and sky
+        assert (lights.sun_strength > 0 and lights.lamp_scale > 0 and lights.portals) == m.house_light
+        assert (lights.exposure == "auto") == m.exposed("fixed") == m.house_light  # always exposed with daylight
+        assert m.exposed("auto") and cfg.samples == m.samples
+        if day is not None:
+            assert day.mode == m.name and day.fill_energy == lights.camera_light_w
 
 
 def test_lamp_power_is_spread_over_the_lamp_surface():
