@@ -37,10 +37,10 @@ def register_meshrcnn(root: str | Path, prefix: str = "front3d_meshrcnn") -> lis
     from meshrcnn.data.datasets.pix3d import load_pix3d_json
 
     root = Path(root).resolve()
-    names = []
+    ds, names = Layout(root), []
     for split in SPLITS:
         kind = "train" if split == "train" else "eval1"
-        json_file = Layout(root).meshrcnn(split, kind)
+        json_file = ds.meshrcnn(split, kind)
         if not json_file.is_file():
             raise FileNotFoundError(f"{json_file}: run `front-render export --format meshrcnn {root}` first")
         name = f"{prefix}_{split}"

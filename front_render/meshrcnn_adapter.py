@@ -68,10 +68,10 @@ def register(root: str | Path, prefix: str = "front3d_meshrcnn") -> list[str]:
     from .integrations import thing_metadata
 
     root = Path(root).resolve()
-    names = []
+    ds, names = Layout(root), []
     for split in SPLITS:
         for kind, name in (("all", f"{prefix}_{split}"), ("eval1", f"{prefix}_{split}_eval1")):
-            json_file = Layout(root).meshrcnn(split, kind)
+            json_file = ds.meshrcnn(split, kind)
             if not json_file.is_file():
                 raise FileNotFoundError(f"{json_file}: run `front-render export --format meshrcnn {root}` first")
             if name in DatasetCatalog.list():

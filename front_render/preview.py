@@ -17,9 +17,8 @@ from PIL import Image, ImageDraw
 from . import categories, coco_stream, masks, outputs
 from .atomic import write_bytes
 from .dataset_report import ensure_report
-from .exrio import read_depth
 from .image_context import ImageContext
-from .image_files import rgb_to_id, save_pil
+from .image_files import save_pil
 from .paths import SPLITS, Layout
 from .volume_grid import SparseVolume, first_surface, settings_of
 
@@ -47,12 +46,9 @@ def _outline(m: np.ndarray) -> np.ndarray:
 
 
 def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict]) -> Image.Image:
-    s = Path(image["file_name"]).stem
-    rgb = np.array(Image.open(ds.path("images", split, s)).convert("RGB"))
-    depth = read_depth(ds.root / image["depth_file"])
-    layout = read_depth(ds.root / image["layout_depth_file"])
+    ctx = ImageContext(ds, split, image, {"amodal": amodal_anns, "panoptic": [pan_ann]})
+    rgb, depth, layout, ids = (ctx.read(kind) for kind in ("images", "depth", "layout_depth", "panoptic"))
     dmax = float(max(depth.max(), layout.max()))
-    ids = rgb_to_id(np.array(Image.open(ds.path("panoptic", split, s)).convert("RGB")))
     pan = np.zeros_like(rgb)
     labels = []
     for seg in pan_ann["segments_info"]:
@@ -71,7 +67,6 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
     h, w = rgb.shape[:2]
     tiles = [rgb, colorize_depth(depth, dmax), colorize_depth(layout, dmax), pan, outl]
     titles = ["RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic", "amodal (colour) / visible (white)"]
-    ctx = ImageContext(ds, split, image, {"amodal": amodal_anns, "panoptic": [pan_ann]})
     for o in outputs.VIEW_OUTPUTS:
         if o.option and (o.tile or o.decoder) and outputs.written(image, o.kind):
             title, tile = outputs.hook(o.tile)(ctx, dmax) if o.tile else _decoded_tile(ctx, o.kind, dmax)

@@ -176,6 +176,8 @@ def _builder(tp) -> Callable | None:
         convs = [(a, _builder(a)) for a in options]
         if all(c is None for _, c in convs):
             return None
+        if len(convs) == 1:  # X | None: a value that is not None is an X (build skips None)
+            return convs[0][1]
         return lambda v, where: next((c(v, where) for a, c in convs if c is not None and _fits(a, v, False)), v)
     if dataclasses.is_dataclass(tp):
         return lambda v, where: build(tp, v, where)
