@@ -44,6 +44,7 @@ from front_render.atomic import write_json  # noqa: E402
 from front_render.config import RenderConfig  # noqa: E402
 from front_render.image_files import save_depth, save_gray, save_jpeg, save_panoptic  # noqa: E402
 from front_render.paths import Layout, stem  # noqa: E402
+from front_render.raw_contract import file_record  # noqa: E402
 from front_render.shard import VERSION as SHARD_VERSION  # noqa: E402
 from front_render.splits import SplitOptions, assign_splits  # noqa: E402
 
@@ -133,6 +134,7 @@ def make(out: Path, houses: int, seed: int = 0) -> None:
     splits = assign_splits(uids, SplitOptions())
     tpl = Layout(out / ".templates")
     views = [template_view(tpl, "t", f"view_{v}", rng) for v in range(VIEWS)]
+    records = [{k: file_record(tpl.path(k, "t", view["stem"])) for k in ds.VIEW_KINDS} for view in views]
     for uid in uids:
         images = []
         for v, view in enumerate(views):
@@ -145,7 +147,7 @@ def make(out: Path, houses: int, seed: int = 0) -> None:
             images.append({**view, "stem": s, "house_uid": uid, "view_index": v,
                            "instances": [{**i, "jid": j, "model": f"{j}/raw_model.obj"}
                                          for i, j in zip(view["instances"], jids, strict=True)],
-                           "sizes": {k: tpl.path(k, "t", view["stem"]).stat().st_size for k in ds.VIEW_KINDS}})
+                           "files": records[v]})
         write_json(ds.shard(uid), {"version": SHARD_VERSION, "house": uid, "split": splits[uid], "fingerprint": None,
                                    "images": images})
     write_json(ds.settings, {"houses": uids, "fingerprint": None, "future_root": None})

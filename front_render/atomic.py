@@ -48,6 +48,11 @@ def write_bytes(path: Path, data: bytes) -> None:
         Path(tmp).write_bytes(data)
 
 
+def is_temporary(name: str) -> bool:
+    """A temporary name of `atomic_path` (or of the Blender worker, which uses the same suffix)."""
+    return name.startswith(".") and TMP_SUFFIX in name
+
+
 def sweep_temporaries(root: Path) -> int:
     """Remove the temporary files an interrupted writer left under `root` (only while holding OUT's
     lock: then no live writer owns one). Returns how many."""

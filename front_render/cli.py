@@ -32,14 +32,15 @@ from .paths import Layout
 log = logging.getLogger("front_render")
 
 
-def _int_at_least(lo: int):
+def _int_at_least(lo: int, hi: int = 2**31 - 1):
+    """A count: beyond `hi` is a typo (`1e20`), never a value anything can loop or allocate over."""
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"must be >= {lo}, got {v}")
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {text[:40]}")
         return v
     return parse
 
@@ -345,11 +346,13 @@ def cmd_report(a) -> int:
 
 
 def _warn_if_being_written(out: Path) -> None:
-    """Readers: a live writer may change what they read under them; say so (they still read)."""
+    """Readers are pinned to the version published when they start (versions.py); say that a writer is at
+    work, since a newer version may appear while they read."""
     from .lock import active_writer
 
     if who := active_writer(out):
-        log.warning("%s is being written right now (%s): what is read may change under this command", out, who)
+        log.warning("%s is being written right now (%s): this command reads the version published when it "
+                    "started (a post may publish a newer one meanwhile; exports wait for it)", out, who)
 
 
 def cmd_validate(a) -> int:

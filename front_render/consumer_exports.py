@@ -9,7 +9,7 @@ import numpy as np
 from scipy import io as sio
 from scipy import ndimage
 
-from . import categories, masks, objio, records
+from . import categories, derived, masks, objio, records
 from .atomic import atomic_path, write_json
 from .errors import InputError, UsageError
 from .image_files import save_gray
@@ -133,11 +133,18 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
     (the seed trains on amodal masks, and Mesh R-CNN crops its shape targets to the box it is given)."""
     if masks_from not in MESHRCNN_MASKS:
         raise ValueError(f"masks_from must be one of {MESHRCNN_MASKS}")
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
+    with derived.writing(ds, ds.masks_root) as w:
+        written = _meshrcnn_files(ds, future, masks_from)
+        w.record = {"masks": masks_from}
+    return written
+
+
+def _meshrcnn_files(ds: Layout, future: Path, masks_from: str) -> list[Path]:
     cats = [{"id": c.id, "name": c.name} for c in categories.CATEGORIES if c.isthing]
     info = {"masks": masks_from, "camera": "Pix3D (+X left, +Y up); K = [f, W/2, H/2]; exact for "
             "box2D_to_cuboid3D at this resolution, no flips", "voxels": VOXELS}
-    written, made = [], set()
+    written = []
     for split in SPLITS:
         src = ds.load("amodal", split)
         images = {im["id"]: im for im in src["images"]}
@@ -156,11 +163,6 @@ def export_meshrcnn(out: Path, future: Path, masks_from: str = "amodal") -> list
             p = ds.meshrcnn(split, kind)
             write_json(p, {"info": info, "images": im_list, "annotations": ann_list, "categories": cats})
             written.append(p)
-        made |= {ds.root / a["segmentation"] for a in anns}
-    for old in ds.masks_root.rglob("*.png"):  # an earlier export's (other images, --masks of the other kind)
-        if old not in made:
-            old.unlink()
-    ds.stamp_derived(ds.masks_root)
     return written
 
 
@@ -234,7 +236,7 @@ def occlusion_order(regs: list[dict]) -> list[tuple[int, int]]:
 
 
 def export_cocoa(out: Path) -> list[Path]:
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     written = []
     for split in SPLITS:
         src = ds.load("amodal", split)

@@ -22,7 +22,7 @@ from .image_files import dataset_srgb, save_depth, save_gray, save_jpeg, save_pa
 from .instance3d import instance_3d
 from .objio import read_vertices
 from .paths import Layout, stem
-from .raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec
+from .raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec, file_record
 
 
 def _depth(z: np.ndarray, far: float) -> np.ndarray:
@@ -134,8 +134,9 @@ def wanted(meta: RenderedHouse, post_outputs: dict[str, dict | None]) -> list[ou
 
 
 def _shard_ok(ds: Layout, house: str, split: str, done: dict, post_outputs: dict[str, dict | None]) -> bool:
-    """The shard was made from this DONE for this split, and every file it wrote is still there, whole
-    (the sizes it recorded: a truncated copy or a half-deleted folder is made again from raw)."""
+    """The shard was made from this DONE for this split, and every file it wrote is still there, unchanged
+    (the sizes and digests it recorded: a truncated copy, a deleted file or one flipped byte is made again
+    from raw)."""
     p = ds.shard(house)
     if not p.exists() or p.stat().st_mtime < ds.raw(house).done.stat().st_mtime:
         return False
@@ -146,7 +147,9 @@ def _shard_ok(ds: Layout, house: str, split: str, done: dict, post_outputs: dict
     if (old.version != shard.VERSION or old.split != split or old.fingerprint != done.get("fingerprint")
             or (old.outputs or {}) != post_outputs):
         return False
-    return all(_size(ds.path(kind, split, im.stem)) == size for im in old.images for kind, size in im.sizes.items())
+    paths = [(ds.path(kind, split, im.stem), rec) for im in old.images for kind, rec in im.files.items()]
+    return (all(_size(p) == rec.get("size") for p, rec in paths)  # sizes first: no file read for a missing one
+            and all(file_record(p) == rec for p, rec in paths))
 
 
 def _size(p: Path) -> int:
@@ -163,7 +166,6 @@ def process_house(ds: Layout, house: str, split: str, future_root: str,
     done = ds.raw(house).read_done() or {}
     if _shard_ok(ds, house, split, done, post_outputs):
         return shard.Shard.read(ds.shard(house))
-    ds.remove_house_outputs(house)  # in every split: nothing of an earlier build (other settings) survives
     meta = RenderedHouse.load(ds.raw(house).meta)
     job = Job.load(ds.raw(house).job)
     rays = HouseRays(job, future_root)
@@ -177,7 +179,7 @@ def process_house(ds: Layout, house: str, split: str, future_root: str,
             if (record := outputs.hook(o.producer or "")(ctx)) is not None:
                 im.records = {**(im.records or {}), o.kind: record}
             im.optional.append(o.kind)
-        im.sizes = {kind: _size(ds.path(kind, split, im.stem)) for kind in ds.VIEW_KINDS + tuple(im.optional)}
+        im.files = {kind: file_record(ds.path(kind, split, im.stem)) for kind in ds.VIEW_KINDS + tuple(im.optional)}
         images.append(im)
     out = shard.Shard(house, split, images, fingerprint=done.get("fingerprint"), outputs=post_outputs or None)
     out.write(ds.shard(house))

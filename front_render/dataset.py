@@ -111,7 +111,7 @@ class ImageRecord:
         of their own, listed in `volume_record["things"]`) and `frustum_mask`. About 90 MB at 256³."""
         if self.volume_record is None or self.root is None:
             return None
-        vol = SparseVolume.load(self.root / self.volume_record["file"])
+        vol = SparseVolume.load(self.root / self.volume_record["file"], self.volume_record.get("size"))
         return vol.grids(self.volume_record, self.K, self.width, self.height)
 
 
@@ -126,7 +126,10 @@ DEFAULT_FIELDS = tuple(f for f in FIELDS if f != "volume")  # the volume's dense
 def iter_split(root: str | Path, split: str = "train", future: str | Path | None = None) -> Iterator[ImageRecord]:
     """The split's records one at a time, streamed from the annotation files (coco_stream.py): memory stays
     that of one image whatever the split's size (`FrontPanoptic3D` holds them all for random access)."""
-    ds = Layout(Path(root))
+    yield from _iter(Layout.pinned(root), split, future)
+
+
+def _iter(ds: Layout, split: str, future: str | Path | None) -> Iterator[ImageRecord]:
     ds.require()
     future_root = ds.future_root(future)
     for im, got in coco_stream.split_groups(ds, split):
@@ -169,7 +172,8 @@ class FrontPanoptic3D(Sequence):
         if unknown := [f for f in fields if f not in FIELDS]:
             raise UsageError(f"fields: {unknown[0]!r} is not one of {', '.join(FIELDS)}")
         self.root, self.split, self.fields = Path(root), split, tuple(fields)
-        self.records = list(iter_split(self.root, split, future))
+        self.layout = Layout.pinned(self.root)  # held while this object lives: a post keeps its version's files
+        self.records = list(_iter(self.layout, split, future))
 
     def __len__(self) -> int:
         return len(self.records)

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import categories, coco_stream, records
-from .atomic import write_bytes, write_json
+from . import categories, coco_stream, derived, records
+from .atomic import write_bytes
 from .errors import InputError
 from .exrio import read_depth
 from .jsonio import read_json
+from .lock import OutLock
 from .paths import SPLITS, Layout
 
 DEPTH_VIEWS = 48  # per split, evenly spaced: depth histograms read these views' EXRs, not all of them
@@ -63,8 +64,7 @@ def gather(ds: Layout, depth_views: int = DEPTH_VIEWS) -> dict[str, SplitFacts]:
     """Facts per split and overall (`all`)."""
     facts = {}
     for split in SPLITS:
-        if ds.annotations("amodal", split).exists():
-            facts[split] = _split_facts(ds, split, depth_views)
+        facts[split] = _split_facts(ds, split, depth_views)
     total = SplitFacts()
     for f in facts.values():
         total.add(f)
@@ -285,9 +285,17 @@ def _table(facts: dict[str, SplitFacts]) -> str:
 
 
 def write_report(out: Path) -> Path:
-    ds = Layout(Path(out))
+    """Under OUT's lock (waiting for a post that holds it), of the version it pins."""
+    with OutLock(out, wait=True):
+        ds = Layout.pinned(out)
+        with derived.writing(ds, ds.report_root) as w:
+            index, plots = _write(ds)
+            w.record = {"plots": plots}
+    return index
+
+
+def _write(ds: Layout) -> tuple[Path, list[str]]:
     folder = ds.report_root
-    folder.mkdir(parents=True, exist_ok=True)
     version = ds.published_version()
     facts = gather(ds)
     plots = _draw(folder, facts, _sampler_rooms(ds))
@@ -301,8 +309,7 @@ def write_report(out: Path) -> Path:
             f"{html.escape(version or 'unversioned')} · <a href='../preview/index.html'>contact sheets</a></p>"
             f"{_EMPTY if not facts[ALL].images else ''}{_table(facts)}\n{figures}</html>")
     write_bytes(folder / "index.html", page.encode())
-    write_json(folder / "report.json", {"version": version, "plots": [n for n, _, _ in plots]}, indent=1)
-    return folder / "index.html"
+    return folder / "index.html", [n for n, _, _ in plots]
 
 
 _EMPTY = ("<p><strong>This annotation set has no image</strong>: every plot below is empty (post's summary and "
@@ -321,7 +328,7 @@ def is_current(ds: Layout) -> bool:
 
 
 def ensure_report(out: Path) -> Path:
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     return ds.report_root / "index.html" if is_current(ds) else write_report(out)
 
 

@@ -40,7 +40,7 @@ def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", fut
     subset, or one thing per image as Mesh R-CNN's evaluator wants); `source` names the detections in
     errors (their file). Predicted meshes (`model`) must lie under the 3D-FUTURE root, the folder of
     `source`, or `models`."""
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     ds.require()
     res: dict = {"split": split, "against": against}
     if predictions is not None:
@@ -70,7 +70,7 @@ def _detection_metrics(gt_doc: dict, predictions: list[dict], root: Path | None,
     with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its progress
         gt.createIndex()
     dets = [_detection(k, p, gt.imgs, source) for k, p in enumerate(predictions)]
-    models = {k: _model_path(p["model"], roots, f"$[{k}].model", source) for k, p in enumerate(predictions)
+    models = {k: _model(p["model"], roots, f"$[{k}].model", source) for k, p in enumerate(predictions)
               if "object_to_camera" in p and root is not None}
     truths = [seed_metrics.Truth(a["id"], a["image_id"], a["category_id"], _xyxy(a["bbox"]), a["segmentation"],
                                  records.usable_for_shape(a), bool(a.get("iscrowd", 0))) for a in gt.dataset["annotations"]]
@@ -164,9 +164,26 @@ def _xyxy(b) -> tuple[float, float, float, float]:
 MAX_MODEL_BYTES = 256 << 20  # a predicted mesh bigger than any 3D-FUTURE model is refused unread
 
 
-def _model_path(model: str, roots: list[Path], where: str, source: str | Path) -> Path:
+MAX_COORDINATE = 1e4  # metres: a predicted vertex farther out is damage (1e300 would overflow the metrics)
+
+
+def _model(model: str, roots: list[Path], where: str, source: str | Path) -> Path:
     """A predicted mesh: a regular file under one of `roots` (the 3D-FUTURE root, the predictions' folder,
-    --models), never anything else the process could read (/etc/passwd, /dev/zero)."""
+    --models), never anything else the process could read (/etc/passwd, /dev/zero), holding faces and
+    finite vertices."""
+    p = _model_path(model, roots, where, source)
+    try:
+        v, _ = shape_metrics.read(str(p))
+    except (OSError, ValueError) as e:
+        raise InputError(source, where, f"{p}: not a mesh ({e})") from None
+    if not np.isfinite(v).all() or np.abs(v).max() > MAX_COORDINATE:
+        raise InputError(source, where, f"{p}: vertices not finite or beyond {MAX_COORDINATE:g} m")
+    return p
+
+
+def _model_path(model: str, roots: list[Path], where: str, source: str | Path) -> Path:
+    if "\0" in model:
+        raise InputError(source, where, f"{model[:80]!r} holds a NUL byte")
     p = (Path(model) if Path(model).is_absolute() else roots[0] / model).resolve()
     if not any(p.is_relative_to(r.resolve()) for r in roots):
         raise InputError(source, where, f"{model!r} is outside the 3D-FUTURE root and the predictions' folders "

@@ -32,4 +32,9 @@ BY_NAME = {e.name: e for e in EXPORTERS}
 
 
 def export(name: str, out: Path, args) -> list[Path]:
-    return outputs.hook(BY_NAME[name].run)(out, args)
+    """Under OUT's lock (waiting for a post that holds it): what an export reads is one version, and two
+    exports never write one folder at once."""
+    from .lock import OutLock  # not at import: the CLI's parser reads this table
+
+    with OutLock(out, wait=True):
+        return outputs.hook(BY_NAME[name].run)(out, args)

@@ -9,11 +9,12 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from . import categories, objio
+from . import categories, derived, objio
 from .atomic import write_bytes
 from .conventions import transform_points
 from .errors import UsageError
 from .exrio import read_depth
+from .lock import OutLock
 from .paths import SPLITS, Layout, by_image
 
 
@@ -46,10 +47,16 @@ def image_scene(ds: Layout, split: str, image: dict, anns: list[dict], future: P
 
 
 def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None = None) -> list[Path]:
-    ds = Layout(Path(out))
-    future = ds.future_root(future)
-    if future is None:
-        raise UsageError(f"{ds.dataset_info}: no 3D-FUTURE root recorded; pass --future")
+    with OutLock(out, wait=True):
+        ds = Layout.pinned(out)
+        future = ds.future_root(future)
+        if future is None:
+            raise UsageError(f"{ds.dataset_info}: no 3D-FUTURE root recorded; pass --future")
+        with derived.writing(ds, ds.export3d_root):
+            return _scenes(ds, image_ids, future)
+
+
+def _scenes(ds: Layout, image_ids: set[int] | None, future: Path) -> list[Path]:
     written = []
     for split in SPLITS:
         d = ds.load("instances", split)
@@ -60,5 +67,4 @@ def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None 
             p = ds.export3d_root / split / f"{Path(im['file_name']).stem}.glb"
             write_bytes(p, image_scene(ds, split, im, by_img.get(im["id"], []), future).export(file_type="glb"))
             written.append(p)
-    ds.stamp_derived(ds.export3d_root)
     return written

@@ -51,7 +51,7 @@ def ensure_held(root: Path) -> None:
     one it locked. A no-op where this process holds no lock on OUT (library calls that took none)."""
     for fd, path in _FDS.values():
         if path.parent == Path(root) or path.parent.resolve() == Path(root).resolve():
-            if not _same_file(fd, path):
+            if not same_file(fd, path):
                 raise LockLostError(f"{path}: the lock file this writer holds was removed or replaced while it "
                                     "ran, so another writer may be in this OUT; stopped before publishing "
                                     "anything more (rerun when no other front-render writes here)")
@@ -75,7 +75,8 @@ def _read(fd: int) -> dict | None:
         return None
 
 
-def _same_file(fd: int, path: Path) -> bool:
+def same_file(fd: int, path: Path) -> bool:
+    """`fd` is open on the file now at `path` (neither unlinked nor replaced since)."""
     try:
         a, b = os.fstat(fd), os.stat(path)
     except FileNotFoundError:
@@ -87,8 +88,8 @@ class OutLock:
     """`with OutLock(out): ...` — raises LockedError when another live writer holds OUT. Leaving the
     block by an exception (Ctrl-C included) first removes the temporary files writers left in OUT."""
 
-    def __init__(self, out: Path):
-        self.root = Path(out)
+    def __init__(self, out: Path, wait: bool = False):
+        self.root, self.wait = Path(out), wait  # wait: for the writer holding OUT (exports), not fail at once
         self.path = self.root / LOCK_NAME
         self.fd: int | None = None
         self.key = ""
@@ -125,6 +126,10 @@ class OutLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            if self.wait:
+                log.warning("%s: waiting for the writer that holds it (%s)", self.root, _describe(_read(fd)))
+                fcntl.flock(fd, fcntl.LOCK_EX)
+                return self._take(fd)
             raise LockedError(f"{self.root}: another front-render is writing this OUT ({_describe(_read(fd))}); "
                               "wait for it or use another --out") from None
         except OSError as e:
@@ -134,11 +139,12 @@ class OutLock:
                         "into this OUT", self.path, e.strerror)
             self.fd, _HELD[self.key] = fd, 1
             return True  # no flock: nothing to re-check either
-        if not _same_file(fd, self.path):  # locked a file its last holder had just unlinked
+        if not same_file(fd, self.path):  # locked a file its last holder had just unlinked
             return False
         if old := _read(fd):
-            log.warning("%s: taking over a stale lock (%s): that writer stopped without releasing it",
-                        self.path, _describe(old))
+            log.warning("%s: taking over a stale lock (%s): that writer stopped without releasing it; its "
+                        "temporary files are removed", self.path, _describe(old))
+            sweep_temporaries(self.root)
         me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
               "command": " ".join(sys.argv)[:500]}
         os.ftruncate(fd, 0)
@@ -151,7 +157,7 @@ class OutLock:
     def _drop(self, fd: int) -> None:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # nobody else holds it: ours to remove
-            if _same_file(fd, self.path):
+            if same_file(fd, self.path):
                 self.path.unlink(missing_ok=True)
         except OSError:
             pass
@@ -167,7 +173,7 @@ class OutLock:
             return
         _HELD.pop(self.key, None)
         _FDS.pop(self.key, None)
-        ours = self.fd is None or _same_file(self.fd, self.path)  # a lost lock: OUT may be another writer's
+        ours = self.fd is None or same_file(self.fd, self.path)  # a lost lock: OUT may be another writer's
         if interrupted and ours:
             sweep_temporaries(self.root)
         if self.fd is not None:

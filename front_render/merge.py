@@ -146,15 +146,14 @@ def _copy(src: Path, out) -> None:
 
 def merge(ds: Layout, shards: list[ShardSummary], opt: SplitOptions, config: dict | None = None,
           settings_fp: str | None = None) -> dict:
-    """Global decisions and ids; publishes annotations/*, splits.json, dataset_info.json as one set, then
-    removes the per-view files of the images it dropped. Streamed: one shard in memory at a time."""
+    """Global decisions and ids; publishes annotations/*, splits.json, dataset_info.json as one set with the
+    manifest of the per-view files it names. Streamed: one shard in memory at a time."""
     shards = sorted(shards, key=lambda s: (SPLITS.index(s.split), s.house))
     jids = {split: set().union(*(s.jids for s in shards if s.split == split)) for split in SPLITS}
     shared = sorted(jids["train"] & jids["test"])
     houses = {sp: [s.house for s in shards if s.split == sp] for sp in SPLITS}
     counts = {sp: {"images": 0, "dropped": 0, "instances": 0, "usable_for_shape": 0, "ignored": 0} for sp in SPLITS}
-    dropped: list[tuple[str, str]] = []
-
+    views: dict[str, dict] = {}  # every per-view file the set names, with its size and digest (the manifest)
     shared_set = set(shared)
 
     def write(version: Layout) -> None:
@@ -166,16 +165,13 @@ def merge(ds: Layout, shards: list[ShardSummary], opt: SplitOptions, config: dic
                     if entries := _keep(ds, s.split, im, shared_set, opt, ids, counts[s.split]):
                         for kind, entry in entries.items():
                             streams[s.split].add(kind, entry if isinstance(entry, list) else [entry])
-                    else:
-                        dropped.append((s.split, im.stem))
+                        views.update({ds.rel(kind, s.split, im.stem): rec for kind, rec in im.files.items()})
             _write(version, streams, houses, shared, counts, opt, config, settings_fp)
         finally:
             for st in streams.values():
                 st.close()
 
-    publish(ds, write)
-    for sp, stem in dropped:  # only now: until the switch the old set may still show them
-        ds.remove_view_files(sp, stem)
+    publish(ds, write, views)  # the dropped images' files go with the old version
     return {"counts": counts, "shared_models": shared, "houses": houses}
 
 

@@ -20,8 +20,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .errors import InputError
+
 if TYPE_CHECKING:  # the decoders import numpy, PIL and OpenEXR when used: paths (and the CLI) need none
     import numpy as np
+
+
+class DamagedError(InputError):
+    """A per-view file that does not hold what its registry entry says (keys, shapes, dtypes, finite values)."""
+
+
+class BadDepthError(DamagedError):
+    """Depths that are NaN, infinite or negative (0 means no surface)."""
 
 
 @dataclass(frozen=True)
@@ -115,30 +125,73 @@ def _panoptic(p: Path) -> np.ndarray:
     return rgb_to_id(_rgb(p))
 
 
-def _depth(p: Path) -> np.ndarray:
-    from .exrio import read_depth
-
-    return read_depth(p)
-
-
 def _vectors(p: Path) -> np.ndarray:
     from .exrio import read_vectors
 
     return read_vectors(p)
 
 
+def _depth(p: Path) -> np.ndarray:
+    from .exrio import read_depth
+
+    return _finite_depth(p, "Z", read_depth(p))
+
+
+def _finite_depth(p: Path, field: str, d: np.ndarray) -> np.ndarray:
+    import numpy as np
+
+    if not np.isfinite(d).all() or (d < 0).any():
+        raise BadDepthError(p, field, f"{int((~np.isfinite(d)).sum())} NaN or infinite and {int((d < 0).sum())} "
+                           "negative depths (0 = no surface; metres otherwise)")
+    return d
+
+
+MAX_PIXELS = 1 << 26  # a per-view file's image size: a damaged header must not ask for terabytes
+
+
+def npz_arrays(p: Path, want: dict[str, tuple[str, int]]) -> dict[str, np.ndarray]:
+    """The arrays of an npz, each of the dtype kind (numpy's `i`, `u`, `f`) and number of dimensions `want`
+    says: a damaged file is a DamagedError naming it and the array."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if missing := sorted(set(want) - set(z.files)):
+                raise DamagedError(p, missing[0], f"missing (holds {', '.join(z.files) or 'nothing'})")
+            arrays = {k: z[k] for k in want}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise DamagedError(p, "npz", f"unreadable ({type(e).__name__}: {e})") from None
+    for k, (kinds, ndim) in want.items():
+        a = arrays[k]
+        if a.dtype.kind not in kinds or a.ndim != ndim:
+            raise DamagedError(p, k, f"is {a.dtype} with {a.ndim} dimensions, not {kinds} with {ndim}")
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise DamagedError(p, k, f"holds {int((~np.isfinite(a)).sum())} NaN or infinite values")
+    return arrays
+
+
 def _amodal_depth(p: Path) -> np.ndarray:
     """(N, H, W) float32: the k-th thing's depth over its amodal mask."""
     import numpy as np
 
-    with np.load(p) as z:
-        h, w = (int(v) for v in z["size"])
-        out = np.zeros((len(z["boxes"]), h, w), np.float32)
-        start = 0
-        for k, (x, y, bw, bh) in enumerate(z["boxes"].tolist()):
-            out[k, y:y + bh, x:x + bw] = z["values"][start:start + bw * bh].reshape(bh, bw)
-            start += bw * bh
-    return out
+    z = npz_arrays(p, {"size": ("iu", 1), "boxes": ("iu", 2), "values": ("f", 1)})
+    size, boxes = z["size"].tolist(), z["boxes"].astype(np.int64)
+    if len(size) != 2 or not 0 < size[0] * size[1] <= MAX_PIXELS:
+        raise DamagedError(p, "size", f"{size} is no image size")
+    h, w = size
+    if boxes.shape[1:] != (4,) or (boxes < 0).any() or (boxes[:, 0] + boxes[:, 2] > w).any() \
+            or (boxes[:, 1] + boxes[:, 3] > h).any():
+        raise DamagedError(p, "boxes", f"not (N, 4) boxes x, y, w, h inside the {w}x{h} image")
+    if len(z["values"]) != int((boxes[:, 2] * boxes[:, 3]).sum()):
+        raise DamagedError(p, "values", f"{len(z['values'])} values, the boxes cover {int((boxes[:, 2] * boxes[:, 3]).sum())}")
+    out = np.zeros((len(boxes), h, w), np.float32)
+    start = 0
+    for k, (x, y, bw, bh) in enumerate(boxes.tolist()):
+        out[k, y:y + bh, x:x + bw] = z["values"][start:start + bw * bh].reshape(bh, bw)
+        start += bw * bh
+    return _finite_depth(p, "values", out)
 
 
 DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,
@@ -172,7 +225,12 @@ def decode(kind: str, path: Path) -> Any:
     name = BY_KIND[kind].decoder
     if name is None:
         raise ValueError(f"{kind}: no decoder (its records say how to read it)")
-    return DECODERS[name](path)
+    try:
+        return DECODERS[name](path)
+    except DamagedError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, SyntaxError) as e:  # PIL's, OpenEXR's and numpy's
+        raise DamagedError(path, kind, f"cannot be decoded ({type(e).__name__}: {e})") from None
 
 
 def markdown() -> str:

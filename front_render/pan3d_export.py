@@ -27,8 +27,8 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from . import categories
-from .atomic import atomic_path, write_bytes, write_json
+from . import categories, derived
+from .atomic import atomic_path, write_bytes
 from .errors import UsageError
 from .exrio import read_depth, write_depth
 from .image_files import rgb_to_id
@@ -61,7 +61,7 @@ def _sparse(path: Path, dims, locations: np.ndarray, values: np.ndarray, dtype: 
 def _check(ds: Layout) -> list[tuple[str, dict]]:
     """Every image of the dataset with its split; one grid and one camera for all (their frustum mask is
     one file)."""
-    images = [(sp, im) for sp in SPLITS if ds.annotations("instances", sp).exists()
+    images = [(sp, im) for sp in SPLITS
               for im in ds.load("instances", sp)["images"]]
     if not images or any(im.get("volume") is None for _, im in images):
         raise UsageError(f"{ds.root}: built without --volume (no frustum grid per view); run post or build with --volume")
@@ -73,15 +73,21 @@ def _check(ds: Layout) -> list[tuple[str, dict]]:
 
 
 def export_panoptic_reconstruction(out: Path, classes: str = "pan3d", progress: bool = True) -> Path:
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     images = _check(ds)
     root = ds.root / "panoptic_reconstruction"
+    with derived.writing(ds, root) as w:
+        w.record = _write(ds, images, root, classes, progress)
+    return root
+
+
+def _write(ds: Layout, images: list, root: Path, classes: str, progress: bool) -> dict:
     first = images[0][1]
     s = settings_of(first["volume"])
     fm = frustum_mask(np.asarray(first["K"], float), first["width"], first["height"], s)
     _sparse(root / "frustum_mask.npz", fm.shape, np.argwhere(fm), np.ones(int(fm.sum())), "<f4")
     lists: dict[str, list[str]] = {sp: [] for sp in SPLITS}
-    amap = {a["image_id"]: a for sp in SPLITS if ds.annotations("panoptic", sp).exists()
+    amap = {a["image_id"]: a for sp in SPLITS
             for a in ds.load("panoptic", sp)["annotations"]}
     for sp, im in tqdm(images, desc="panoptic-reconstruction", unit="image", disable=not progress):
         name = f"{im['house_uid']}/{im['view_index']:04d}"
@@ -89,10 +95,8 @@ def export_panoptic_reconstruction(out: Path, classes: str = "pan3d", progress: 
         lists[sp].append(name)
     for sp, names in lists.items():
         write_bytes(root / f"{sp}.txt", "".join(f"{n}\n" for n in names).encode())
-    write_json(root / "front-render.json", {"version": ds.published_version(), "classes": classes,
-                                            "intrinsic": first["K"], "image_size": [first["width"], first["height"]],
-                                            "grid": s.as_dict()}, indent=1)
-    return root
+    return {"classes": classes, "intrinsic": first["K"], "image_size": [first["width"], first["height"]],
+            "grid": s.as_dict()}
 
 
 def _frame(ds: Layout, sp: str, im: dict, pan: dict, folder: Path, key: str, classes: str) -> None:
@@ -111,7 +115,7 @@ def _frame(ds: Layout, sp: str, im: dict, pan: dict, folder: Path, key: str, cla
         seg2d[m, 1] = number.get(seg["id"], 0) if seg.get("instance_id") is not None else 0
     with atomic_path(folder / f"segmap_{key}.mapped.npz") as tmp, open(tmp, "wb") as f:
         np.save(f, seg2d)
-    vol = SparseVolume.load(ds.root / rec["file"])
+    vol = SparseVolume.load(ds.root / rec["file"], rec["size"])  # a damaged file: one line, nothing exported
     dims = (rec["size"],) * 3
     _sparse(folder / f"geometry_{key}.df", dims, vol.locations, vol.distance, "<f4")
     band = vol.distance < LABEL_BAND

@@ -6,11 +6,12 @@ import os
 import re
 import shutil
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from . import outputs
-from .atomic import write_json
+from .atomic import is_temporary
 from .errors import FrontRenderError, InputError
 from .jsonio import read_object
 from .raw_contract import DONE_FORMAT, ContractError, RawFiles, RenderedHouse, file_record
@@ -104,9 +105,34 @@ class RawHouse:
 
 @dataclass(frozen=True)
 class Layout:
-    """Where every file of one OUT lives (raw renders, shards, the dataset); readers and writers alike."""
+    """Where every file of one OUT lives (raw renders, shards, the dataset); readers and writers alike.
+
+    `version` pins the annotation set (publish.py): its files are read from that version's folder, not
+    through `.published/current`, so a post that publishes meanwhile cannot mix two sets under a reader.
+    `Layout.pinned(out)` makes one and holds the version for the reader's lifetime (`_pin`)."""
 
     root: Path
+    version: str | None = None
+    _pin: Any = field(default=None, compare=False, repr=False)
+
+    @classmethod
+    def pinned(cls, out: str | Path, check: bool = True) -> Layout:
+        """OUT, its published version resolved once and held (readers, exports); an unversioned OUT (an
+        older front-render's, or a copy that resolved the links) reads its real folders. `check`: every file
+        of the set is there with its size (validate, which reports rather than stops, checks it itself)."""
+        from .versions import check_set, pin
+
+        root = Path(out)
+        held = pin(root)
+        ds = cls(root, held.version, held) if held else cls(root)
+        if check:
+            check_set(ds.set_root)
+        return ds
+
+    @property
+    def set_root(self) -> Path:
+        """Where the annotation set's files are read from: the pinned version's folder, else OUT."""
+        return self.published_root / self.version if self.version else self.root
 
     def raw(self, house: str) -> RawHouse:
         _check_name(house)
@@ -169,11 +195,17 @@ class Layout:
 
     @property
     def dataset_info(self) -> Path:
-        return self.root / "dataset_info.json"
+        return self.set_root / "dataset_info.json"
 
     @property
     def splits(self) -> Path:
-        return self.root / "splits.json"
+        return self.set_root / "splits.json"
+
+    @property
+    def manifest(self) -> Path:
+        """The version's own list (publish.py): every file of the set and every per-view file it names,
+        with size and digest."""
+        return self.set_root / "manifest.json"
 
     @property
     def cameras(self) -> Path:
@@ -186,7 +218,9 @@ class Layout:
         return self.root / ".published"
 
     def published_version(self) -> str | None:
-        """The version folder the annotation set is read from now (publish.py)."""
+        """The version this Layout is pinned to, else the one `.published/current` names now (publish.py)."""
+        if self.version:
+            return self.version
         try:
             return os.readlink(self.published_root / "current")
         except OSError:
@@ -230,10 +264,6 @@ class Layout:
                 pan3d: pan3d / "front-render.json", self.masks_root: self.masks_root / "front-render.json",
                 self.export3d_root: self.export3d_root / "front-render.json"}
 
-    def stamp_derived(self, folder: Path) -> None:
-        """Record in a derived folder the published version it was made from."""
-        write_json(self.derived()[folder], {"version": self.published_version()})
-
     @property
     def shards_root(self) -> Path:
         return self.root / "shards"
@@ -243,7 +273,16 @@ class Layout:
 
     @property
     def annotations_root(self) -> Path:
-        return self.root / "annotations"
+        return self.set_root / "annotations"
+
+    def set_names(self) -> set[str]:
+        """Every path, relative to a version folder, that post or an export may write into a set: the files a
+        version owns (publish.py removes exactly these of an old one; anything else there is a user's)."""
+        names = {"splits.json", "dataset_info.json", "manifest.json", "annotations/panoptic_categories.json"}
+        for sp in SPLITS:
+            names |= {f"annotations/{k}_{sp}.json" for k in ("instances", "amodal", "panoptic", "cocoa")}
+            names |= {f"annotations/{f.format(split=sp)}" for f in MESHRCNN_FILES.values()}
+        return names
 
     def annotations(self, kind: str, split: str) -> Path:
         """kind: instances | amodal | panoptic, and the exports' beside them: cocoa (consumer_exports.py)"""
@@ -276,34 +315,42 @@ class Layout:
         """One split's files of a per-view kind (an image root for detectron2)."""
         return self.root / kind / split
 
-    def remove_house_outputs(self, house: str) -> None:
-        """Every per-view file of the house in every split, and its shard (not its raw renders)."""
-        pattern = re.compile(rf"{re.escape(house)}_\d+")  # not house_b's files for house "house"
-        for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
-            for split in SPLITS:
-                folder = self.folder(kind, split)
-                for p in folder.glob(f"{house}_*") if folder.is_dir() else ():
-                    if pattern.fullmatch(p.stem):
-                        p.unlink(missing_ok=True)
-        self.shard(house).unlink(missing_ok=True)
-
     def remove_house(self, house: str) -> None:
-        """The house is gone from OUT: its raw folder and its outputs."""
+        """The house is gone from OUT: its raw folder and its shard (its per-view files go when post publishes
+        a set without it: until then the published set still shows them)."""
         raw = self.reset_raw(house)
         raw.root.rmdir()
-        self.remove_house_outputs(house)
+        self.shard(house).unlink(missing_ok=True)
+
+    def sweep_view_files(self, keep: set[str]) -> list[str]:
+        """Remove every per-view file of front-render's naming (`<house>_<view>.<ext>` in a kind's split
+        folder) that `keep` (paths relative to OUT) does not name, and the temporaries a dead writer left
+        there. Returns the other files found there (a user's), which stay."""
+        others = []
+        for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
+            ext = f".{outputs.BY_KIND[kind].ext}"
+            for split in SPLITS:
+                folder = self.folder(kind, split)
+                for name in sorted(os.listdir(folder)) if folder.is_dir() else ():
+                    rel = f"{kind}/{split}/{name}"
+                    if rel in keep:
+                        continue
+                    if is_temporary(name) or (name.endswith(ext) and _VIEW_STEM.fullmatch(name[:-len(ext)])):
+                        (folder / name).unlink(missing_ok=True)
+                    else:
+                        others.append(rel)
+        return others
 
     @property
     def input_digests(self) -> Path:
         """The content-digest cache of input files (house_inputs.InputDigests)."""
         return self.root / ".input_digests.json"
 
-    def remove_view_files(self, split: str, s: str) -> None:
-        for kind in self.VIEW_KINDS + self.OPTIONAL_KINDS:
-            self.path(kind, split, s).unlink(missing_ok=True)
-
     VIEW_KINDS = outputs.ALWAYS  # the per-view files (outputs.py)
     OPTIONAL_KINDS = outputs.OPTIONAL  # those written only when asked for
+
+
+_VIEW_STEM = re.compile(r".+_\d+")  # paths.stem's
 
 
 def _check_name(house: str) -> None:

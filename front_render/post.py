@@ -95,8 +95,8 @@ def _post_locked(ds: Layout, opt: SplitOptions, progress: bool) -> dict:
     houses, settings_fp, future_root = _universe(ds)
     splits = assign_splits(houses, opt)
     sharded = {p.stem for p in ds.shards_root.glob("*.json")} if ds.shards_root.is_dir() else set()
-    for h in sorted((set(houses) | sharded) - set(splits)):  # left out (--splits-subset) or forgotten
-        ds.remove_house_outputs(h)
+    for h in sorted((set(houses) | sharded) - set(splits)):  # left out (--splits-subset) or forgotten: their
+        ds.shard(h).unlink(missing_ok=True)  # per-view files go once a set without them is published
     earlier = {f["house"]: f for f in failures.read(ds.failures)}
     missing, ready = [], []
     for h in sorted(splits):

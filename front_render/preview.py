@@ -106,7 +106,7 @@ def volume_tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
     image = ctx.image
     rec = image["volume"]
     s = settings_of(rec)
-    grids = SparseVolume.load(ctx.ds.root / rec["file"]).dense(s.size, s.truncation)
+    grids = SparseVolume.load(ctx.ds.root / rec["file"], s.size).dense(s.size, s.truncation)
     cls, _ = first_surface(grids["distance"], grids["semantic"], np.asarray(rec["grid_to_camera"]), image["K"],
                            image["width"], image["height"], s)
     out = np.zeros(cls.shape + (3,), np.uint8)
@@ -127,12 +127,10 @@ def _light_caption(image: dict) -> str:
 
 
 def write_preview(out: Path, max_images: int | None = None) -> Path:
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     folder = ds.root / "preview"
     rows = []
     for split in SPLITS:
-        if not ds.annotations("panoptic", split).exists():
-            continue
         for image, got in itertools.islice(coco_stream.split_groups(ds, split), max_images):  # streamed
             sheet = contact_sheet(ds, split, image, got["panoptic"][0], got["amodal"])
             rel = f"{split}/{Path(image['file_name']).stem}.png"

@@ -13,8 +13,8 @@ from . import records
 from .atomic import write_json
 from .jsonio import read_object
 
-VERSION = 5  # 4: window labels seen through openings, camera-mode exposure records; 5: records and
-# outputs by kind (outputs.py)
+VERSION = 6  # 4: window labels seen through openings, camera-mode exposure records; 5: records and
+# outputs by kind (outputs.py); 6: every file's size and digest (the version's manifest is made of them)
 
 
 @dataclass
@@ -70,8 +70,8 @@ class View:
     lighting: dict[str, Any] | None = None  # the exposure applied and, natural or mixed, the view's sun and sky
     records: dict[str, dict[str, Any]] | None = None  # an optional output's record, by kind (the producer's:
     # segment ids local)
-    sizes: dict[str, int] = field(default_factory=dict)  # bytes of every file written: a shard is reused only
-    # while they are all there, whole
+    files: dict[str, dict[str, Any]] = field(default_factory=dict)  # kind -> size and digest of every file
+    # written (raw_contract.file_record): a shard is reused only while they are all there, unchanged
 
 
 @dataclass

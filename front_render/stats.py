@@ -15,12 +15,9 @@ OCCLUSION_BINS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 
 def compute(out: Path) -> dict:
     """Streamed (coco_stream.py): a split of any size in the memory of its counters."""
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     res = {}
     for split in SPLITS:
-        if not ds.annotations("instances", split).exists():
-            continue
-
         def stream(kind: str, key: str, split=split):
             cls = records.ImageEntry if key == "images" else records.ANNOTATION_RECORDS[kind]
             return coco_stream.checked(ds.annotations(kind, split), key, cls)

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from . import categories, coco_stream, masks, objio, outputs, raycast, records
+from . import categories, coco_stream, masks, objio, outputs, raycast, records, version_check
+from .atomic import is_temporary
 from .config import EXPOSURES, IOU_MIN, LIGHTING, MODES
 from .errors import InputError
 from .image_context import ImageContext
@@ -25,6 +26,7 @@ from .pools import spawn_pool
 
 CHECKS = ("files", "structure", "json_fields", "categories", "id_links", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "splits", "orphans", "pose_reprojection",
+          "manifest", "shard_3d",
           *(o.kind for o in outputs.VIEW_OUTPUTS if o.check))  # + one per optional output with a check
 
 
@@ -128,7 +130,7 @@ def _worst(diff: np.ndarray, bad: np.ndarray, n: int = 3) -> str:
 def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, workers: int = 1) -> Report:
     """Streamed (coco_stream.py): one image of the annotation files in memory at a time, and what must be
     compared across images (ids, houses, models, stems) as sets."""
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out, check=False)
     rep = Report()
     c = rep.checks
     info = _load(ds.dataset_info, c["files"])
@@ -136,7 +138,7 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     future = ds.future_root(future) if isinstance(info, dict) else future
     _read_settings(info, rep)
     shared = set(splits_doc["shared_models"]) if _splits_doc_ok(splits_doc) else None
-    seen = _Seen(shared)
+    seen = _Seen(shared, version_check.Shards(ds))
     per_split: dict[str, _SplitSeen] = {}
     with _Poses(iou_min, workers, c["pose_reprojection"]) as poses:
         for split in SPLITS:
@@ -154,6 +156,7 @@ def validate(out: Path, future: Path | None = None, iou_min: float = IOU_MIN, wo
     _check_splits(splits_doc, per_split, c["splits"])
     rep.checks["structure"](bool(seen.images) or not per_split, "the dataset has no image")
     _check_orphans(ds, per_split, c["orphans"])
+    _check_manifest(ds, per_split, c["manifest"])
     clash = sorted(set(rep.unseen_ids) & seen.annotations)
     c["id_links"](not clash and len(set(rep.unseen_ids)) == len(rep.unseen_ids), lambda: "ids of things no pixel "
                   f"sees (in --volume's records) repeat or are annotation ids ({clash[:3]})")
@@ -165,6 +168,7 @@ class _Seen:
     """What validate keeps across images and splits."""
 
     shared: set[str] | None  # splits.json's shared models (None: splits.json is broken, its own finding)
+    shards: version_check.Shards  # what post derived, to compare the annotations with
     images: set[int] = field(default_factory=set)
     annotations: set[int] = field(default_factory=set)
 
@@ -327,6 +331,8 @@ def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses:
         _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
     ctx.things = list(inst_by_id.values())
     _optional_outputs(ctx, rep)
+    version_check.compare(seen.shards.view(im["house_uid"], ctx.stem), got["instances"], f"instances_{split}",
+                          c["shard_3d"])
 
 
 def _optional_outputs(ctx: ImageContext, rep: Report) -> None:
@@ -346,7 +352,10 @@ def _optional_outputs(ctx: ImageContext, rep: Report) -> None:
         got, want = outputs.named(ctx.image, o.kind), ctx.ds.rel(o.kind, ctx.split, ctx.stem)
         if c(got == want, lambda o=o, got=got, want=want: f"{where}: its {o.kind} file is {got!r}, not {want!r}") \
                 and o.check:
-            outputs.hook(o.check)(ctx, rep.checks[o.kind])
+            try:
+                outputs.hook(o.check)(ctx, rep.checks[o.kind])
+            except InputError as e:  # a damaged file (outputs.decode, SparseVolume.load): this image's finding
+                rep.checks[o.kind](False, str(e))
 
 
 def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, c: Check) -> None:
@@ -559,6 +568,9 @@ def _depth_file(ctx: ImageContext, kind: str, W: int, H: int, c) -> np.ndarray |
     p = ctx.path(kind)
     try:
         d = ctx.read(kind)
+    except outputs.BadDepthError as e:
+        c["depth"](False, f"{e}: depth not finite or negative")
+        return None
     except Exception as e:  # OpenEXR raises several types for missing / foreign files
         c["files"](False, f"{p}: {type(e).__name__}: {e}")
         return None
@@ -618,8 +630,21 @@ def _check_splits(doc, per_split: dict[str, _SplitSeen], c: Check) -> None:
           f"shared_models: {sorted(map(str, in_both - set(doc['shared_models'])))[:3]}")
 
 
+def _check_manifest(ds: Layout, per_split: dict[str, _SplitSeen], c: Check) -> None:
+    """Every file of the version matches its manifest, which names exactly the per-view files the entries do."""
+    views = version_check.manifest_files(ds, c)
+    if views is None or len(per_split) < len(SPLITS):
+        return
+    named = {ds.rel(kind, split, s) for split, got in per_split.items() for kind, stems in got.stems.items()
+             for s in stems}
+    c(named == views, lambda: f"{ds.manifest}: names {len(views - named)} per-view files no image entry names and "
+      f"misses {len(named - views)} that entries name, e.g. {sorted(views ^ named)[0]}")
+
+
 def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:
-    """Per-view files that no image entry refers to (stale files of a dropped view or removed house)."""
+    """Per-view files that no image entry refers to (stale files of a dropped view or removed house), but for
+    those of an older version still being read (publish.py keeps them until its reader ends)."""
+    older = version_check.older_views(ds)
     for kind in ds.VIEW_KINDS + ds.OPTIONAL_KINDS:
         folder = ds.root / kind
         if not folder.is_dir():
@@ -630,5 +655,7 @@ def _check_orphans(ds: Layout, per_split: dict, c: Check) -> None:
                 continue  # that split's annotation files are broken: already a failure, nothing to compare
             stems = got.stems.get(kind, set()) if got else set()
             for p in sorted(sub.iterdir()) if sub.is_dir() else [sub]:
-                c(sub.name in SPLITS and p.stem in stems, lambda p=p: f"{p.relative_to(ds.root)}: no image entry "
-                  "refers to it")
+                if is_temporary(p.name):  # a dead writer's, no reader's: the next post removes it
+                    continue
+                c((sub.name in SPLITS and p.stem in stems) or f"{kind}/{sub.name}/{p.name}" in older,
+                  lambda p=p: f"{p.relative_to(ds.root)}: no image entry refers to it")

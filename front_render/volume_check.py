@@ -9,13 +9,13 @@ every visible thing with such a pixel has voxels under its own id.
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import categories
+from .errors import InputError
 from .volume_grid import SparseVolume, in_frustum, settings_of
 
 if TYPE_CHECKING:
@@ -51,9 +51,9 @@ def check_volume(root: Path, im: dict, anns: list[dict], depth: np.ndarray | Non
     if not c(isinstance(rec, dict) and all(k in rec for k in RECORD_KEYS), f"{where}: record lacks one of {RECORD_KEYS}"):
         return
     try:
-        vol = SparseVolume.load(root / rec["file"])
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
-        c(False, f"{rec['file']}: {type(e).__name__}: {e}")
+        vol = SparseVolume.load(root / rec["file"], rec["size"])
+    except InputError as e:
+        c(False, str(e))
         return
     trunc = rec["truncation"]
     c(not len(vol.locations) or int(vol.locations.max()) < rec["size"], f"{rec['file']}: voxels outside the "

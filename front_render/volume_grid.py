@@ -118,12 +118,25 @@ class SparseVolume:
                                 semantic=self.semantic[order].astype(np.uint8), segment=self.segment[order].astype(np.uint16))
 
     @classmethod
-    def load(cls, path: Path) -> SparseVolume:
-        with np.load(path) as z:
-            size = int(z["size"])
-            mask = np.unpackbits(z["mask"], count=size**3).reshape((size,) * 3).astype(bool)
-            return cls(np.argwhere(mask), z["distance"].astype(np.float32) * float(z["unit"]), z["semantic"],
-                       z["segment"])
+    def load(cls, path: Path, size: int | None = None) -> SparseVolume:
+        """The file, checked (keys, dtypes, shapes, finite values, and `size`, the record's grid, where
+        given): a damaged one is a DamagedError naming it and the array."""
+        from .outputs import DamagedError, npz_arrays
+
+        z = npz_arrays(path, {"mask": ("u", 1), "size": ("iu", 0), "unit": ("f", 0), "distance": ("u", 1),
+                              "semantic": ("u", 1), "segment": ("u", 1)})
+        n = int(z["size"])
+        if not 0 < n <= 1024 or (size is not None and n != size):
+            raise DamagedError(path, "size", f"{n}, not the grid's {size}" if size else f"{n} is no grid size")
+        if len(z["mask"]) != -(-n**3 // 8) or not 0 < float(z["unit"]) <= 1:
+            raise DamagedError(path, "mask", f"{len(z['mask'])} bytes or unit {float(z['unit'])} do not fit a {n}³ grid")
+        mask = np.unpackbits(z["mask"], count=n**3).reshape((n,) * 3).astype(bool)
+        held = int(mask.sum())
+        if any(len(z[k]) != held for k in ("distance", "semantic", "segment")):
+            raise DamagedError(path, "distance", f"{held} voxels held, but distance, semantic and segment hold "
+                               f"{[len(z[k]) for k in ('distance', 'semantic', 'segment')]}")
+        return cls(np.argwhere(mask), z["distance"].astype(np.float32) * float(z["unit"]), z["semantic"],
+                   z["segment"])
 
     def grids(self, record: dict, K, width: int, height: int) -> dict[str, np.ndarray]:
         """What a model trains on, from the image's `volume` record: `distance` (voxels), `semantic`,

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from . import coco_stream, outputs
-from .atomic import atomic_path, write_json
+from . import coco_stream, derived, outputs
+from .atomic import atomic_path
 from .config import SAMPLES_PER_SHARD
 from .jsonio import read_json
 from .paths import SPLITS, Layout
@@ -57,15 +57,20 @@ def _sample(ds: Layout, split: str, image: dict, got: dict[str, list[dict]]) -> 
 def export_webdataset(out: Path, samples_per_shard: int = SAMPLES_PER_SHARD, progress: bool = True) -> list[Path]:
     """Every split's shards and the manifest; shards of an earlier export that this one did not write are
     removed. Memory: one sample at a time (the annotation files are streamed, coco_stream.py)."""
-    ds = Layout(Path(out))
+    ds = Layout.pinned(out)
     ds.require()
+    with derived.writing(ds, ds.webdataset_root) as w:
+        written, per_split = _shards(ds, samples_per_shard, progress)
+        w.record = {"samples_per_shard": samples_per_shard, "splits": per_split}
+    return written
+
+
+def _shards(ds: Layout, samples_per_shard: int, progress: bool) -> tuple[list[Path], dict[str, dict]]:
     folder = ds.webdataset_root
     written: list[Path] = []
     per_split: dict[str, dict] = {}
     counts = read_json(ds.dataset_info).get("counts", {})
     for split in SPLITS:
-        if not ds.annotations("instances", split).exists():
-            continue
         bar = tqdm(total=counts.get(split, {}).get("images"), desc=f"webdataset {split}", unit="image",
                    disable=not progress)
         groups = coco_stream.split_groups(ds, split)
@@ -82,12 +87,7 @@ def export_webdataset(out: Path, samples_per_shard: int = SAMPLES_PER_SHARD, pro
             k += 1
         bar.close()
         per_split[split] = {"samples": n, "shards": k, "urls": f"{split}-{{000000..{max(k - 1, 0):06d}}}.tar"}
-    for old in folder.glob("*.tar"):
-        if old not in written:
-            old.unlink()
-    write_json(ds.webdataset_manifest, {"version": ds.published_version(), "samples_per_shard": samples_per_shard,
-                                        "splits": per_split}, indent=1)
-    return written
+    return written, per_split
 
 
 def run(out: Path, a) -> list[Path]:

@@ -113,3 +113,15 @@ def fake_built(sample_data, tmp_path_factory):
                    "--samples", "1", "--views-per-house", "4", "--normals", "--albedo"])
     assert rc == 0
     return Layout(out)
+
+
+def reseal(out: Path, *edited: Path) -> None:
+    """A test that edits a per-view file on purpose (a seam pixel, a swapped label) records its new digest in
+    the dataset's manifest, so that validate judges the edit by the rule under test, not as damage."""
+    from front_render.raw_contract import file_record
+
+    manifest = Path(out) / "manifest.json"
+    doc = json.loads(manifest.read_text())
+    for p in edited:
+        doc["views"][str(Path(p).relative_to(out))] = file_record(p)
+    manifest.write_text(json.dumps(doc, sort_keys=True, separators=(",", ":")))

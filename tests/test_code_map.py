@@ -13,15 +13,15 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "typed_json", "lock", "volume_grid", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
+             "atomic", "jsonio", "versions", "derived", "shard", "typed_json", "lock", "volume_grid", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
     "sample": {"sample_houses", "shapes"},
     "load": {"front3d", "cameras", "textures", "house_inputs"},
     "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
                "certify"},
-    "post": {"post", "splits", "convert", "shard", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth",
+    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth",
              "pass_outputs"},
-    "consume": {"dataset", "coco_stream", "exporters", "validate", "image_context", "volume_check", "amodal_depth_check",
+    "consume": {"dataset", "coco_stream", "exporters", "validate", "version_check", "image_context", "volume_check", "amodal_depth_check",
                 "pass_output_checks", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
                 "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets"},

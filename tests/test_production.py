@@ -64,6 +64,13 @@ def test_ray_executor_matches_local(sample_data, reference_run, tmp_path):
     for rel in ref:
         if rel.startswith(("images/", "preview/")) or rel == "dataset_info.json":
             continue  # denoised RGB may differ in the last bit with other thread counts; config records threads
+        if rel == "manifest.json":  # the same but for those RGB files' digests (and dataset_info's)
+            ref_m, got_m = (json.loads(x[rel]) for x in (ref, got))
+            for m in (ref_m, got_m):
+                m["views"] = {k: v for k, v in m["views"].items() if not k.startswith("images/")}
+                m["set"].pop("dataset_info.json")
+            assert ref_m == got_m
+            continue
         assert ref[rel] == got[rel], rel
     report = json.loads((out / "run_report.json").read_text())
     assert report["houses"]["ok"] == 3 and report["views_rendered"] == 9

@@ -26,6 +26,7 @@ from front_render.exrio import read_depth
 from front_render.image_files import rgb_to_id
 from front_render.pan3d_export import pan3d_class
 from front_render.paths import SPLITS, Layout
+from front_render.validate import validate
 from front_render.volume import SPACING, lattice
 from front_render.volume_grid import (
     SparseVolume,
@@ -36,7 +37,7 @@ from front_render.volume_grid import (
     settings_of,
 )
 
-from .conftest import renders
+from .conftest import renders, reseal
 
 PAN3D_K = np.array([[277.1281435, 0, 159.5], [0, 277.1281435, 119.5], [0, 0, 1]])
 
@@ -266,7 +267,9 @@ def test_validate_checks_the_volume_and_catches_a_swapped_thing(build, request, 
     a, b = things[0], things[1] if len(things) > 1 else 999
     vol.segment[vol.segment == a] = b  # thing a's voxels now claim to be thing b (or one of no record)
     vol.save(out / rec["file"], rec["size"], rec["truncation"])
-    assert main(["validate", str(out)]) == 1
+    reseal(out, out / rec["file"])  # the volume's own check must find it, not only the manifest
+    rep = validate(out)
+    assert rep.checks["volume"].failures and not rep.checks["manifest"].failures
 
 
 def test_the_reader_gives_dense_grids_with_annotation_ids(volume_build):

@@ -30,7 +30,7 @@ from front_render.render import Execution, render_houses
 from front_render.validate import SEAM_FRACTION, seams_only, validate
 
 from . import scenes
-from .conftest import renders
+from .conftest import renders, reseal
 
 CLI = [sys.executable, "-m", "front_render.cli"]
 SMALL = ["--resolution", "32x24", "--samples", "1"]
@@ -97,6 +97,7 @@ def test_seam_pixels_pass_and_a_layout_region_in_front_fails(built_dataset, tmp_
     vs, us = np.nonzero((d > 1.0) & (lay > 0))
     lay[vs[0], us[0]] = d[vs[0], us[0]] - 0.5  # one seam pixel: allowed, and reported as info
     write_depth(p, lay)
+    reseal(ds, p)
     rep = validate(ds)
     assert rep.ok and rep.notes and p.name in rep.notes[0]
     lay[vs[0]:vs[0] + 2, us[0]:us[0] + 2] = 0.05  # a 2x2 region of layout in front: a corruption
