@@ -30,7 +30,7 @@ from front_render.atomic import write_json  # noqa: E402
 
 # file_record is counted only where the version calls it (the digests of what convert writes and of the set;
 # the raw renders' checksums in DONE predate it)
-POST_PARTS = ("raw_contract.py:file_record<convert.py,publish.py", "paths.py:sweep_view_files", "publish.py:_damage",
+POST_PARTS = ("raw_contract.py:file_record<convert.py,publish.py",  # convert.py: _shard_ok and process_house "paths.py:sweep_view_files", "publish.py:_damage",
               "publish.py:_retire", "versions.py:manifest_bytes", "versions.py:check_set")
 VALIDATE_PARTS = ("version_check.py:manifest_files", "version_check.py:compare", "version_check.py:view",
                   "version_check.py:older_views", "versions.py:check_set", "coco_stream.py:_scan")
@@ -115,6 +115,8 @@ def sample(work: Path) -> list[dict]:
     shutil.rmtree(out / "shards")
     t, st = _profiled(lambda: main(["post", str(out), "--post-workers", "1"]))
     rows = [_row("post from raw, 3 sample houses x 6 views at 320x240", t, _cumulative(st, POST_PARTS))]
+    t, st = _profiled(lambda: main(["post", str(out), "--post-workers", "1"]))  # every shard reused: each file
+    rows.append(_row("post again (shards reused: every per-view file hashed)", t, _cumulative(st, POST_PARTS)))
     t, st = _profiled(lambda: validate(out))
     rows.append(_row("validate, the same", t, _cumulative(st, VALIDATE_PARTS)))
     shutil.rmtree(root)

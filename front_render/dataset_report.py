@@ -286,7 +286,7 @@ def _table(facts: dict[str, SplitFacts]) -> str:
 
 def write_report(out: Path) -> Path:
     """Under OUT's lock (waiting for a post that holds it), of the version it pins."""
-    with OutLock(out, wait=True):
+    with OutLock(out, export=True):
         ds = Layout.pinned(out)
         with derived.writing(ds, ds.report_root) as w:
             index, plots = _write(ds)

@@ -55,13 +55,12 @@ def _read(path: Path) -> Any:
         return None
 
 
-def _state(ds: Layout, folder: Path) -> tuple[Path, Any, set[str], set[str]]:
-    """The record, what it says, and the folder's own and other files (paths relative to the folder)."""
+def _state(ds: Layout, folder: Path) -> tuple[Path, set[str], set[str]]:
+    """The record, and the folder's own and other files (paths relative to the folder)."""
     record = ds.derived()[folder]
     present = set(files_under(folder)) - {record.name} if folder.is_dir() else set()
-    made = _read(record)
-    own = _own(present, made)
-    return record, made, own, present - own
+    own = _own(present, _read(record))
+    return record, own, present - own
 
 
 def _remove(folder: Path, rels: set[str]) -> None:
@@ -87,7 +86,7 @@ def writing(ds: Layout, folder: Path) -> Iterator[Writing]:
     """Rewrite a derived folder (under OUT's lock, from the version `ds` is pinned to): on success its record
     names that version and exactly the files the export made; an export that fails (a damaged input) leaves
     nothing of its own behind."""
-    record, _, own, others = _state(ds, folder)
+    record, own, others = _state(ds, folder)
     folder.mkdir(parents=True, exist_ok=True)
     write_json(record, {"version": None, "foreign": sorted(others)})  # from here on, all else is this export's
     _remove(folder, own)
@@ -113,7 +112,7 @@ def drop(ds: Layout, folder: Path) -> None:
     """The folder's own files and record go (it describes another version); the others stay."""
     if not folder.is_dir():
         return
-    record, _, own, others = _state(ds, folder)
+    record, own, others = _state(ds, folder)
     _remove(folder, own)
     record.unlink(missing_ok=True)
     prune(folder)

@@ -36,5 +36,5 @@ def export(name: str, out: Path, args) -> list[Path]:
     exports never write one folder at once."""
     from .lock import OutLock  # not at import: the CLI's parser reads this table
 
-    with OutLock(out, wait=True):
+    with OutLock(out, export=True):
         return outputs.hook(BY_NAME[name].run)(out, args)

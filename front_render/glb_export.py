@@ -47,7 +47,7 @@ def image_scene(ds: Layout, split: str, image: dict, anns: list[dict], future: P
 
 
 def export_3d(out: Path, image_ids: set[int] | None = None, future: Path | None = None) -> list[Path]:
-    with OutLock(out, wait=True):
+    with OutLock(out, export=True):
         ds = Layout.pinned(out)
         future = ds.future_root(future)
         if future is None:

@@ -75,6 +75,15 @@ def _read(fd: int) -> dict | None:
         return None
 
 
+def _holder(fd: int) -> dict | None:
+    """Who holds the lock: a holder that has just taken it may not have written its name yet."""
+    for _ in range(100):
+        if (holder := _read(fd)) is not None:
+            return holder
+        time.sleep(0.01)
+    return None
+
+
 def same_file(fd: int, path: Path) -> bool:
     """`fd` is open on the file now at `path` (neither unlinked nor replaced since)."""
     try:
@@ -88,8 +97,10 @@ class OutLock:
     """`with OutLock(out): ...` — raises LockedError when another live writer holds OUT. Leaving the
     block by an exception (Ctrl-C included) first removes the temporary files writers left in OUT."""
 
-    def __init__(self, out: Path, wait: bool = False):
-        self.root, self.wait = Path(out), wait  # wait: for the writer holding OUT (exports), not fail at once
+    def __init__(self, out: Path, export: bool = False):
+        """`export`: an export, which waits for the writer holding OUT (and a writer waits for it: an export is
+        short and changes no annotation), where two writers refuse each other at once."""
+        self.root, self.export = Path(out), export
         self.path = self.root / LOCK_NAME
         self.fd: int | None = None
         self.key = ""
@@ -126,8 +137,10 @@ class OutLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            if self.wait:
-                log.warning("%s: waiting for the writer that holds it (%s)", self.root, _describe(_read(fd)))
+            holder = _holder(fd)
+            if self.export or (holder or {}).get("export"):
+                log.warning("%s: waiting for %s that holds it (%s)", self.root,
+                            "the export" if (holder or {}).get("export") else "the writer", _describe(holder))
                 fcntl.flock(fd, fcntl.LOCK_EX)
                 return self._take(fd)
             raise LockedError(f"{self.root}: another front-render is writing this OUT ({_describe(_read(fd))}); "
@@ -146,7 +159,7 @@ class OutLock:
                         "temporary files are removed", self.path, _describe(old))
             sweep_temporaries(self.root)
         me = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-              "command": " ".join(sys.argv)[:500]}
+              "command": " ".join(sys.argv)[:500], "export": self.export}
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps(me).encode(), 0)
         self.fd = fd

@@ -119,7 +119,7 @@ class Layout:
     def pinned(cls, out: str | Path, check: bool = True) -> Layout:
         """OUT, its published version resolved once and held (readers, exports); an unversioned OUT (an
         older front-render's, or a copy that resolved the links) reads its real folders. `check`: every file
-        of the set is there with its size (validate, which reports rather than stops, checks it itself)."""
+        the set's manifest lists is there (validate, which reports rather than stops, checks it itself)."""
         from .versions import check_set, pin
 
         root = Path(out)

@@ -101,28 +101,41 @@ def test_a_reader_paused_between_its_files_while_post_publishes_reads_one_versio
 
 # 2. exports describe the set they name; two at once never leave a half manifest
 
-def test_an_export_paused_mid_way_keeps_post_out_and_describes_its_version(ds, tmp_path):
+def _started(cmd: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(log, "w"), text=True)
+
+
+def _webdataset_matches(out: Path) -> bool:
+    """The shards (where a post has not dropped them) hold exactly what the version their manifest names says."""
+    if not (out / "webdataset" / "manifest.json").exists():
+        return True
+    manifest = json.loads((out / "webdataset" / "manifest.json").read_text())
+    assert manifest["version"] == _version(out)
+    want = _iscrowd(out)
+    tars = [f for f in manifest["files"] if f.endswith(".tar")]
+    assert sorted(tars) == sorted(p.name for p in (out / "webdataset").glob("*.tar"))  # no half manifest
+    for t in tars:
+        with tarfile.open(out / "webdataset" / t) as tar:
+            for m in (m for m in tar.getmembers() if m.name.endswith(".json")):
+                for inst in json.loads(tar.extractfile(m).read())["instances"]:
+                    assert inst["iscrowd"] == want[inst["id"]]
+    return True
+
+
+def test_a_post_and_a_second_export_started_during_an_export_wait_and_no_export_describes_another_set(ds, tmp_path):
+    before = _iscrowd(ds)
     export, _, resume = _paused("front_render.webdataset_export:_sample", 2, tmp_path, "export", "--format",
                                 "webdataset", str(ds), "--samples-per-shard", "2")
-    post = subprocess.run([*CLI, "post", str(ds), *OTHER_SET], capture_output=True, text=True)
-    assert post.returncode == 2 and "another front-render is writing this OUT" in post.stderr
-    assert "export" in post.stderr  # names the holder
-    second = subprocess.Popen([*CLI, "export", "--format", "webdataset", str(ds)], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)  # waits for the first
+    post = _started([*CLI, "post", str(ds), *OTHER_SET], tmp_path / "post.err")
+    second = _started([*CLI, "export", "--format", "webdataset", str(ds)], tmp_path / "second.err")
+    for name, p in (("post", post), ("second", second)):  # both wait on the paused export (a file barrier)
+        _wait_for(lambda name=name: "waiting for the export that holds it" in (tmp_path / f"{name}.err").read_text(),
+                  f"the {name} to wait", p)
+    assert _iscrowd(ds) == before  # nothing published while the export reads
     resume.touch()
-    assert export.wait() == 0 and second.wait() == 0, second.stderr.read()
-    manifest = json.loads((ds / "webdataset" / "manifest.json").read_text())
-    assert manifest["version"] == _version(ds)
-    tars = sorted(p.name for p in (ds / "webdataset").glob("*.tar"))
-    assert tars == sorted(manifest["files"][i] for i in range(len(manifest["files"])) if manifest["files"][i]
-                          .endswith(".tar")) == ["test-000000.tar", "train-000000.tar"]  # the second's, whole
-    want = _iscrowd(ds)
-    for t in tars:
-        with tarfile.open(ds / "webdataset" / t) as tar:
-            for m in tar.getmembers():
-                if m.name.endswith(".json"):
-                    for inst in json.loads(tar.extractfile(m).read())["instances"]:
-                        assert inst["iscrowd"] == want[inst["id"]]
+    assert export.wait() == 0 and post.wait() == 0 and second.wait() == 0, (tmp_path / "second.err").read_text()
+    assert _iscrowd(ds) != before  # the post published the other set after the first export
+    assert _webdataset_matches(ds)
 
 
 def test_an_export_started_while_post_publishes_waits_and_reads_the_new_set(ds, tmp_path):
@@ -462,7 +475,7 @@ def _soak_result(out: Path, sets: dict, what: str, p: subprocess.Popen, counts: 
         return
     counts["exports"] += 1
     if what == "webdataset":
-        with OutLock(out, wait=True):  # no post drops the shards while they are checked
+        with OutLock(out, export=True):  # no post drops the shards while they are checked
             if not (out / "webdataset" / "manifest.json").exists():
                 return  # a post published another set after it: its shards went with the old version
             manifest = json.loads((out / "webdataset" / "manifest.json").read_text())
