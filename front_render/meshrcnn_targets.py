@@ -85,17 +85,24 @@ def targets(root: Path, split: str, prefix: str) -> list[dict]:
 
 
 def covered(verts: np.ndarray, faces: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Which points (xs, ys) a triangle of the ROI-normalised mesh covers (its x, y: image axes)."""
-    p = verts[:, :2]
+    """Which points of the grid (xs, ys: a meshgrid of two axes) a triangle of the ROI-normalised mesh covers
+    (its x, y: image axes). Each triangle tests only the grid points inside its bounding box: a real
+    3D-FUTURE model (tens of thousands of faces) costs seconds, where testing every point took minutes."""
+    xa, ya = xs[0], ys[:, 0]
+    ox, oy = np.argsort(xa, kind="stable"), np.argsort(ya, kind="stable")
+    sx, sy = xa[ox], ya[oy]
+    t = verts[:, :2][faces]  # (F, 3, 2)
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    d = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    x0, x1 = np.searchsorted(sx, t[..., 0].min(1), "left"), np.searchsorted(sx, t[..., 0].max(1), "right")
+    y0, y1 = np.searchsorted(sy, t[..., 1].min(1), "left"), np.searchsorted(sy, t[..., 1].max(1), "right")
     out = np.zeros(xs.shape, bool)
-    for a, b, c in faces:
-        t = p[[a, b, c]]
-        d = (t[1, 0] - t[0, 0]) * (t[2, 1] - t[0, 1]) - (t[2, 0] - t[0, 0]) * (t[1, 1] - t[0, 1])
-        if abs(d) < 1e-12:
-            continue
-        w1 = ((xs - t[0, 0]) * (t[2, 1] - t[0, 1]) - (t[2, 0] - t[0, 0]) * (ys - t[0, 1])) / d
-        w2 = ((t[1, 0] - t[0, 0]) * (ys - t[0, 1]) - (xs - t[0, 0]) * (t[1, 1] - t[0, 1])) / d
-        out |= (w1 >= 0) & (w2 >= 0) & (w1 + w2 <= 1)
+    for f in np.flatnonzero((np.abs(d) >= 1e-12) & (x1 > x0) & (y1 > y0)):
+        cols, rows = ox[x0[f]:x1[f]], oy[y0[f]:y1[f]]
+        px, py = xa[cols][None, :] - t[f, 0, 0], ya[rows][:, None] - t[f, 0, 1]
+        w1 = (px * e2[f, 1] - e2[f, 0] * py) / d[f]
+        w2 = (e1[f, 0] * py - px * e1[f, 1]) / d[f]
+        out[np.ix_(rows, cols)] |= (w1 >= 0) & (w2 >= 0) & (w1 + w2 <= 1)
     return out
 
 
