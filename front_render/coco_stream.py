@@ -9,8 +9,6 @@ increasing id order, annotations (and panoptic entries) in the order of their im
 
 from __future__ import annotations
 
-import io
-import re
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -18,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import ijson
-import numpy as np
 
 from . import records
+from .bounded_json import bounded_open
 from .errors import InputError
 from .jsonio import reading
 
@@ -28,50 +26,6 @@ from .jsonio import reading
 _TYPES = {"start_map": "object", "start_array": "list", "string": "str", "number": "number", "boolean": "bool",
           "null": "null"}
 KEPT = ("categories",)  # the small top-level values an outline holds
-MAX_DEPTH = 64  # lists and objects in lists and objects: a COCO record needs 6; deeper is damage
-MAX_STRING = 1 << 28  # bytes of one JSON string (an RLE of a 16k x 16k mask is a few MB)
-_STRING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"')  # unrolled: one C loop per run of plain bytes
-_DEPTH = np.zeros(256, np.int8)
-_DEPTH[list(b"[{")], _DEPTH[list(b"]}")] = 1, -1
-
-
-class _Bounded(io.RawIOBase):
-    """The file as ijson reads it, its nesting depth and string lengths checked on the way: ijson's prefixes
-    grow with the depth, so a 400 KB `[[[[...]]]]` would cost it tens of gigabytes before any record is
-    built. The check is bytes at C speed: strings cut out by a regex, brackets summed by numpy."""
-
-    def __init__(self, path: Path, f):
-        self.path, self.f, self.depth, self.carry = path, f, 0, b""
-
-    def readable(self) -> bool:
-        return True
-
-    def readinto(self, b) -> int:
-        data = self.f.read(len(b))
-        self._scan(data)
-        b[:len(data)] = data
-        return len(data)
-
-    def _scan(self, data: bytes) -> None:
-        buf = self.carry + data
-        text = _STRING.sub(b"", buf)
-        cut = text.find(b'"')  # a string the chunk ends inside: scanned again with the next chunk
-        self.carry = buf[len(buf) - (len(text) - cut):] if cut >= 0 else b""
-        if len(self.carry) > MAX_STRING:
-            raise InputError(self.path, "$", f"a string longer than {MAX_STRING} bytes (a damaged file)")
-        steps = _DEPTH[np.frombuffer(text[:cut] if cut >= 0 else text, np.uint8)]
-        if steps.size:
-            depth = self.depth + np.cumsum(steps, dtype=np.int64)
-            if depth.max() > MAX_DEPTH:
-                raise InputError(self.path, "$", f"nested deeper than {MAX_DEPTH} levels of lists or objects (a "
-                                 "COCO record needs 6): a damaged file")
-            self.depth = int(depth[-1])
-
-
-@contextmanager
-def _open(path: Path):
-    with open(path, "rb") as f:
-        yield io.BufferedReader(_Bounded(path, f), 1 << 20)
 
 
 @dataclass
@@ -97,7 +51,7 @@ def outline(path: Path) -> Outline:
     types: dict[str, str] = {}
     builders: dict[str, ijson.ObjectBuilder] = {}
     key = None
-    with _errors(path), _open(path) as f:
+    with _errors(path), bounded_open(path) as f:
         for n, (prefix, event, value) in enumerate(ijson.parse(f)):
             if n == 0 and event != "start_map":
                 raise InputError(path, "$", f"expected an object, got {_TYPES.get(event, event)}")
@@ -115,7 +69,7 @@ def outline(path: Path) -> Outline:
 
 def items(path: Path, key: str) -> Iterator[Any]:
     """The elements of the top-level list `key`, one at a time (none when it is absent or not a list)."""
-    with _errors(path), _open(path) as f:
+    with _errors(path), bounded_open(path) as f:
         yield from ijson.items(f, f"{key}.item", use_float=True)
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import ijson
 
 from . import shard
+from .bounded_json import bounded_open
 from .errors import InputError
 from .paths import Layout
 from .raw_contract import file_record
@@ -25,10 +26,9 @@ def manifest_files(ds: Layout, c: Check) -> set[str] | None:
     path = ds.manifest
     views: set[str] = set()
     try:
-        with open(path, "rb") as f:
-            for key in ("set", "views"):
-                f.seek(0)
-                root = ds.set_root if key == "set" else ds.root
+        for key in ("set", "views"):
+            root = ds.set_root if key == "set" else ds.root
+            with bounded_open(path) as f:
                 for rel, rec in ijson.kvitems(f, key, use_float=True):
                     _one(root, str(rel), rec, c)
                     if key == "views":
@@ -37,7 +37,7 @@ def manifest_files(ds: Layout, c: Check) -> set[str] | None:
         c(False, f"{path}: missing (a set published by an older front-render); `front-render post OUT` publishes "
           "it with its manifest")
         return None
-    except (OSError, ijson.JSONError) as e:
+    except (OSError, InputError, ijson.JSONError) as e:
         c(False, f"{path}: unreadable: {e}")
         return None
     return views
@@ -50,9 +50,9 @@ def older_views(ds: Layout) -> set[str]:
     for v in sorted(ds.published_root.glob("v-*")) if ds.version else ():
         if v.name != ds.version:
             try:
-                with open(v / "manifest.json", "rb") as f:
+                with bounded_open(v / "manifest.json") as f:
                     out |= {str(k) for k, _ in ijson.kvitems(f, "views")}
-            except (OSError, ijson.JSONError):
+            except (OSError, InputError, ijson.JSONError):
                 continue
     return out
 

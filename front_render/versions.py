@@ -20,6 +20,7 @@ from pathlib import Path
 
 import ijson
 
+from .bounded_json import bounded_open
 from .errors import InputError
 from .lock import same_file
 
@@ -82,15 +83,15 @@ def check_set(set_root: Path) -> None:
     a file, validate compares digests): a deleted file is one line naming it, never a reader's empty result.
     A set without a manifest (an older front-render's) is not checked."""
     manifest = set_root / "manifest.json"
-    try:
-        f = open(manifest, "rb")
-    except FileNotFoundError:
+    if not manifest.is_file():
         return
-    with f:
-        try:
-            for rel, _ in ijson.kvitems(f, "set"):  # "set" sorts before "views": the large part is not read
-                if not (set_root / rel).is_file():
+    try:
+        with bounded_open(manifest) as f:
+            for prefix, event, rel in ijson.parse(f):
+                if prefix == "set" and event == "map_key" and not (set_root / rel).is_file():
                     raise InputError(set_root / rel, "$", "file not found (manifest.json lists it: the published "
                                      "set is damaged; `front-render post OUT` publishes it again)")
-        except ijson.JSONError as e:
-            raise InputError(manifest, "$", f"malformed JSON: {e}") from None
+                if prefix == "set" and event == "end_map":
+                    return  # "set" sorts before "views": the large part is never read
+    except ijson.JSONError as e:
+        raise InputError(manifest, "$", f"malformed JSON: {e}") from None

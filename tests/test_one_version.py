@@ -318,6 +318,15 @@ def test_json_nested_200000_deep_is_one_line_in_a_bounded_memory(ds):
         assert "nested deeper than 64 levels" in r.stderr and "instances_train.json" in r.stderr, cmd
 
 
+def test_a_manifest_nested_200000_deep_is_one_line_for_readers_and_a_finding_for_validate(ds, capsys):
+    m = ds / "manifest.json"
+    m.write_text(m.read_text().replace('"views":{', '"views":{"x":' + "[" * 200_000 + "]" * 200_000 + ",", 1))
+    r = _limited([*CLI, "stats", str(ds)])
+    assert r.returncode == 2 and "manifest.json: $: nested deeper than 64 levels" in r.stderr
+    assert main(["validate", str(ds)]) == 1
+    assert "manifest.json: unreadable" in capsys.readouterr().out
+
+
 def test_a_removed_annotations_link_still_reads_the_published_set_and_a_missing_file_is_one_line(ds, capsys):
     assert main(["stats", str(ds), "--json"]) == 0
     full = capsys.readouterr().out
