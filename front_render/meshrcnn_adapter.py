@@ -138,12 +138,34 @@ def config(train: str, test: str | None = None, *, size: tuple[int, int], iterat
     return cfg
 
 
+def evaluator(dataset_name: str, cfg):
+    """Mesh R-CNN's Pix3DEvaluator, whose closing table lists only the categories with test things: its own
+    looks up the AP of every category of the file (all 34), computed only for those present, and raises
+    KeyError ('box_ap@0.5 - Children Cabinet') at the end of any training on a split without some class."""
+    from meshrcnn.evaluation import Pix3DEvaluator, pix3d_evaluation
+
+    class PresentCategories(Pix3DEvaluator):
+        def _eval_predictions(self):
+            table = pix3d_evaluation.vis_utils.print_instances_class_histogram
+
+            def present(counts, names, results):
+                kept = [i for i, n in enumerate(counts) if n > 0]
+                table([counts[i] for i in kept], [names[i] for i in kept], results)
+
+            pix3d_evaluation.vis_utils.print_instances_class_histogram = present  # its module's name for it
+            try:
+                super()._eval_predictions()
+            finally:
+                pix3d_evaluation.vis_utils.print_instances_class_histogram = table
+
+    return PresentCategories(dataset_name, cfg, False)
+
+
 def trainer(cfg):
-    """Mesh R-CNN's trainer (tools/train_net.py's: DefaultTrainer, its mapper, Pix3DEvaluator) with our
-    mapper."""
+    """Mesh R-CNN's trainer (tools/train_net.py's: DefaultTrainer, its mapper, Pix3DEvaluator, here one that
+    skips categories without test things) with our mapper."""
     from detectron2.data import build_detection_test_loader, build_detection_train_loader
     from detectron2.engine import DefaultTrainer
-    from meshrcnn.evaluation import Pix3DEvaluator
 
     class Trainer(DefaultTrainer):
         @classmethod
@@ -156,7 +178,7 @@ def trainer(cfg):
 
         @classmethod
         def build_evaluator(cls, cfg, dataset_name):
-            return Pix3DEvaluator(dataset_name, cfg, False)
+            return evaluator(dataset_name, cfg)
 
     return Trainer(cfg)
 

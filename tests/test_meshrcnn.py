@@ -109,10 +109,9 @@ def _one_per_image(root, split):
     return {"images": imgs, "annotations": anns, "categories": amodal["categories"]}, ev
 
 
-def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_path, monkeypatch):
+def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_path):
     import torch
     from detectron2.structures import Boxes, Instances
-    from meshrcnn.evaluation import pix3d_evaluation
     from meshrcnn.utils import shape as shape_utils
 
     from front_render import objio
@@ -148,8 +147,10 @@ def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_pa
     meta = f"t_front_{split}_eval1"
     meshrcnn_adapter.register(exported, prefix="t_front")
     cfg = meshrcnn_adapter.config(meta, size=(ours_gt["images"][0]["width"], ours_gt["images"][0]["height"]))
-    monkeypatch.setattr(pix3d_evaluation.vis_utils, "print_instances_class_histogram", lambda *a, **k: None)
-    evaluator = pix3d_evaluation.Pix3DEvaluator(meta, cfg, False)
+    # the trainer's own evaluator (detectron2 calls it after the last iteration): the eval1 file lists all 34
+    # categories and not all have test things, which made Mesh R-CNN's closing table raise KeyError
+    evaluator = meshrcnn_adapter.trainer(cfg).build_evaluator(cfg, meta)
+    assert len({a["category_id"] for a in ours_gt["annotations"]}) < len(THING_IDS)
     evaluator.reset()
     for im, dets in pix3d_inputs:
         inst = Instances((im["height"], im["width"]))
