@@ -184,14 +184,15 @@ def _amodal_depth(p: Path) -> np.ndarray:
     if boxes.shape[1:] != (4,) or (boxes < 0).any() or (boxes[:, 0] + boxes[:, 2] > w).any() \
             or (boxes[:, 1] + boxes[:, 3] > h).any():
         raise DamagedError(p, "boxes", f"not (N, 4) boxes x, y, w, h inside the {w}x{h} image")
-    if len(z["values"]) != int((boxes[:, 2] * boxes[:, 3]).sum()):
-        raise DamagedError(p, "values", f"{len(z['values'])} values, the boxes cover {int((boxes[:, 2] * boxes[:, 3]).sum())}")
+    if len(z["values"]) != (covered := int((boxes[:, 2] * boxes[:, 3]).sum())):
+        raise DamagedError(p, "values", f"{len(z['values'])} values, the boxes cover {covered}")
+    values = _finite_depth(p, "values", z["values"])  # the crops, before the (N, H, W) stack is made
     out = np.zeros((len(boxes), h, w), np.float32)
     start = 0
     for k, (x, y, bw, bh) in enumerate(boxes.tolist()):
-        out[k, y:y + bh, x:x + bw] = z["values"][start:start + bw * bh].reshape(bh, bw)
+        out[k, y:y + bh, x:x + bw] = values[start:start + bw * bh].reshape(bh, bw)
         start += bw * bh
-    return _finite_depth(p, "values", out)
+    return out
 
 
 DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,
