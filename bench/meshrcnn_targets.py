@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +22,12 @@ def main() -> None:
     ap.add_argument("--split", default="train")
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
+    t = time.monotonic()
     r = target_ious(a.out, a.split)
+    seconds = time.monotonic() - t
     res = {k: {"mean": round(float(np.mean(v)), 4), "min": round(float(np.min(v)), 4), "things": len(v)}
            for k, v in r.items()}
+    res["seconds_per_thing"] = round(seconds / max(1, len(r["mesh"])), 3)  # reported, never asserted
     text = json.dumps(res, indent=1)
     print(text)
     if a.json:

@@ -1,5 +1,5 @@
 """`front-render`: sample | inspect | render | post | build | validate | evaluate | stats | report | preview | export |
-export-3d."""
+export-3d | experiment."""
 
 from __future__ import annotations
 
@@ -419,6 +419,39 @@ def cmd_export(a) -> int:
     return 0
 
 
+def cmd_experiment(a) -> int:
+    from .experiment import SCHEDULES, markdown, run
+
+    Layout(a.out).require()
+    _warn_if_being_written(a.out)
+    base = SCHEDULES[a.schedule]
+    schedule = dataclasses.replace(base, **{k: v for k, v in (("iterations", a.iterations), ("batch", a.batch), ("lr", a.lr),
+                                                   ("device", a.device)) if v is not None})
+    table = run(a.out, a.work, schedule, a.seed, a.mesh_score)
+    print(markdown(table))
+    print(f"experiment: {Layout(a.out).experiment_root / 'index.html'} (checkpoints and predictions: {a.work})")
+    return 0
+
+
+def _experiment_command(sub) -> None:
+    p = sub.add_parser("experiment", help="the seed's table: Mesh R-CNN (1) baseline vs (2) partial loss, and "
+                       "Panoptic FPN for PQ, trained and scored on a built dataset (needs the Mesh R-CNN stack)")
+    p.add_argument("out", type=Path)
+    p.add_argument("--schedule", default="cpu", choices=("cpu", "cuda"),
+                   help="cpu: 200 steps of 2 images, ResNet-18, minutes; cuda: Mesh R-CNN's Pix3D schedule "
+                   "(11k steps of 16 images, ResNet-50) (default %(default)s)")
+    p.add_argument("--iterations", type=_int_at_least(1), help="steps (default: the schedule's)")
+    p.add_argument("--batch", type=_int_at_least(1), help="images per step (default: the schedule's)")
+    p.add_argument("--lr", type=_number(0), help="base learning rate (default: the schedule's)")
+    p.add_argument("--device", help="torch device (default: the schedule's)")
+    p.add_argument("--seed", type=_int_at_least(0), default=1, help="one seed for every model (default 1)")
+    p.add_argument("--mesh-score", type=_number(0), help="write predicted meshes for detections scoring at least "
+                   "this (default 0.3)")
+    p.add_argument("--work", type=Path, default=Path("output/experiment"),
+                   help="checkpoints, predictions and meshes (default %(default)s)")
+    p.set_defaults(fn=cmd_experiment)
+
+
 def _reader_commands(sub) -> None:
     """The commands that read a built dataset."""
     p = sub.add_parser("preview", help="contact sheets + index.html under OUT/preview")
@@ -504,6 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
     _post_args(p)
     p.set_defaults(fn=cmd_build)
     _reader_commands(sub)
+    _experiment_command(sub)
     return ap
 
 

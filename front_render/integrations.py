@@ -51,14 +51,21 @@ def register_meshrcnn(root: str | Path, prefix: str = "front3d_meshrcnn") -> lis
     return names
 
 
-def register_panoptic_separated(root: str | Path, prefix: str = "front3d_panoptic") -> list[str]:
-    """`<prefix>_<split>_separated` for Panoptic FPN (set INPUT.MASK_FORMAT=bitmask: masks are RLE)."""
+def register_panoptic_separated(root: str | Path, prefix: str = "front3d_panoptic",
+                                ds: Layout | None = None) -> list[str]:
+    """`<prefix>_<split>_separated` for Panoptic FPN (set INPUT.MASK_FORMAT=bitmask: masks are RLE); `ds`, a
+    pinned Layout of `root`, names the version to read. A name registered before is replaced."""
+    from detectron2.data import DatasetCatalog, MetadataCatalog
     from detectron2.data.datasets import register_coco_panoptic_separated
 
-    ds = Layout(Path(root).resolve())
+    ds = ds or Layout(Path(root).resolve())
     ds.require()
     names = []
     for split in SPLITS:
+        for name in (f"{prefix}_{split}_separated", f"{prefix}_{split}_stuffonly"):
+            if name in DatasetCatalog.list():
+                DatasetCatalog.remove(name)
+                MetadataCatalog.remove(name)
         register_coco_panoptic_separated(
             f"{prefix}_{split}", panoptic_separated_metadata(ds.built_with("classes", "seed")),
             str(ds.folder("images", split)), str(ds.folder("panoptic", split)), str(ds.annotations("panoptic", split)),

@@ -5,7 +5,8 @@ that is usable for shape (centred, its model not shared with test, not a sliver)
 trainer runs unchanged around three pieces here:
 
 - `register(root)`: `<prefix>_<split>` from `meshrcnn_<split>_all.json` (every visible thing, its
-  `usable` flag and annotation id) and `<prefix>_<split>_eval1` (one thing per image, for
+  `usable` flag and annotation id), `<prefix>_<split>_usable` (only the usable ones: the seed's baseline,
+  which trains every head on them) and `<prefix>_<split>_eval1` (one thing per image, for
   Pix3DEvaluator). Run `front-render export --format meshrcnn OUT` first.
 - `Mapper`: Mesh R-CNN's mapper, plus `gt_usable` and `gt_ann_ids` on each image's instances.
 - `FrontMeshRCNNROIHeads` (in detectron2's ROI_HEADS_REGISTRY): Mesh R-CNN's ROI heads whose z, voxel
@@ -62,15 +63,20 @@ def load(json_file: Path, root: Path) -> list[dict]:
              "image_id": im["id"], "focal": im["focal"], "annotations": per_image[im["id"]]} for im in d["images"]]
 
 
-def register(root: str | Path, prefix: str = "front3d_meshrcnn") -> list[str]:
+REGISTERED = {"all": "{prefix}_{split}", "train": "{prefix}_{split}_usable", "eval1": "{prefix}_{split}_eval1"}
+
+
+def register(root: str | Path, prefix: str = "front3d_meshrcnn", ds: Layout | None = None) -> list[str]:
+    """`ds`: a pinned Layout of `root`, so that what trains is the version it holds."""
     from detectron2.data import DatasetCatalog, MetadataCatalog
 
     from .integrations import thing_metadata
 
     root = Path(root).resolve()
-    ds, names = Layout(root), []
+    ds, names = ds or Layout(root), []
     for split in SPLITS:
-        for kind, name in (("all", f"{prefix}_{split}"), ("eval1", f"{prefix}_{split}_eval1")):
+        for kind, pattern in REGISTERED.items():
+            name = pattern.format(prefix=prefix, split=split)
             json_file = ds.meshrcnn(split, kind)
             if not json_file.is_file():
                 raise FileNotFoundError(f"{json_file}: run `front-render export --format meshrcnn {root}` first")
@@ -85,7 +91,8 @@ def register(root: str | Path, prefix: str = "front3d_meshrcnn") -> list[str]:
 
 
 def config(train: str, test: str | None = None, *, size: tuple[int, int], iterations: int = 100,
-           output_dir: str | Path = "output/meshrcnn", depth: int = 18, lr: float = 0.005):
+           output_dir: str | Path = "output/meshrcnn", depth: int = 18, lr: float = 0.005, batch: int = 2,
+           device: str = "cpu", seed: int = -1):
     """A Mesh R-CNN config for our data, from scratch (no pretrained weights), CPU unless changed.
 
     `size` is the exported (width, height): training and testing run at that size so the exported camera
@@ -97,18 +104,9 @@ def config(train: str, test: str | None = None, *, size: tuple[int, int], iterat
     cfg = get_cfg()
     get_meshrcnn_cfg_defaults(cfg)
     m = cfg.MODEL
-    m.DEVICE, m.WEIGHTS = "cpu", ""
     m.MASK_ON = m.VOXEL_ON = m.MESH_ON = m.ZPRED_ON = True
-    m.BACKBONE.NAME, m.BACKBONE.FREEZE_AT = "build_resnet_fpn_backbone", 0
-    m.RESNETS.DEPTH, m.RESNETS.NORM = depth, "GN"  # GN: no frozen statistics to learn without weights
-    m.RESNETS.RES2_OUT_CHANNELS = 64 if depth < 50 else 256
-    m.RESNETS.OUT_FEATURES = m.FPN.IN_FEATURES = ["res2", "res3", "res4", "res5"]
-    m.FPN.NORM = "GN"
-    m.ANCHOR_GENERATOR.SIZES = [[8], [16], [32], [64], [128]]
-    m.RPN.IN_FEATURES = ["p2", "p3", "p4", "p5", "p6"]
-    m.RPN.POST_NMS_TOPK_TRAIN = m.RPN.POST_NMS_TOPK_TEST = 200
-    m.ROI_HEADS.NAME, m.ROI_HEADS.IN_FEATURES = ROI_HEADS, ["p2", "p3", "p4", "p5"]
-    m.ROI_HEADS.NUM_CLASSES, m.ROI_HEADS.BATCH_SIZE_PER_IMAGE = len(categories.THING_IDS), 64
+    from_scratch(cfg, size, depth, device)
+    m.ROI_HEADS.NAME = ROI_HEADS
     m.ROI_HEADS.IOU_THRESHOLDS, m.ROI_HEADS.IOU_LABELS = [0.2, 0.5], [-1, 0, 1]  # Mesh R-CNN's Pix3D values
     m.ROI_BOX_HEAD.NAME, m.ROI_BOX_HEAD.NUM_FC, m.ROI_BOX_HEAD.POOLER_RESOLUTION = "FastRCNNConvFCHead", 2, 7
     m.ROI_MASK_HEAD.NAME, m.ROI_MASK_HEAD.NUM_CONV, m.ROI_MASK_HEAD.POOLER_RESOLUTION = \
@@ -122,20 +120,46 @@ def config(train: str, test: str | None = None, *, size: tuple[int, int], iterat
         "MeshRCNNGraphConvHead", 14, 1, 1, 64
     h.GT_COORD_THRESH, h.CHAMFER_LOSS_WEIGHT, h.NORMALS_LOSS_WEIGHT, h.EDGE_LOSS_WEIGHT = 5.0, 1.0, 0.1, 1.0
     h.GT_NUM_SAMPLES = h.PRED_NUM_SAMPLES = 1000
+    schedule(cfg, train, test, iterations=iterations, lr=lr, batch=batch, seed=seed, output_dir=output_dir)
+    return cfg
+
+
+def from_scratch(cfg, size: tuple[int, int], depth: int = 18, device: str = "cpu") -> None:
+    """What any detectron2 model here shares (Mesh R-CNN, Panoptic FPN): a ResNet-FPN with group norm and
+    no pretrained weights, anchors for small images, our 34 thing classes, the native size without flips."""
+    m = cfg.MODEL
+    m.DEVICE, m.WEIGHTS = device, ""
+    m.BACKBONE.NAME, m.BACKBONE.FREEZE_AT = "build_resnet_fpn_backbone", 0
+    m.RESNETS.DEPTH, m.RESNETS.NORM = depth, "GN"  # GN: no frozen statistics to learn without weights
+    m.RESNETS.RES2_OUT_CHANNELS = 64 if depth < 50 else 256
+    m.RESNETS.OUT_FEATURES = m.FPN.IN_FEATURES = ["res2", "res3", "res4", "res5"]
+    m.FPN.NORM = "GN"
+    m.ANCHOR_GENERATOR.SIZES = [[8], [16], [32], [64], [128]]
+    m.RPN.IN_FEATURES = ["p2", "p3", "p4", "p5", "p6"]
+    m.RPN.POST_NMS_TOPK_TRAIN = m.RPN.POST_NMS_TOPK_TEST = 200
+    m.ROI_HEADS.IN_FEATURES = ["p2", "p3", "p4", "p5"]
+    m.ROI_HEADS.NUM_CLASSES, m.ROI_HEADS.BATCH_SIZE_PER_IMAGE = len(categories.THING_IDS), 64
     w, hgt = size
     cfg.INPUT.MIN_SIZE_TRAIN, cfg.INPUT.MIN_SIZE_TEST = (min(w, hgt),), min(w, hgt)
     cfg.INPUT.MAX_SIZE_TRAIN = cfg.INPUT.MAX_SIZE_TEST = max(w, hgt)
     cfg.INPUT.RANDOM_FLIP = "none"
     cfg.INPUT.MASK_FORMAT = "bitmask"
-    cfg.DATASETS.TRAIN, cfg.DATASETS.TEST = (train,), ((test,) if test else ())
     cfg.DATALOADER.NUM_WORKERS = 0
+
+
+def schedule(cfg, train: str, test: str | None, *, iterations: int, lr: float, batch: int, seed: int,
+             output_dir: str | Path) -> None:
+    """The solver: constant lr after a warm-up, clipped gradients, no checkpoints but the final one; with
+    `test`, detectron2's loop evaluates on it after the last step (`trainer`'s evaluator)."""
+    cfg.DATASETS.TRAIN, cfg.DATASETS.TEST = (train,), ((test,) if test else ())
     s = cfg.SOLVER
-    s.IMS_PER_BATCH, s.BASE_LR, s.MAX_ITER, s.STEPS, s.WARMUP_ITERS = 2, lr, iterations, (), min(50, iterations)
+    s.IMS_PER_BATCH, s.BASE_LR, s.MAX_ITER, s.STEPS = batch, lr, iterations, ()
+    s.WARMUP_ITERS = min(50, iterations)
     s.CLIP_GRADIENTS.ENABLED, s.CLIP_GRADIENTS.CLIP_VALUE = True, 1.0
     s.CHECKPOINT_PERIOD = 10**9
     cfg.TEST.EVAL_PERIOD = 0
+    cfg.SEED = seed
     cfg.OUTPUT_DIR = str(output_dir)
-    return cfg
 
 
 def evaluator(dataset_name: str, cfg):
@@ -246,10 +270,15 @@ def _register_heads() -> None:
     ROI_HEADS_REGISTRY.register(FrontMeshRCNNROIHeads)
 
 
-def predict(cfg, model, dataset: str, folder: str | Path) -> list[dict]:
-    """Run a trained model on a registered split and return `front-render evaluate` detections; predicted
-    meshes are written as camera-frame OBJs under `folder` (object_to_camera = identity). Their depth is
-    placed at z-centre 1 m: Mesh R-CNN does not predict it, and evaluate puts it at the ground truth's."""
+MESH_SCORE = 0.3  # predict's default: a mesh per detection with at least this score
+
+
+def predict(cfg, model, dataset: str, folder: str | Path, mesh_score: float = MESH_SCORE) -> list[dict]:
+    """Run a trained model on a registered split and return `front-render evaluate` detections; the
+    predicted meshes of detections scoring at least `mesh_score` are written as camera-frame OBJs under
+    `folder` (object_to_camera = identity; ~200 kB each, where 100 detections per image made 397 MB for 19
+    images). A detection without a mesh still counts for box and mask AP, and as a miss for mesh AP.
+    Depth is placed at z-centre 1 m: Mesh R-CNN does not predict it, and evaluate puts it at the truth's."""
     import numpy as np
     import torch
     from detectron2.data import build_detection_test_loader
@@ -287,7 +316,7 @@ def predict(cfg, model, dataset: str, folder: str | Path) -> list[dict]:
                 det = {"image_id": inp["image_id"], "category_id": things[int(inst.pred_classes[k])],
                        "score": float(inst.scores[k]), "bbox": [x1, y1, x2 - x1, y2 - y1],
                        "segmentation": masks.encode(inst.pred_masks[k].numpy())}
-                if cams is not None:
+                if cams is not None and det["score"] >= mesh_score:
                     v, t = cams.get_mesh_verts_faces(k)
                     obj = folder / f"{inp['image_id']}_{k}.obj"
                     with atomic_path(obj) as tmp, open(tmp, "w") as fh:

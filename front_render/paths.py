@@ -256,13 +256,19 @@ class Layout:
         its source.json records (size, mtime): an edited 3D-FUTURE model is made again."""
         return self.root / "models"
 
+    @property
+    def experiment_root(self) -> Path:
+        """`front-render experiment`: the seed's table (experiment.json, index.html) of the version trained on."""
+        return self.root / "experiment"
+
     def derived(self) -> dict[Path, Path]:
         """Folders made from one published version, each with the file recording which ("version"): a post
         that publishes another removes them (publish.py)."""
         pan3d = self.root / "panoptic_reconstruction"
         return {self.report_root: self.report_root / "report.json", self.webdataset_root: self.webdataset_manifest,
                 pan3d: pan3d / "front-render.json", self.masks_root: self.masks_root / "front-render.json",
-                self.export3d_root: self.export3d_root / "front-render.json"}
+                self.export3d_root: self.export3d_root / "front-render.json",
+                self.experiment_root: self.experiment_root / "front-render.json"}
 
     @property
     def shards_root(self) -> Path:

@@ -37,6 +37,10 @@ def _train(root, prefix, iterations, out):
     im = _export(root, "train")["images"][0]
     cfg = meshrcnn_adapter.config(f"{prefix}_train", size=(im["width"], im["height"]), iterations=iterations,
                                   output_dir=out)
+    # every foreground proposal is sampled (at most 200 + the appended ground-truth boxes), so each thing's own
+    # box (IoU 1) is a foreground proposal of that thing: 16 of 64 per image, the default, can miss one
+    cfg.MODEL.ROI_HEADS.BATCH_SIZE_PER_IMAGE, cfg.MODEL.ROI_HEADS.POSITIVE_FRACTION = 512, 1.0
+    assert cfg.MODEL.ROI_HEADS.PROPOSAL_APPEND_GT
     trainer = meshrcnn_adapter.trainer(cfg)
     steps, batch = [], []
     trainer.model.register_forward_pre_hook(lambda m, args: batch.append([x["image_id"] for x in args[0]]))
@@ -52,6 +56,12 @@ def _train(root, prefix, iterations, out):
     return steps
 
 
+def _clipped(box, w, h):
+    """The box as Mesh R-CNN's mapper keeps it (x1, y1, x2, y2 clipped to the image)."""
+    x, y, bw, bh = box
+    return min(max(x, 0), w), min(max(y, 0), h), min(max(x + bw, 0), w), min(max(y + bh, 0), h)
+
+
 def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_ones_only(exported, tmp_path):
     root = tmp_path / "ds"  # a copy whose even images have no usable thing: empty shape sets per image occur
     shutil.copytree(exported, root, ignore=shutil.ignore_patterns("raw", "shards", "preview"))
@@ -59,10 +69,13 @@ def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_one
     for a in d["annotations"]:
         a["usable"] = a["usable"] and a["image_id"] % 2 == 1
     (root / "annotations" / "meshrcnn_train_all.json").write_text(json.dumps(d))
-    visible = {}  # image id -> its non-crowd things
+    visible, boxes = {}, {}  # image id -> its non-crowd things; (image, box) -> things with that box
+    size = {im["id"]: (im["width"], im["height"]) for im in d["images"]}
     for a in d["annotations"]:
         if not a["iscrowd"]:
             visible.setdefault(a["image_id"], set()).add(a["id"])
+            boxes.setdefault((a["image_id"], *_clipped(a["bbox"], *size[a["image_id"]])), []).append(a["id"])
+    shadowed = {i for ids in boxes.values() for i in ids[1:]}  # a box twice: its proposal goes to one thing
     usable = {a["id"] for a in d["annotations"] if a["usable"]}
     assert usable and {a["id"] for a in d["annotations"]} - usable  # both kinds are there to tell apart
     shape_seen = set()
@@ -71,7 +84,7 @@ def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_one
         assert seen["targets"] == things  # the 2D heads are given every visible thing of the batch
         assert seen["usable_targets"] == things & usable
         assert seen["shape"] == seen["foreground"] & usable  # shape losses: the usable ones, exactly
-        assert seen["foreground"] == things  # every thing has a foreground proposal (its own box)
+        assert things - shadowed <= seen["foreground"] <= things  # every thing has its own box as a proposal
         assert all(math.isfinite(v) for v in losses.values()), losses
         assert {"loss_mask", "loss_voxel", "loss_chamfer", "loss_z_reg", "loss_cls"} <= set(losses)
         shape_seen |= seen["shape"]
@@ -184,3 +197,33 @@ def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_pa
         assert ours[f"{k}_ap50"] == pytest.approx(float(theirs[f"{k}_ap@0.5"]), abs=1e-3), (k, ours, theirs)
     print({k: (ours[f"{k}_ap50"], float(theirs[f"{k}_ap@0.5"])) for k in ("box", "mask", "mesh")})
     assert 0.2 < ours["box_ap50"] < 1 and 0.2 < ours["mesh_ap50"] < 1  # imperfect, not degenerate
+
+
+def test_experiment_trains_both_models_each_ending_with_its_evaluation(exported, tmp_path):
+    from detectron2.data import DatasetCatalog
+
+    from front_render import experiment, experiment_train
+    from front_render.cli import main
+    from front_render.paths import Layout
+
+    root = tmp_path / "ds"  # the experiment writes OUT/experiment: on a copy, versions kept
+    shutil.copytree(exported, root, symlinks=True, ignore=shutil.ignore_patterns("raw", "shards", "preview"))
+    assert main(["experiment", str(root), "--iterations", "2", "--work", str(tmp_path / "w")]) == 0
+    table = json.loads((root / "experiment" / "experiment.json").read_text())
+    ds = Layout.pinned(root)
+    assert table["version"] == ds.published_version() and table["test_images"] == len(ds.load("amodal", "test")["images"])
+    for name in ("baseline", "partial"):
+        m = table["models"][name]
+        assert "box_ap@0.5" in m["pix3d_evaluator"]  # detectron2's loop evaluated after the last step
+        assert all(0 <= m["evaluate"][k] <= 1 for k in ("box_ap50", "mask_ap50", "mesh_ap50"))
+        assert m["evaluate"]["things"] == sum(not a["iscrowd"] for a in ds.load("amodal", "test")["annotations"])
+    assert all(isinstance(table["models"]["panoptic"]["evaluate"][k], float) for k in ("pq", "sq", "rq"))
+    # the two models differ in what trains, nothing else
+    schedule = experiment.SCHEDULES["cpu"]
+    cfgs = {k: experiment_train.meshrcnn_config(ds, k, tmp_path / k, schedule, 1) for k in ("train", "all")}
+    same = cfgs["train"].clone()
+    same.DATASETS.TRAIN, same.OUTPUT_DIR = cfgs["all"].DATASETS.TRAIN, cfgs["all"].OUTPUT_DIR
+    assert same.dump() == cfgs["all"].dump() and cfgs["train"].DATASETS.TRAIN != cfgs["all"].DATASETS.TRAIN
+    trained = {k: [a for d in DatasetCatalog.get(c.DATASETS.TRAIN[0]) for a in d["annotations"]] for k, c in cfgs.items()}
+    assert all(a["usable"] for a in trained["train"]) and not all(a["usable"] for a in trained["all"])
+    assert {a["ann_id"] for a in trained["train"]} == {a["ann_id"] for a in trained["all"] if a["usable"]}
