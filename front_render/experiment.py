@@ -23,7 +23,7 @@ from pathlib import Path
 
 from . import derived
 from .atomic import write_bytes
-from .errors import UsageError
+from .errors import InputError, UsageError
 from .jsonio import read_object
 from .lock import OutLock
 from .paths import Layout
@@ -90,14 +90,32 @@ def run(out: Path, work: Path, schedule: Schedule, seed: int = 1, mesh_score: fl
     from . import experiment_train as train
 
     score = {} if mesh_score is None else {"mesh_score": mesh_score}
-    models = {"baseline": train.meshrcnn(ds, "train", work / "baseline", schedule, seed, **score),
-              "partial": train.meshrcnn(ds, "all", work / "partial", schedule, seed, **score),
-              "panoptic": train.panoptic(ds, work / "panoptic", schedule, seed)}
+    key = {"version": ds.published_version(), "schedule": asdict(schedule), "seed": seed, **score}
+    steps = {"baseline": lambda d: train.meshrcnn(ds, "train", d, schedule, seed, **score),
+             "partial": lambda d: train.meshrcnn(ds, "all", d, schedule, seed, **score),
+             "panoptic": lambda d: train.panoptic(ds, d, schedule, seed)}
+    models = {name: _model(work / name, key, step) for name, step in steps.items()}
     table = {"version": ds.published_version(), "schedule": asdict(schedule), "seed": seed,
              "test_images": len(ds.load("amodal", "test")["images"]),
              "counts": {k: asdict(v) for k, v in head_counts(ds).items()}, "models": models, "seed_reported": SEED}
     write(out, table)
     return table
+
+
+def _model(folder: Path, key: dict, train) -> dict:
+    """One model's scores: those a finished earlier run left in `folder` for the same version, schedule and
+    seed (a killed experiment resumes with the next model), else trained now and kept there."""
+    done = folder / "result.json"
+    try:
+        kept = read_object(done)
+    except InputError:
+        kept = {}
+    if kept.get("key") == key:
+        log.info("%s: trained before with these settings (%s)", folder.name, done)
+        return kept["result"]
+    result = train(folder)
+    write_bytes(done, json.dumps({"key": key, "result": result}, indent=1).encode())
+    return result
 
 
 def write(out: Path, table: dict) -> Path:

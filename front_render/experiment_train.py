@@ -23,6 +23,11 @@ PREFIX, PANOPTIC_PREFIX = "front3d_experiment", "front3d_experiment_panoptic"
 AP_KEYS = ("box_ap50", "mask_ap50", "mesh_ap50", "box_ap", "mask_ap", "detections", "things", "usable_things")
 
 
+def _numbers(results: dict) -> dict[str, float]:
+    """Pix3DEvaluator's summary (some values are 0-d tensors), its per-class entries left out."""
+    return {k: float(v) for k, v in results.items() if " - " not in k}
+
+
 def _size(ds: Layout) -> tuple[int, int]:
     im = read_object(ds.meshrcnn("train", "all"))["images"][0]
     return im["width"], im["height"]
@@ -82,7 +87,7 @@ def meshrcnn(ds: Layout, kind: str, work: Path, schedule, seed: int,
     return {"train": kind, "iterations": schedule.iterations, "batch": schedule.batch, **run,
             "evaluate_seconds": time.monotonic() - t, "mesh_score": mesh_score,
             "meshes": sum("model" in p for p in preds), "predictions": str(source),
-            "pix3d_evaluator": {k: v for k, v in pix3d.get("shape", pix3d).items() if " - " not in k},
+            "pix3d_evaluator": _numbers(pix3d.get("shape", pix3d)),
             "evaluate": {k: res[k] for k in AP_KEYS}}
 
 

@@ -3,11 +3,12 @@ amodal records), the table as a page and as markdown, its derived folder, and th
 install. The trainings themselves run in tests/test_meshrcnn.py, where the stack is installed."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 
-from front_render import experiment, meshrcnn_adapter
-from front_render.cli import main
+from front_render import experiment
 from front_render.consumer_exports import export_meshrcnn
 from front_render.paths import Layout
 
@@ -65,9 +66,12 @@ def test_the_table_is_a_derived_folder_of_the_version_it_trained_on(exported):
     assert json.loads((ds.experiment_root / "experiment.json").read_text())["version"] == "v-test"
 
 
-@pytest.mark.skipif(meshrcnn_adapter.available() is None, reason="the stack is installed: test_meshrcnn trains")
-def test_without_the_stack_the_command_names_the_install(exported, capsys):
-    assert main(["experiment", str(exported), "--iterations", "1"]) == 2
-    err = capsys.readouterr().err
-    assert "Mesh R-CNN stack" in err and "README" in err
+def test_without_the_stack_the_command_names_the_install(exported, tmp_path):
+    """In a process where detectron2 cannot be imported (as in CI), installed here or not."""
+    code = ("import sys; sys.modules['detectron2'] = None; from front_render.cli import main; "
+            f"sys.exit(main(['experiment', {str(exported)!r}, '--iterations', '1', '--work', {str(tmp_path / 'w')!r}]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert "needs the Mesh R-CNN stack" in r.stderr and "README" in r.stderr
+    assert not (tmp_path / "w").exists()  # refused before anything was made
     assert not (exported / "output").exists()
