@@ -129,6 +129,9 @@ def _post_args(p: argparse.ArgumentParser) -> None:
                    help="the frustum's depth range in m (default 0.4,6.0)")
     p.add_argument("--volume-truncation", type=_number(1),
                    help="distances stored up to this many voxels (default 12, PAN3D's on disk)")
+    p.add_argument("--volume-grid", choices=("fit", "pan3d"), help="fit: per view, the voxel (at least "
+                   "--volume-voxel) whose grid holds the whole frustum; pan3d: --volume-voxel always, a wider "
+                   "frustum loses its sides (default fit)")
     for o in outputs.FLAGS:
         p.add_argument(o.option or f"--{o.kind}", action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
     p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
@@ -259,13 +262,13 @@ def _post_options(a):
     if a.min_visible_fraction > 1:
         raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
     volume = None
-    given = {k: v for k, v in (("size", a.volume_size), ("voxel_size", a.volume_voxel), ("truncation",
-                                                                                       a.volume_truncation))
-             if v is not None}
+    given = {k: v for k, v in (("size", a.volume_size), ("voxel_size", a.volume_voxel),
+                               ("truncation", a.volume_truncation), ("grid", a.volume_grid)) if v is not None}
     if a.volume_depth is not None:
         given |= {"depth_min": a.volume_depth[0], "depth_max": a.volume_depth[1]}
     if given and not a.volume:
-        raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation: only with --volume")
+        raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation / --volume-grid: "
+                         "only with --volume")
     if a.volume:
         from .volume_grid import VolumeSettings
 

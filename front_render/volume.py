@@ -7,9 +7,10 @@ label and are left out). Each triangle in view is sampled on a barycentric latti
 a voxel, the samples outside the frustum are dropped (only geometry in the frustum counts, as in PAN3D),
 and every voxel of the frustum near them gets the distance to its nearest sample (a k-d tree, bounded by
 the truncation) and that sample's labels; voxels outside the frustum are not stored (free, as the
-frustum mask leaves them out of training). The lattice leaves any surface point within 0.3 voxel of a
-sample, so the distance is within 0.3 voxel of the true point-triangle distance; voxels to query are
-found by dilating the voxels that hold samples, never by querying the whole grid.
+frustum mask leaves them out of training). The lattice leaves no surface point farther than
+LATTICE_BOUND from a sample, so a stored distance is within DISTANCE_BOUND of the true point-triangle
+distance (its one bound, measured against trimesh in tests/test_volume.py); voxels to query are found by
+dilating the voxels that hold samples, never by querying the whole grid.
 """
 
 from __future__ import annotations
@@ -28,12 +29,14 @@ from . import categories
 from .conventions import FRONT_TO_BLENDER
 from .objio import read_mesh
 from .raw_contract import Job, ViewSpec
-from .volume_grid import SparseVolume, VolumeSettings, grid_to_camera, in_frustum
+from .volume_grid import SparseVolume, VolumeSettings, frustum_outside, grid_to_camera, in_frustum
 
 if TYPE_CHECKING:
     from .convert import ViewContext
 
-SPACING = 0.8  # lattice spacing along the longest edge, in voxels: distances within 0.4 voxel (+1/32 stored)
+SPACING = 0.8  # lattice spacing along a triangle's longest edge, in voxels
+LATTICE_BOUND = SPACING / math.sqrt(3)  # voxels: no surface point farther from a sample (0.462)
+DISTANCE_BOUND = LATTICE_BOUND + 1 / 32  # voxels: a stored distance against the true one, rounding included (0.493)
 
 
 @dataclass
@@ -140,16 +143,18 @@ def produce(ctx: ViewContext) -> dict:
     """The hook convert calls (outputs.py): the view's grid file, and its record: the transform, and every
     thing with voxels (its segment id, the one its panoptic pixels carry; `visible` when it has a modal
     mask: merge gives it the annotation's id, global_ids the others ids of their own)."""
-    s = VolumeSettings(**(ctx.settings or {}))
+    width, height = ctx.meta.config.width, ctx.meta.config.height
+    s = VolumeSettings(**(ctx.settings or {})).for_view(ctx.view.K, width, height)
     surfaces = ctx.per_house("volume", lambda: LabelledSurfaces.of_house(ctx.job, ctx.rays.future))
-    vol, g2c = view_volume(surfaces, ctx.view, ctx.meta.config.width, ctx.meta.config.height, s)
+    vol, g2c = view_volume(surfaces, ctx.view, width, height, s)
     vol.save(ctx.path("volume"), s.size, s.truncation)
     visible = {i.pass_index for i in ctx.image.instances}
     by_pass = {i.pass_index: i for i in ctx.meta.instances if i.thing}
     things = [{"segment_id": int(p), "category_id": by_pass[p].category_id, "jid": by_pass[p].jid,
                "visible": int(p) in visible} for p in np.unique(vol.segment) if p]
     return {"file": ctx.ds.rel("volume", ctx.split, ctx.image.stem), "grid_to_camera": g2c.round(9).tolist(),
-            "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation,
+            "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation, "grid": s.grid,
+            "frustum_outside": round(frustum_outside(ctx.view.K, width, height, s), 4),
             "depth_range": [s.depth_min, s.depth_max], "voxels": len(vol.distance), "things": things}
 
 

@@ -3,8 +3,10 @@ annotations and its 2D labels.
 
 The 2D -> 3D rule is the one PAN3D dropped a third of its frames over: every labelled pixel whose depth
 puts it in a voxel of the frustum lies on a stored surface (its voxel within 1.5 voxels of one: the voxel's centre
-is at most 0.87 voxel from the point, the stored distance at most 0.4 + 1/32 off the true one), and
-every visible thing with such a pixel has voxels under its own id.
+is at most 0.87 voxel from the point, the stored distance at most volume.DISTANCE_BOUND, 0.49, off the true one), and
+every visible thing with a pixel whose depth lies between the limits has voxels under its own id, in the
+grid or not: a grid that cuts the frustum (`--volume-grid pan3d` on a wide camera) fails it, with the share
+of the frustum left out.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from . import categories
 from .errors import InputError
-from .volume_grid import SparseVolume, in_frustum, settings_of
+from .volume_grid import SparseVolume, frustum_outside, in_frustum, settings_of
 
 if TYPE_CHECKING:
     from .image_context import ImageContext
@@ -107,6 +109,12 @@ def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segmen
       "voxels of a stored surface")
     by_segment = {s["instance_id"]: s["id"] for s in segments if s.get("instance_id") is not None}
     seen = {t["id"] for t in things.values() if t["visible"]}
-    in_grid = set(np.unique(pan_ids[rows[inside], cols[inside]]).tolist())
-    missing = [a["id"] for a in anns if by_segment.get(a["id"]) in in_grid and a["id"] not in seen]
-    c(not missing, f"{rec['file']}: visible things {missing[:5]} have pixels inside the grid but no voxels")
+    lo, hi = rec["depth_range"]
+    in_depth = (z >= lo + v) & (z <= hi - v)  # a voxel inside the limits: its centre is in the frustum too
+    shown = set(np.unique(pan_ids[rows[in_depth], cols[in_depth]]).tolist())
+    missing = [a["id"] for a in anns if by_segment.get(a["id"]) in shown and a["id"] not in seen]
+    out = frustum_outside(im["K"], im["width"], im["height"], settings_of(rec))
+    c(not missing, f"{rec['file']}: visible things {missing[:5]} have pixels between the depth limits but no "
+      f"voxels (the grid leaves {out:.0%} of the frustum out; --volume-grid fit holds it all)")
+    c(abs(rec.get("frustum_outside", out) - out) < 1e-3,
+      f"{rec['file']}: the record says {rec.get('frustum_outside')} of the frustum is outside the grid, it is {out:.4f}")

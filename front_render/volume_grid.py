@@ -4,19 +4,24 @@ panoptic-reconstruction export share it.
 
 The grid follows Dahnert et al.'s construction: the frustum between `depth_min` and `depth_max` through
 the image, its axis-aligned box in the OpenCV camera frame cut into voxels of `voxel_size`
-and centred in a `size`³ grid (a frustum wider than the grid loses its sides). Voxel (i, j, k) has its
-centre at `grid_to_camera @ [i, j, k, 1]`.
+and centred in a `size`³ grid. Voxel (i, j, k) has its centre at `grid_to_camera @ [i, j, k, 1]`.
+At PAN3D's intrinsics (fov 46.8°) 256 voxels of 3 cm hold the frustum; real 3D-FRONT cameras (42-87°)
+need more. `grid="fit"` (the default) makes each view's voxel as large as its frustum needs (never smaller
+than `voxel_size`: PAN3D's own K keeps 3 cm), so every visible thing up to `depth_max` has voxels;
+`grid="pan3d"` keeps `voxel_size` and loses the sides of a wider frustum. The view's record holds the
+voxel it got and the share of its frustum outside the grid.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 FREE = 0  # semantic and instance value of a voxel far from every surface
+GRIDS = ("fit", "pan3d")
 
 
 @dataclass(frozen=True)
@@ -28,17 +33,27 @@ class VolumeSettings:
     depth_min: float = 0.4  # m
     depth_max: float = 6.0  # m
     truncation: float = 12.0  # voxels: the distance stored; farther voxels are not stored
+    grid: str = "fit"  # fit: per view, the voxel that holds the frustum; pan3d: voxel_size always
 
     def __post_init__(self):
         if not (8 <= self.size <= 1024 and self.voxel_size > 0 and 0 < self.depth_min < self.depth_max
-                and self.truncation >= 1):
+                and self.truncation >= 1 and self.grid in GRIDS):
             from .errors import UsageError
 
-            raise UsageError(f"--volume settings: size 8..1024, voxel size > 0, 0 < depth min < depth max and "
-                             f"truncation >= 1 voxel; got {self}")
+            raise UsageError(f"--volume settings: size 8..1024, voxel size > 0, 0 < depth min < depth max, "
+                             f"truncation >= 1 voxel and grid one of {GRIDS}; got {self}")
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    def for_view(self, K, width: int, height: int) -> VolumeSettings:
+        """The settings of one view's grid: under `fit`, the voxel grown until `size` of them span the
+        frustum's box along its longest side (idempotent: a view's own settings give themselves back)."""
+        if self.grid != "fit":
+            return self
+        _, extent = _frustum_box(np.asarray(K, float), width, height, self)
+        need = float(extent.max()) / self.size * (1 + 1e-9)  # the ceil in grid_to_camera stays at `size`
+        return self if need <= self.voxel_size else replace(self, voxel_size=need)
 
 
 def _frustum_box(K: np.ndarray, width: int, height: int, s: VolumeSettings) -> tuple[np.ndarray, np.ndarray]:
@@ -83,11 +98,27 @@ def frustum_mask(K, width: int, height: int, s: VolumeSettings) -> np.ndarray:
             & (v <= height - 0.5))
 
 
+def frustum_outside(K, width: int, height: int, s: VolumeSettings, n: int = 48) -> float:
+    """The share of the frustum's volume (between the depth limits) whose points lie outside the grid, by
+    the midpoint rule over pixel coordinates and depth (the volume element grows as z²)."""
+    K = np.asarray(K, float)
+    g2c = grid_to_camera(K, width, height, s)
+    u = (np.arange(n) + 0.5) / n * width
+    v = (np.arange(n) + 0.5) / n * height
+    z = s.depth_min + (np.arange(n) + 0.5) / n * (s.depth_max - s.depth_min)
+    uu, vv, zz = np.meshgrid(u, v, z, indexing="ij")
+    pts = np.stack([(uu - K[0, 2]) / K[0, 0] * zz, (vv - K[1, 2]) / K[1, 1] * zz, zz], -1)
+    idx = (pts - g2c[:3, 3]) / s.voxel_size
+    inside = np.all((idx >= -0.5) & (idx < s.size - 0.5), -1)
+    w = zz**2
+    return float(w[~inside].sum() / w.sum())
+
+
 def settings_of(record: dict) -> VolumeSettings:
-    """The settings an image's `volume` record was made with."""
+    """The settings an image's `volume` record was made with (a record without `grid` is older: PAN3D's)."""
     lo, hi = record["depth_range"]
     return VolumeSettings(size=record["size"], voxel_size=record["voxel_size"], depth_min=lo, depth_max=hi,
-                          truncation=record["truncation"])
+                          truncation=record["truncation"], grid=record.get("grid", "pan3d"))
 
 
 @dataclass

@@ -27,17 +27,18 @@ from front_render.image_files import rgb_to_id
 from front_render.pan3d_export import pan3d_class
 from front_render.paths import SPLITS, Layout
 from front_render.validate import validate
-from front_render.volume import SPACING, lattice
+from front_render.volume import DISTANCE_BOUND, LATTICE_BOUND, SPACING, lattice
 from front_render.volume_grid import (
     SparseVolume,
     VolumeSettings,
     frustum_mask,
+    frustum_outside,
     grid_to_camera,
     in_frustum,
     settings_of,
 )
 
-from .conftest import renders, reseal
+from .conftest import FAKE_WORKER, renders, reseal
 
 PAN3D_K = np.array([[277.1281435, 0, 159.5], [0, 277.1281435, 119.5], [0, 0, 1]])
 
@@ -63,6 +64,38 @@ def test_the_grid_is_pan3ds_frustum_box_centred_in_256_cubed():
     assert ijk.min() >= 0 and ijk.max() <= 255 and 2_000_000 < len(ijk) < 4_000_000
 
 
+def _camera(vfov_deg: float, width: int = 320, height: int = 240) -> np.ndarray:
+    f = height / 2 / np.tan(np.radians(vfov_deg) / 2)
+    return np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1]])
+
+
+def _outside_by_voxels(K, s: VolumeSettings, width: int = 320, height: int = 240) -> float:
+    """1 - (the frustum voxels the grid holds x voxel³) / the frustum's exact volume (W H / (fx fy) (b³ - a³) / 3):
+    frustum_outside computed another way, up to the voxelisation of the frustum's faces."""
+    exact = width * height / (K[0, 0] * K[1, 1]) * (s.depth_max**3 - s.depth_min**3) / 3
+    return 1 - frustum_mask(K, width, height, s).sum() * s.voxel_size**3 / exact
+
+
+@pytest.mark.parametrize("vfov", [42.0, 46.83, 60.0, 72.0, 87.0])  # real 3D-FRONT cameras span 42-87°
+def test_the_fit_grid_holds_every_real_cameras_frustum_and_pan3ds_keeps_their_voxel(vfov):
+    K = _camera(vfov)
+    pan3d = VolumeSettings(grid="pan3d")
+    fit = VolumeSettings().for_view(K, 320, 240)
+    assert fit.for_view(K, 320, 240) == fit  # a view's own settings give themselves back
+    assert settings_of({"size": fit.size, "voxel_size": fit.voxel_size, "truncation": fit.truncation,
+                        "depth_range": [fit.depth_min, fit.depth_max], "grid": fit.grid}) == fit
+    assert frustum_outside(K, 320, 240, fit) == 0.0
+    assert abs(_outside_by_voxels(K, fit)) < 0.02
+    cut = frustum_outside(K, 320, 240, pan3d)
+    assert abs(cut - _outside_by_voxels(K, pan3d)) < 0.02
+    if vfov <= 46.83:  # PAN3D's own intrinsics: their 3 cm grid, nothing cut
+        assert fit.voxel_size == 0.03 and cut == 0.0
+    else:
+        assert fit.voxel_size > 0.03 and cut > 0.02
+    if vfov == 87.0:
+        assert cut > 0.3  # the 31-38 % the issue measured on the widest official views
+
+
 def test_a_volume_file_keeps_its_voxels_and_distances_within_a_32nd_of_a_voxel(tmp_path):
     rng = np.random.default_rng(0)
     flat = rng.choice(64**3, 5000, replace=False)
@@ -78,8 +111,8 @@ def test_a_volume_file_keeps_its_voxels_and_distances_within_a_32nd_of_a_voxel(t
 
 
 def test_every_point_of_a_triangle_is_near_a_lattice_point():
-    """The bound the distances rest on: no surface point farther than 0.46 voxel (longest sub-edge / √3)
-    from a sample, slivers and huge triangles included."""
+    """The bound the distances rest on: no surface point farther than LATTICE_BOUND (longest sub-edge / √3,
+    0.46 voxel) from a sample, slivers and huge triangles included."""
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(1)
@@ -90,7 +123,7 @@ def test_every_point_of_a_triangle_is_near_a_lattice_point():
     w = rng.dirichlet([1, 1, 1], (len(tris), 200))
     probe = np.einsum("tkc,tcd->tkd", w, tris).reshape(-1, 3)
     d, _ = cKDTree(pts).query(probe)
-    assert d.max() <= spacing / np.sqrt(3) + 1e-9
+    assert d.max() <= LATTICE_BOUND * 0.03 + 1e-9
 
 
 # a build with --volume
@@ -248,7 +281,7 @@ def test_distances_and_labels_agree_with_trimesh_closest_points(build, request):
                                   process=False)
             d_own = trimesh.proximity.closest_point(own, centres[k:k + 1])[1][0]
             mislabelled += (d_own - dist[k]) / s.voxel_size > 0.5
-    assert checked > 2000 and worst <= 0.5, (checked, worst)
+    assert checked > 2000 and worst <= DISTANCE_BOUND, (checked, worst)  # the one bound the docs state
     assert mislabelled == 0
 
 
@@ -355,6 +388,36 @@ def test_the_panoptic_reconstruction_export_reads_with_their_format(volume_build
         depth = read_depth(root / scene / f"depth_{key}.exr")[::-1, ::-1]  # their loader's flip
         assert np.array_equal(depth, read_depth(out / im["depth_file"]))
         assert _dense(root / scene / f"weighting_{key}.df", 1.0).min() == 1.0
+
+
+@pytest.fixture(scope="module")
+def fake_volume(sample_data, tmp_path_factory):
+    """The sample houses (their cameras: 21 fovs) through tests/fake_worker.py, a 32³ grid: 3 cm voxels hold
+    less than a metre of any frustum."""
+    from front_render import workers
+
+    out = tmp_path_factory.mktemp("fake_volume") / "ds"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(workers, "WORKER", FAKE_WORKER)
+        assert main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                     "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "48x36",
+                     "--samples", "1", "--views-per-house", "2", "--volume", "--volume-size", "32"]) == 0
+    return out
+
+
+def test_validate_fails_visible_things_a_grid_leaves_out_and_the_fit_grid_leaves_none(fake_volume):
+    records = [im["volume"] for sp, im, _, _ in _images(Layout(fake_volume))]
+    assert records and all(r["grid"] == "fit" and r["frustum_outside"] == 0 and r["voxel_size"] > 0.03
+                           for r in records)
+    rep = validate(fake_volume)
+    assert rep.ok, rep.as_dict()
+    assert main(["post", str(fake_volume), "--volume", "--volume-size", "32", "--volume-grid", "pan3d"]) == 0
+    records = [im["volume"] for sp, im, _, _ in _images(Layout(fake_volume))]
+    assert all(r["grid"] == "pan3d" and r["voxel_size"] == 0.03 and r["frustum_outside"] > 0.5 for r in records)
+    rep = validate(fake_volume)
+    failures = rep.as_dict()["volume"]["examples"]
+    assert not rep.ok and any("between the depth limits but no voxels" in f and "of the frustum out" in f
+                              for f in failures), failures
 
 
 def test_volume_settings_without_volume_are_an_error_not_ignored(tmp_path, caplog):
