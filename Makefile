@@ -14,7 +14,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup setup-render browser render test test-pure coverage-pure bench quality exposure sheets volume-cost scale lint sample
+.PHONY: setup setup-render meshrcnn-stack browser render test test-pure coverage-pure bench quality exposure sheets volume-cost scale lint sample
 
 setup: $(STAMP)
 
@@ -42,6 +42,28 @@ render: setup-render $(DATA)/.done
 	$(BIN)/front-render build --front $(FRONT) --future $(FUTURE) --cameras $(CAMERAS) \
 	  --out $(OUT) $(if $(HOUSES),--houses $(HOUSES)) $(ARGS)
 	$(BIN)/front-render validate $(OUT)
+
+# Mesh R-CNN's stack (front-render experiment, tests/test_meshrcnn.py): detectron2, pytorch3d and Mesh R-CNN have
+# no wheels, so they are cloned at these commits and built from source against the `train` extra's torch
+# (~45 min on 2 cores; FORCE_CUDA=1 on a CUDA machine). Needs the internet; CI does not run it.
+STACK   ?= .stack
+D2_COMMIT   := 02b5c4e295e990042a714712c21dc79b731e8833
+P3D_COMMIT  := 9381c4016376345bb795b97c45a6c2de66db354a
+MRCNN_COMMIT := 2c6ecbe9da47cc3e70061ded9d6c48ccad49c4a3
+FORCE_CUDA ?= 0
+
+$(STACK)/%/.git:
+	git clone -q https://github.com/facebookresearch/$*.git $(STACK)/$*
+
+meshrcnn-stack: setup $(STACK)/detectron2/.git $(STACK)/pytorch3d/.git $(STACK)/meshrcnn/.git
+	git -C $(STACK)/detectron2 checkout -q $(D2_COMMIT)
+	git -C $(STACK)/pytorch3d checkout -q $(P3D_COMMIT)
+	git -C $(STACK)/meshrcnn checkout -q $(MRCNN_COMMIT)
+	sed -i 's/-std=c++17/-std=c++20/' $(STACK)/pytorch3d/setup.py  # torch 2.14's headers need C++20
+	FORCE_CUDA=$(FORCE_CUDA) MAX_JOBS=$${MAX_JOBS:-2} $(BIN)/pip install -q --no-build-isolation -e $(STACK)/detectron2
+	FORCE_CUDA=$(FORCE_CUDA) MAX_JOBS=$${MAX_JOBS:-2} $(BIN)/pip install -q --no-build-isolation -e $(STACK)/pytorch3d
+	$(BIN)/pip install -q --no-build-isolation -e $(STACK)/meshrcnn --config-settings editable_mode=compat
+	$(BIN)/python -c "from front_render import meshrcnn_adapter as m; r = m.available(); print(r or 'Mesh R-CNN stack: ok'); raise SystemExit(bool(r))"
 
 # Chromium for the report's browser test (tests/test_report.py): installed where this may (root with apt-get);
 # elsewhere that test skips and names the command.

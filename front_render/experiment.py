@@ -1,4 +1,5 @@
-"""`front-render experiment OUT`: the seed's Table "Baseline model comparisons" on a built dataset.
+"""`front-render experiment OUT`: the seed's Table "Baseline model comparisons" on a built dataset (exported
+for Mesh R-CNN first where it is not).
 
 Two Mesh R-CNN models with one schedule and one seed, differing only in which things train which heads:
 (1) the baseline, every head on the things usable for shape (the seed's "centred objects"), and (2) the
@@ -83,9 +84,14 @@ def run(out: Path, work: Path, schedule: Schedule, seed: int = 1, mesh_score: fl
 
     if reason := meshrcnn_adapter.available():
         raise UsageError(f"front-render experiment needs the Mesh R-CNN stack: {reason}")
+    if not Layout.pinned(out).meshrcnn("train", "all").is_file():
+        from argparse import Namespace
+
+        from .exporters import export
+
+        log.info("%s: exporting for Mesh R-CNN first (front-render export --format meshrcnn)", out)
+        export("meshrcnn", out, Namespace(future=None, masks="amodal"))
     ds = Layout.pinned(out)
-    if not ds.meshrcnn("train", "all").is_file():
-        raise UsageError(f"{ds.meshrcnn('train', 'all')}: run `front-render export --format meshrcnn {out}` first")
     work.mkdir(parents=True, exist_ok=True)
     from . import experiment_train as train
 

@@ -27,8 +27,8 @@ from . import categories
 from .jsonio import read_object
 from .paths import SPLITS, Layout
 
-INSTALL_HINT = ("detectron2, pytorch3d and Mesh R-CNN are installed from their sources: see README, "
-                "'Training Mesh R-CNN' (pip install --no-build-isolation -e <detectron2> <pytorch3d> <meshrcnn>)")
+INSTALL_HINT = ("detectron2, pytorch3d and Mesh R-CNN are built from their sources: `make meshrcnn-stack` "
+                "(~45 min; README, 'Training Mesh R-CNN')")
 ROI_HEADS = "FrontMeshRCNNROIHeads"
 
 

@@ -22,13 +22,17 @@ def compute(out: Path) -> dict:
             cls = records.ImageEntry if key == "images" else records.ANNOTATION_RECORDS[kind]
             return coco_stream.checked(ds.annotations(kind, split), key, cls)
 
-        houses, images = set(), 0
+        houses, images, in_3d = set(), 0, {}
         for im in stream("instances", "images"):
             houses.add(im["house_uid"])
             images += 1
+            if isinstance(im.get("volume"), dict):
+                in_3d[im["id"]] = len(im["volume"]["things"])
         per_cat: Counter[str] = Counter()
+        in_2d: Counter[int] = Counter()
         models, things, usable, boundary = set(), 0, 0, 0
         for a in stream("instances", "annotations"):
+            in_2d[a["image_id"]] += 1
             per_cat[categories.BY_ID[a["category_id"]].name] += 1
             models.add(a["jid"])
             things, usable, boundary = things + 1, usable + records.usable_for_shape(a), boundary + bool(a["boundary"])
@@ -45,13 +49,16 @@ def compute(out: Path) -> dict:
             "boundary_fraction": round(boundary / things, 4) if things else 0.0,
             "occlusion_histogram": {"bins": OCCLUSION_BINS, "counts": hist.tolist()},
         }
+        if in_3d:  # PAN3D's loader drops a frame whose 2D and 3D instance counts differ (their README)
+            res[split]["pan3d_frames_dropped"] = sum(n != in_2d[i] for i, n in in_3d.items())
     return res
 
 
 def format_table(s: dict) -> str:
+    splits = list(s)
     rows = ["images", "houses", "panoptic_segments", "thing_instances", "usable_for_shape", "unique_models",
             "thing_categories_present", "boundary_fraction"]
-    splits = list(s)
+    rows += [r for r in ("pan3d_frames_dropped",) if all(r in s[sp] for sp in splits)]
     lines = [f"{'':<26}" + "".join(f"{sp:>12}" for sp in splits)]
     lines += [f"{r:<26}" + "".join(f"{s[sp][r]:>12}" for sp in splits) for r in rows]
     lines.append("per category (instances):")

@@ -75,3 +75,18 @@ def test_without_the_stack_the_command_names_the_install(exported, tmp_path):
     assert "needs the Mesh R-CNN stack" in r.stderr and "README" in r.stderr
     assert not (tmp_path / "w").exists()  # refused before anything was made
     assert not (exported / "output").exists()
+
+
+def test_a_rerun_keeps_a_finished_model_of_the_same_settings_and_trains_again_for_others(tmp_path):
+    trained = []
+
+    def train(folder):
+        trained.append(folder)
+        return {"evaluate": {"box_ap50": 0.5}, "run": len(trained)}
+
+    key = {"version": "v-1", "schedule": {"iterations": 3}, "seed": 1}
+    first = experiment._model(tmp_path / "baseline", key, train)
+    assert experiment._model(tmp_path / "baseline", key, train) == first and len(trained) == 1
+    assert experiment._model(tmp_path / "baseline", key | {"seed": 2}, train)["run"] == 2  # another seed: trains
+    (tmp_path / "baseline" / "result.json").write_text('{"key": ')  # a result cut short is not a result
+    assert experiment._model(tmp_path / "baseline", key | {"seed": 2}, train)["run"] == 3

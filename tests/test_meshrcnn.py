@@ -199,15 +199,23 @@ def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_pa
     assert 0.2 < ours["box_ap50"] < 1 and 0.2 < ours["mesh_ap50"] < 1  # imperfect, not degenerate
 
 
-def test_experiment_trains_both_models_each_ending_with_its_evaluation(exported, tmp_path):
+def test_experiment_trains_both_models_each_ending_with_its_evaluation(sample_data, tmp_path):
+    """One command on a fresh build (tests/fake_worker.py's, not yet exported): export, three trainings,
+    the table."""
     from detectron2.data import DatasetCatalog
 
-    from front_render import experiment, experiment_train
+    from front_render import experiment, experiment_train, workers
     from front_render.cli import main
     from front_render.paths import Layout
 
-    root = tmp_path / "ds"  # the experiment writes OUT/experiment: on a copy, versions kept
-    shutil.copytree(exported, root, symlinks=True, ignore=shutil.ignore_patterns("raw", "shards", "preview"))
+    from .conftest import FAKE_WORKER
+
+    root = tmp_path / "ds"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(workers, "WORKER", FAKE_WORKER)
+        assert main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
+                     "--cameras", str(sample_data / "camera_data.json"), "--out", str(root), "--resolution", "96x72",
+                     "--samples", "1", "--views-per-house", "4"]) == 0
     assert main(["experiment", str(root), "--iterations", "2", "--work", str(tmp_path / "w")]) == 0
     table = json.loads((root / "experiment" / "experiment.json").read_text())
     ds = Layout.pinned(root)

@@ -406,11 +406,18 @@ def fake_volume(sample_data, tmp_path_factory):
 
 
 def test_validate_fails_visible_things_a_grid_leaves_out_and_the_fit_grid_leaves_none(fake_volume):
-    records = [im["volume"] for sp, im, _, _ in _images(Layout(fake_volume))]
-    assert records and all(r["grid"] == "fit" and r["frustum_outside"] == 0 and r["voxel_size"] > 0.03
-                           for r in records)
+    from front_render.stats import compute
+
+    records = {sp: [im["volume"] for s, im, _, _ in _images(Layout(fake_volume)) if s == sp] for sp in SPLITS}
+    assert all(r["grid"] == "fit" and r["frustum_outside"] == 0 and r["voxel_size"] > 0.03
+               for rs in records.values() for r in rs)
     rep = validate(fake_volume)
     assert rep.ok, rep.as_dict()
+    # every visible thing has voxels (validate), so PAN3D's count rule drops exactly the frames with an unseen one
+    stats = compute(fake_volume)
+    for sp, rs in records.items():
+        assert stats[sp]["pan3d_frames_dropped"] == sum(any(not t["visible"] for t in r["things"]) for r in rs)
+    assert sum(stats[sp]["pan3d_frames_dropped"] for sp in SPLITS) > 0  # the sample houses have unseen things
     assert main(["post", str(fake_volume), "--volume", "--volume-size", "32", "--volume-grid", "pan3d"]) == 0
     records = [im["volume"] for sp, im, _, _ in _images(Layout(fake_volume))]
     assert all(r["grid"] == "pan3d" and r["voxel_size"] == 0.03 and r["frustum_outside"] > 0.5 for r in records)
