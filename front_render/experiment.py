@@ -104,7 +104,7 @@ def run(out: Path, work: Path, schedule: Schedule, seed: int = 1, mesh_score: fl
     table = {"version": ds.published_version(), "schedule": asdict(schedule), "seed": seed,
              "test_images": len(ds.load("amodal", "test")["images"]),
              "counts": {k: asdict(v) for k, v in head_counts(ds).items()}, "models": models, "seed_reported": SEED}
-    write(out, table)
+    write(out, table, ds)
     return table
 
 
@@ -124,10 +124,11 @@ def _model(folder: Path, key: dict, train) -> dict:
     return result
 
 
-def write(out: Path, table: dict) -> Path:
-    """experiment.json and index.html under OUT's lock, in the derived folder of the version trained on."""
+def write(out: Path, table: dict, trained_on: Layout | None = None) -> Path:
+    """experiment.json and index.html under OUT's lock, in the derived folder recording the version trained on
+    (`trained_on`, still pinned: a version published meanwhile does not take its name)."""
     with OutLock(out, export=True):
-        ds = Layout.pinned(out)
+        ds = trained_on or Layout.pinned(out)
         folder = ds.experiment_root
         with derived.writing(ds, folder):
             write_bytes(folder / "experiment.json", json.dumps(table, indent=1).encode())
@@ -148,13 +149,14 @@ def rows(table: dict) -> list[list[str]]:
         c = table["counts"].get(name)
         n = f"{c['instances']} / {c['voxels']} / {c['meshes']}" if c else "-"
         ev = m.get("evaluate", {})
-        ours = [pct(ev, k) for k in ("box_ap50", "mask_ap50", "mesh_ap50", "pq", "sq", "rq")]
-        theirs = [f"{seed[k]:.1f}" if k in seed else "-" for k in ("box_ap50", "mask_ap50", "mesh_ap50", "pq", "sq", "rq")]
+        ours = [pct(ev, k) for k in METRICS]
+        theirs = [f"{seed[k]:.1f}" if k in seed else "-" for k in METRICS]
         trained = f"{m['iterations']} it. × {m['batch']} img, {m['train_seconds'] / 60:.1f} min"
         out.append([label, n, *(f"{a} ({b})" if b != "-" else a for a, b in zip(ours, theirs, strict=True)), trained])
     return out
 
 
+METRICS = ("box_ap50", "mask_ap50", "mesh_ap50", "pq", "sq", "rq")
 HEADER = ["model", "N inst / vox / mesh", "AP box", "AP mask", "AP mesh", "PQ", "SQ", "RQ", "trained"]
 
 

@@ -28,6 +28,11 @@ def _numbers(results: dict) -> dict[str, float]:
     return {k: float(v) for k, v in results.items() if " - " not in k}
 
 
+def _name(kind: str, split: str) -> str:
+    """The registered name of one of the export's Mesh R-CNN files (meshrcnn_adapter.REGISTERED)."""
+    return meshrcnn_adapter.REGISTERED[kind].format(prefix=PREFIX, split=split)
+
+
 def _size(ds: Layout) -> tuple[int, int]:
     im = read_object(ds.meshrcnn("train", "all"))["images"][0]
     return im["width"], im["height"]
@@ -55,12 +60,10 @@ def _trained(trainer, seed: int) -> dict:
 
 def meshrcnn_config(ds: Layout, kind: str, work: Path, schedule, seed: int):
     """The config of one Mesh R-CNN model: only DATASETS.TRAIN (and OUTPUT_DIR) tell the two apart."""
-    pattern = meshrcnn_adapter.REGISTERED
     meshrcnn_adapter.register(ds.root, PREFIX, ds)
-    cfg = meshrcnn_adapter.config(
-        pattern[kind].format(prefix=PREFIX, split="train"), pattern["eval1"].format(prefix=PREFIX, split="test"),
-        size=_size(ds), iterations=schedule.iterations, output_dir=work, depth=schedule.depth, lr=schedule.lr,
-        batch=schedule.batch, device=schedule.device, seed=seed)
+    cfg = meshrcnn_adapter.config(_name(kind, "train"), _name("eval1", "test"), size=_size(ds),
+                                  iterations=schedule.iterations, output_dir=work, depth=schedule.depth,
+                                  lr=schedule.lr, batch=schedule.batch, device=schedule.device, seed=seed)
     cfg.TEST.DETECTIONS_PER_IMAGE = schedule.detections
     return cfg
 
@@ -78,9 +81,8 @@ def meshrcnn(ds: Layout, kind: str, work: Path, schedule, seed: int,
     run = _trained(trainer, seed)
     pix3d = run.pop("results")
     t = time.monotonic()
-    test = meshrcnn_adapter.REGISTERED["all"].format(prefix=PREFIX, split="test")
-    preds = meshrcnn_adapter.predict(cfg, trainer.model, test,
-                                     work / "predictions_meshes", mesh_score)
+    preds = meshrcnn_adapter.predict(cfg, trainer.model, _name("all", "test"), work / "predictions_meshes",
+                                     mesh_score)
     source = work / "predictions.json"
     write_bytes(source, json.dumps(preds).encode())
     res = evaluate(ds.root, preds, "test", against="amodal", source=source)

@@ -90,3 +90,19 @@ def test_a_rerun_keeps_a_finished_model_of_the_same_settings_and_trains_again_fo
     assert experiment._model(tmp_path / "baseline", key | {"seed": 2}, train)["run"] == 2  # another seed: trains
     (tmp_path / "baseline" / "result.json").write_text('{"key": ')  # a result cut short is not a result
     assert experiment._model(tmp_path / "baseline", key | {"seed": 2}, train)["run"] == 3
+
+
+def test_the_table_names_the_version_it_trained_on_when_another_is_published_meanwhile(exported, tmp_path):
+    import shutil
+
+    from front_render.cli import main
+
+    out = tmp_path / "ds"
+    shutil.copytree(exported, out, symlinks=True)
+    trained_on = Layout.pinned(out)  # held, as the experiment holds it while it trains
+    old = trained_on.published_version()
+    assert main(["post", str(out), "--min-visible-px", "5"]) == 0  # a colleague publishes another set
+    assert Layout(out).published_version() != old
+    experiment.write(out, _table(experiment.head_counts(trained_on)), trained_on)
+    record = json.loads((out / "experiment" / "front-render.json").read_text())
+    assert record["version"] == old
