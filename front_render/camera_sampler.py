@@ -23,7 +23,7 @@ import numpy as np
 
 from . import categories
 from .cameras import View
-from .config import VIEWS_PER_ROOM
+from .config import SamplerConfig
 from .conventions import inside_image, intrinsics, look_at, transform_points
 from .objio import bounds, box_corners
 from .raycast import RayScene
@@ -31,23 +31,6 @@ from .scene import Scene
 
 _BOX_TRIS = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
                       [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-
-
-@dataclass
-class SamplerConfig:
-    views_per_room: int = VIEWS_PER_ROOM
-    height: tuple[float, float] = (1.1, 1.6)
-    pitch_deg: tuple[float, float] = (-22.0, -6.0)
-    fov_y: float = 60.0
-    yaw_jitter_deg: float = 35.0  # around the direction of a random piece of furniture of the room
-    tries_per_view: int = 150  # candidates per asked view (cheap with Embree: about 0.3 ms each)
-    min_things_in_room: int = 2
-    min_things_seen: int = 2
-    min_coverage: float = 0.12  # fraction of rays that hit furniture
-    min_clearance: float = 0.35  # m around the camera
-    min_view_distance: float = 0.8  # m, no ray of the view grid may hit closer
-    grid: tuple[int, int] = (20, 15)
-    seed: int = 0
 
 
 # Each step keeps the ones before it and relaxes one more constraint; the first is the strict sampler.

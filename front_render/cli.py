@@ -21,6 +21,7 @@ from .config import (
     SAMPLES_PER_SHARD,
     VIEWS_PER_ROOM,
     RenderConfig,
+    SamplerConfig,
     default_workers,
     option_name,
     parse_resolution,
@@ -28,6 +29,8 @@ from .config import (
 from .errors import FrontRenderError, InputError, UsageError
 from .exporters import EXPORTERS
 from .paths import Layout
+from .presets import PRESETS
+from .volume_settings import GRIDS, UNSEEN
 
 log = logging.getLogger("front_render")
 
@@ -67,6 +70,16 @@ def _height_range(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+def _pitch_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI in degrees (e.g. -22,-6), got {text!r}") from None
+    if not -90 < lo <= hi < 90:
+        raise argparse.ArgumentTypeError(f"need -90 < LO <= HI < 90 (degrees), got {text}")
+    return lo, hi
+
+
 def _resolution(text: str) -> tuple[int, int]:
     try:
         w, h = parse_resolution(text)
@@ -83,7 +96,7 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cameras", type=Path, help="official camera file (camera_data.json)")
     p.add_argument("--houses", help="comma-separated house uids (default: every house in --front)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--resolution", type=_resolution, default=(d.width, d.height), metavar="WxH",
+    p.add_argument("--resolution", type=_resolution, metavar="WxH",
                    help=f"WxH, at most {MAX_SIDE} a side (default {d.width}x{d.height})")
     _config_args(p)
     p.add_argument("--workers", type=_int_at_least(1), default=default_workers(),
@@ -102,8 +115,11 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
     p.add_argument("--views-per-room", type=_int_at_least(1), help="sample N cameras per room (default without --cameras: "
                    f"{VIEWS_PER_ROOM}); the chosen views go to OUT/camera_data.json")
-    p.add_argument("--camera-height", type=_height_range, default=(1.1, 1.6), metavar="LO,HI",
-                   help="sampler height range in m (default 1.1,1.6)")
+    p.add_argument("--camera-height", type=_height_range, metavar="LO,HI",
+                   help="sampler height range in m (default {},{})".format(*SamplerConfig.height))
+    p.add_argument("--camera-pitch", type=_pitch_range, metavar="LO,HI",
+                   help="sampler pitch range in degrees, negative looks down "
+                   "(default {},{})".format(*SamplerConfig.pitch_deg))
 
 
 def _post_args(p: argparse.ArgumentParser) -> None:
@@ -129,9 +145,19 @@ def _post_args(p: argparse.ArgumentParser) -> None:
                    help="the frustum's depth range in m (default 0.4,6.0)")
     p.add_argument("--volume-truncation", type=_number(1),
                    help="distances stored up to this many voxels (default 12, PAN3D's on disk)")
-    p.add_argument("--volume-grid", choices=("fit", "pan3d"), help="fit: per view, the voxel (at least "
+    p.add_argument("--volume-grid", choices=GRIDS, help="fit: per view, the voxel (at least "
                    "--volume-voxel) whose grid holds the whole frustum; pan3d: --volume-voxel always, a wider "
                    "frustum loses its sides (default fit)")
+    p.add_argument("--volume-unseen", choices=UNSEEN, help="things in the frustum no pixel sees: instance, each "
+                   "its own 3D instance (default); drop, left out of the grid, so 3D instances are the 2D ones "
+                   "(PAN3D's loader drops frames where they differ)")
+
+
+def _preset_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=sorted(PRESETS), help="the settings of a published dataset in one option: "
+                   "pan3d, PAN3D's (320x240 at their one intrinsic, cameras at 0.75 m looking forward, their "
+                   "frustum grid, 3D instances only for things some pixel shows); options it sets may be "
+                   "given only with its values")
     for o in outputs.FLAGS:
         p.add_argument(o.option or f"--{o.kind}", action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
     p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
@@ -168,7 +194,7 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 
 def _config(a) -> RenderConfig:
-    w, h = a.resolution
+    w, h = a.resolution or (RenderConfig.width, RenderConfig.height)
     return RenderConfig(width=w, height=h, **{f.name: getattr(a, f.name) for f in dataclasses.fields(RenderConfig)
                                               if f.name not in ("width", "height")})
 
@@ -208,7 +234,6 @@ def cmd_inspect(a) -> int:
 
 
 def _render(a):
-    from .camera_sampler import SamplerConfig
     from .render import CameraSampling, Execution, Resume, render_houses
     from .textures import BUNDLED, TextureLibrary
 
@@ -224,8 +249,9 @@ def _render(a):
         raise InputError(a.textures, "--textures", "not a directory")
     cfg = _config(a)
     lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED, cfg.max_texture_pixels)
-    sc = SamplerConfig(views_per_room=a.views_per_room or VIEWS_PER_ROOM, height=a.camera_height,
-                       seed=a.seed)
+    given = {"height": a.camera_height, "pitch_deg": a.camera_pitch, "fov_y": cfg.fov}
+    sc = SamplerConfig(views_per_room=a.views_per_room or VIEWS_PER_ROOM, seed=a.seed,
+                       **{k: v for k, v in given.items() if v is not None})
     # without --cameras every house is sampled; with it, only when --views-per-room asks for it
     sampling = CameraSampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
     t = time.monotonic()
@@ -263,12 +289,13 @@ def _post_options(a):
         raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
     volume = None
     given = {k: v for k, v in (("size", a.volume_size), ("voxel_size", a.volume_voxel),
-                               ("truncation", a.volume_truncation), ("grid", a.volume_grid)) if v is not None}
+                               ("truncation", a.volume_truncation), ("grid", a.volume_grid),
+                               ("unseen", a.volume_unseen)) if v is not None}
     if a.volume_depth is not None:
         given |= {"depth_min": a.volume_depth[0], "depth_max": a.volume_depth[1]}
     if given and not a.volume:
-        raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation / --volume-grid: "
-                         "only with --volume")
+        raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation / --volume-grid / "
+                         "--volume-unseen: only with --volume")
     if a.volume:
         from .volume_grid import VolumeSettings
 
@@ -379,11 +406,11 @@ def cmd_evaluate(a) -> int:
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
-    if a.predictions is None and a.panoptic is None and a.layout_depth is None:
-        raise UsageError("give PREDICTIONS (detections), --panoptic or --layout-depth")
+    if a.predictions is None and a.panoptic is None and a.layout_depth is None and a.volumes is None:
+        raise UsageError("give PREDICTIONS (detections), --panoptic, --layout-depth or --volumes")
     res = evaluate(a.out, None if a.predictions is None else load_predictions(a.predictions), a.split, a.future,
                    a.panoptic, a.layout_depth, a.against, a.mesh_z, source=a.predictions or "predictions",
-                   models=a.models)
+                   models=a.models, volumes=a.volumes)
     print(json.dumps(res, indent=1))
     return 0
 
@@ -477,6 +504,8 @@ def _reader_commands(sub) -> None:
     p.add_argument("predictions", type=Path, nargs="?", help="JSON list of detections (see front_render/evaluate.py)")
     p.add_argument("--panoptic", type=Path, help="COCO panoptic results JSON; its PNGs in the folder of its name")
     p.add_argument("--layout-depth", type=Path, help="folder of predicted layout depth: <stem>.npy|.exr|.png (mm)")
+    p.add_argument("--volumes", type=Path, help="folder of predicted volumes of a --volume build: <stem>.npz with "
+                   "distance (voxels), instance and semantic (PAN3D's labels) over the image's grid: PRQ, RSQ, RRQ")
     p.add_argument("--against", default="instances", choices=("instances", "amodal"),
                    help="ground truth boxes and masks: modal (instances) or amodal (default %(default)s)")
     p.add_argument("--mesh-z", default="gt", choices=("gt", "predicted"),
@@ -501,6 +530,9 @@ def _reader_commands(sub) -> None:
     p.add_argument("--format", choices=[e.name for e in EXPORTERS], required=True)
     p.add_argument("--pan3d-classes", choices=("pan3d", "ours"), default="pan3d",
                    help="panoptic-reconstruction: PAN3D's 13 labels (default) or our class ids")
+    p.add_argument("--pan3d-files", choices=("released", "first"), default="released",
+                   help="panoptic-reconstruction: the npz files of their released data and current loader "
+                   "(default), or the sparse binary files of their first loader")
     p.add_argument("--samples-per-shard", type=_int_at_least(1), default=SAMPLES_PER_SHARD,
                    help="webdataset: images per tar shard (default %(default)s)")
     p.add_argument("--masks", choices=("amodal", "modal"), default="amodal",
@@ -530,14 +562,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(fn=cmd_inspect)
     p = sub.add_parser("render", help="render houses into OUT/raw")
     _render_args(p)
+    _preset_arg(p)
     p.set_defaults(fn=cmd_render)
     p = sub.add_parser("post", help="turn OUT/raw into the dataset")
     p.add_argument("out", type=Path)
     _post_args(p)
+    _preset_arg(p)
     p.set_defaults(fn=cmd_post)
     p = sub.add_parser("build", help="render + post (what `make render` runs)")
     _render_args(p)
     _post_args(p)
+    _preset_arg(p)
     p.set_defaults(fn=cmd_build)
     _reader_commands(sub)
     _experiment_command(sub)
@@ -548,6 +583,8 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
+        if getattr(a, "preset", None):
+            PRESETS[a.preset].apply(a)
         return a.fn(a)
     except FrontRenderError as e:  # what a user can fix: one line naming it (anything else is a bug: traceback)
         log.error("%s", e)

@@ -190,6 +190,9 @@ class RenderConfig:
     classes: str = setting("seed", "seed: 34 things + wall, floor, ceiling; extended: + door and window stuff "
                            "(ids 38, 39)", choices=CLASS_SETS)
     views_per_house: int | None = setting(None, "render only the first N views of each house", minimum=1)
+    fov: float | None = setting(None, "vertical field of view in degrees of every view: sampled ones (default "
+                                "60) and the camera file's, rendered at it keeping their pose (default: the "
+                                "file's own)", above=0)
     timeout_s: float = setting(3600.0, "seconds per house", above=0, option="timeout")
     # Input bounds: generous for real 3D-FUTURE (its largest raw models have well under 1M faces and
     # its textures are at most 4096²), small enough that one bad file cannot take a worker's memory.
@@ -216,6 +219,8 @@ class RenderConfig:
                 raise UsageError(f"--{option_name(f)}: must be > {m['above']}, got {v}")
             if m.get("choices") and v not in m["choices"]:
                 raise UsageError(f"--{option_name(f)}: must be one of {', '.join(m['choices'])}, not {v!r}")
+        if self.fov is not None and not self.fov < 180:
+            raise UsageError(f"--fov: a vertical field of view below 180 degrees, got {self.fov}")
         if self.samples is None:  # the mode's defaults, once it is known to be one
             self.samples = self.mode.samples
         if self.light_tree is None:
@@ -257,3 +262,22 @@ def default_workers() -> int:
     """One Blender process per 4 cores: Cycles scales well to 4 threads, and more processes overlap the
     single-threaded parts (start-up, import, writing)."""
     return max(1, (os.cpu_count() or 1) // 4)
+
+
+@dataclass
+class SamplerConfig:
+    """The camera sampler's settings (camera_sampler.py), numbers only: the CLI offers them without numpy."""
+
+    views_per_room: int = VIEWS_PER_ROOM
+    height: tuple[float, float] = (1.1, 1.6)
+    pitch_deg: tuple[float, float] = (-22.0, -6.0)
+    fov_y: float = 60.0
+    yaw_jitter_deg: float = 35.0  # around the direction of a random piece of furniture of the room
+    tries_per_view: int = 150  # candidates per asked view (cheap with Embree: about 0.3 ms each)
+    min_things_in_room: int = 2
+    min_things_seen: int = 2
+    min_coverage: float = 0.12  # fraction of rays that hit furniture
+    min_clearance: float = 0.35  # m around the camera
+    min_view_distance: float = 0.8  # m, no ray of the view grid may hit closer
+    grid: tuple[int, int] = (20, 15)
+    seed: int = 0

@@ -7,6 +7,9 @@
   `shape_metrics`), and COCO's AP@[.5:.95] for box and mask (pycocotools' COCOeval) beside them.
 - Panoptic predictions (COCO panoptic results JSON and its PNG folder): PQ, SQ, RQ (`panoptic_quality`).
 - Layout depth predictions (a folder of `<stem>.npy|.exr|.png`): AbsRel, RMSE, δ < 1.25 (`depth_metrics`).
+- Predicted volumes of a `--volume` build (a folder of `<stem>.npz`, each with `distance` in voxels,
+  `instance` and `semantic` in PAN3D's 13 labels, dense over the image's grid): PRQ, RSQ, RRQ
+  (`reconstruction_quality`).
 
 Ground truth is the instances file, or with `against="amodal"` the amodal one (for models trained on
 amodal boxes and masks, as the Mesh R-CNN adapter is by default).
@@ -24,18 +27,28 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from . import categories, depth_metrics, exrio, masks, records, seed_metrics, shape_metrics
+from . import (
+    categories,
+    depth_metrics,
+    exrio,
+    masks,
+    reconstruction_quality,
+    records,
+    seed_metrics,
+    shape_metrics,
+)
 from .errors import InputError
 from .jsonio import read_json, read_object
 from .panoptic_quality import PQStat, read_ids
 from .paths import Layout
 from .records import check_document
+from .volume_grid import SparseVolume
 
 
 def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", future: Path | None = None,
              panoptic: Path | None = None, layout_depth: Path | None = None, against: str = "instances",
              mesh_z: str = "gt", gt_file: Path | None = None, source: str | Path = "predictions",
-             models: Path | None = None) -> dict:
+             models: Path | None = None, volumes: Path | None = None) -> dict:
     """`gt_file` replaces the split's instances (or amodal) file by another file of the same records (a
     subset, or one thing per image as Mesh R-CNN's evaluator wants); `source` names the detections in
     errors (their file). Predicted meshes (`model`) must lie under the 3D-FUTURE root, the folder of
@@ -53,6 +66,8 @@ def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", fut
         res["panoptic"] = panoptic_metrics(ds, panoptic, split)
     if layout_depth is not None:
         res["layout_depth"] = depth_errors(ds, Path(layout_depth), split)
+    if volumes is not None:
+        res["reconstruction"] = reconstruction_metrics(ds, Path(volumes), split)
     return res
 
 
@@ -245,3 +260,30 @@ def depth_errors(ds: Layout, folder: Path, split: str) -> dict:
         if e is not None:
             per_image.append(e)
     return depth_metrics.summarise(per_image)
+
+
+def reconstruction_metrics(ds: Layout, folder: Path, split: str) -> dict:
+    """PRQ / RSQ / RRQ of predicted volumes against the build's, image by image in PAN3D's labels."""
+    from .outputs import npz_arrays
+    from .pan3d_export import pan3d_class
+
+    to_pan3d = np.zeros(256, np.uint8)
+    for c in categories.CATEGORIES:
+        to_pan3d[c.id] = pan3d_class(c.id)
+    metric = reconstruction_quality.ReconstructionQuality()
+    for im in ds.load("instances", split)["images"]:
+        rec = im.get("volume")
+        if rec is None:
+            raise InputError(ds.root, f"image {im['id']}.volume", "built without --volume: no volume to compare with")
+        gt = SparseVolume.load(ds.root / rec["file"], rec["size"]).grids(rec, im["K"], im["width"], im["height"])
+        path = folder / f"{Path(im['file_name']).stem}.npz"
+        if not path.is_file():
+            raise InputError(path, "file", f"no predicted volume for image {im['id']}")
+        pred = npz_arrays(path, {"distance": ("fiu", 3), "instance": ("iu", 3), "semantic": ("iu", 3)})
+        for key, a in pred.items():
+            if a.shape != gt["distance"].shape:
+                raise InputError(path, key, f"shape {a.shape} is not the image's grid {gt['distance'].shape}")
+        fm = gt["frustum_mask"]
+        metric.add(reconstruction_quality.segments(pred["distance"], pred["instance"], pred["semantic"], fm),
+                   reconstruction_quality.segments(gt["distance"], gt["instance"], to_pan3d[gt["semantic"]], fm))
+    return metric.summary()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import secrets
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +79,8 @@ class JobWriter:
         if not views:
             why = "the camera sampler found no valid view" if s else "the camera file has no entry for it"
             raise InputError(self.front / f"{scene.uid}.json", "cameras", f"no camera views for this house: {why}")
+        if self.cfg.fov is not None:  # the camera file's poses at the asked intrinsic
+            views = [replace(v, fov_y=self.cfg.fov) for v in views]
         return views[: self.cfg.views_per_house] if self.cfg.views_per_house else views
 
 

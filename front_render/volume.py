@@ -99,14 +99,18 @@ def lattice(tris: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def view_volume(surfaces: LabelledSurfaces, view: ViewSpec, width: int, height: int,
-                s: VolumeSettings) -> tuple[SparseVolume, np.ndarray]:
-    """The view's near-surface voxels, and the grid -> camera transform they are indexed by."""
+                s: VolumeSettings, seen: set[int] | None = None) -> tuple[SparseVolume, np.ndarray]:
+    """The view's near-surface voxels, and the grid -> camera transform they are indexed by; with `seen`
+    (the segments some pixel shows), the other things are left out of the grid."""
     K, w2c = np.asarray(view.K, float), np.asarray(view.world_to_camera, float)
     g2c = grid_to_camera(K, width, height, s)
     tris = surfaces.tris @ w2c[:3, :3].T + w2c[:3, 3]
     reach = s.truncation * s.voxel_size
     lo, hi = g2c[:3, 3] - reach, g2c[:3, 3] + (s.size - 1) * s.voxel_size + reach
-    near = np.flatnonzero(np.all(tris.max(1) >= lo, 1) & np.all(tris.min(1) <= hi, 1) & (tris.max(1)[:, 2] > 0))
+    near = np.all(tris.max(1) >= lo, 1) & np.all(tris.min(1) <= hi, 1) & (tris.max(1)[:, 2] > 0)
+    if seen is not None:
+        near &= (surfaces.segment == 0) | np.isin(surfaces.segment, list(seen))
+    near = np.flatnonzero(near)
     pts, owner = lattice(tris[near], SPACING * s.voxel_size)
     keep = in_frustum(pts, K, width, height, s)
     pts, owner = pts[keep], near[owner[keep]]
@@ -126,7 +130,8 @@ def view_volume(surfaces: LabelledSurfaces, view: ViewSpec, width: int, height: 
     centres = cand * s.voxel_size + g2c[:3, 3]
     inside = in_frustum(centres, K, width, height, s)  # outside, the frustum mask leaves voxels out anyway
     cand, centres = cand[inside], centres[inside]
-    tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)  # 3-4x faster queries on lattices
+    # unbalanced, leaves of 32: on lattices 3-4x and then 1.3x faster queries than the defaults (bench/volume_cost.py)
+    tree = cKDTree(pts, leafsize=32, balanced_tree=False, compact_nodes=False)
     d, nearest = tree.query(centres, distance_upper_bound=reach, workers=-1)
     ok = d < reach
     tri = owner[nearest[ok]]
@@ -146,14 +151,14 @@ def produce(ctx: ViewContext) -> dict:
     width, height = ctx.meta.config.width, ctx.meta.config.height
     s = VolumeSettings(**(ctx.settings or {})).for_view(ctx.view.K, width, height)
     surfaces = ctx.per_house("volume", lambda: LabelledSurfaces.of_house(ctx.job, ctx.rays.future))
-    vol, g2c = view_volume(surfaces, ctx.view, width, height, s)
-    vol.save(ctx.path("volume"), s.size, s.truncation)
     visible = {i.pass_index for i in ctx.image.instances}
+    vol, g2c = view_volume(surfaces, ctx.view, width, height, s, visible if s.unseen == "drop" else None)
+    vol.save(ctx.path("volume"), s.size, s.truncation)
     by_pass = {i.pass_index: i for i in ctx.meta.instances if i.thing}
     things = [{"segment_id": int(p), "category_id": by_pass[p].category_id, "jid": by_pass[p].jid,
                "visible": int(p) in visible} for p in np.unique(vol.segment) if p]
     return {"file": ctx.ds.rel("volume", ctx.split, ctx.image.stem), "grid_to_camera": g2c.round(9).tolist(),
-            "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation, "grid": s.grid,
+            "voxel_size": s.voxel_size, "size": s.size, "truncation": s.truncation, "grid": s.grid, "unseen": s.unseen,
             "frustum_outside": round(frustum_outside(ctx.view.K, width, height, s), 4),
             "depth_range": [s.depth_min, s.depth_max], "voxels": len(vol.distance), "things": things}
 

@@ -1,8 +1,8 @@
 """validate's `volume` check: an image's frustum grid agrees with its own file, its record, its
 annotations and its 2D labels.
 
-The 2D -> 3D rule is the one PAN3D dropped a third of its frames over: every labelled pixel whose depth
-puts it in a voxel of the frustum lies on a stored surface (its voxel within 1.5 voxels of one: the voxel's centre
+The 2D -> 3D rule is the one PAN3D dropped a third of its frames over: every labelled pixel whose point
+lies between the depth limits and in a voxel of the frustum lies on a stored surface (its voxel within 1.5 voxels of one: the voxel's centre
 is at most 0.87 voxel from the point, the stored distance at most volume.DISTANCE_BOUND, 0.49, off the true one), and
 every visible thing with a pixel whose depth lies between the limits has voxels under its own id, in the
 grid or not: a grid that cuts the frustum (`--volume-grid pan3d` on a wide camera) fails it, with the share
@@ -88,6 +88,8 @@ def _ids(rec: dict, things: dict, by_id: dict, where: str, c, unseen_ids: list[i
           "and model")
     shown = {t["id"] for t in things.values() if t["visible"]}
     c(len(shown) == sum(t["visible"] for t in things.values()), f"{where}: two things share an id")
+    c(rec.get("unseen") != "drop" or len(shown) == len(things),
+      f"{where}: built with --volume-unseen drop, yet things no pixel sees have voxels")
 
 
 def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segments, things, c) -> None:
@@ -98,7 +100,9 @@ def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segmen
     z = depth[rows, cols].astype(np.float64)
     pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(np.asarray(im["K"], float)).T
     ijk = np.floor((pts - g2c[:3, 3]) / v + 0.5).astype(np.int64)
-    inside = np.all((ijk >= 0) & (ijk < size), 1)  # and the voxel's centre in the frustum: only those are stored
+    lo, hi = rec["depth_range"]
+    inside = np.all((ijk >= 0) & (ijk < size), 1) & (z >= lo) & (z <= hi)  # only geometry in the frustum counts
+    # and the voxel's centre in the frustum: only those are stored
     inside &= in_frustum(ijk * v + g2c[:3, 3], np.asarray(im["K"], float), im["width"], im["height"], settings_of(rec))
     flat = np.ravel_multi_index(tuple(ijk[inside].T), (size,) * 3)
     stored = np.ravel_multi_index(tuple(vol.locations.T), (size,) * 3)  # ascending (C order)
@@ -109,7 +113,6 @@ def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segmen
       "voxels of a stored surface")
     by_segment = {s["instance_id"]: s["id"] for s in segments if s.get("instance_id") is not None}
     seen = {t["id"] for t in things.values() if t["visible"]}
-    lo, hi = rec["depth_range"]
     in_depth = (z >= lo + v) & (z <= hi - v)  # a voxel inside the limits: its centre is in the frustum too
     shown = set(np.unique(pan_ids[rows[in_depth], cols[in_depth]]).tolist())
     missing = [a["id"] for a in anns if by_segment.get(a["id"]) in shown and a["id"] not in seen]

@@ -2,72 +2,69 @@
 the camera frustum, and its files decoded into dense grids. Writers (post), validate, the reader and the
 panoptic-reconstruction export share it.
 
-The grid follows Dahnert et al.'s construction: the frustum between `depth_min` and `depth_max` through
-the image, its axis-aligned box in the OpenCV camera frame cut into voxels of `voxel_size`
-and centred in a `size`³ grid. Voxel (i, j, k) has its centre at `grid_to_camera @ [i, j, k, 1]`.
-At PAN3D's intrinsics (fov 46.8°) 256 voxels of 3 cm hold the frustum; real 3D-FRONT cameras (42-87°)
-need more. `grid="fit"` (the default) makes each view's voxel as large as its frustum needs (never smaller
-than `voxel_size`: PAN3D's own K keeps 3 cm), so every visible thing up to `depth_max` has voxels;
-`grid="pan3d"` keeps `voxel_size` and loses the sides of a wider frustum. The view's record holds the
-voxel it got and the share of its frustum outside the grid.
+The grid is built as PAN3D's model builds it (lib/structures/frustum.py and sparse_projection.py of
+xheon/panoptic-reconstruction): the intrinsics brought to the half-resolution depth image by their
+`adjust_intrinsic`, the frustum between `depth_min` and `depth_max` through depth pixel coordinates 0..W/2
+and 0..H/2, its axis-aligned box in the OpenCV camera frame cut into voxels of `voxel_size` and centred in
+a `size`³ grid by (size - dims) // 2. Voxel (i, j, k) has its centre at `grid_to_camera @ [i, j, k, 1]`;
+at PAN3D's K that is their camera2frustum (114.7484, 85.8808, -13.3333 voxels, their issue 16) plus their
+padding (12, 41, 34). At PAN3D's intrinsics (fov 46.8°) 256 voxels of 3 cm hold the frustum; real
+3D-FRONT cameras (42-87°) need more. `grid="fit"` (the default) makes each view's voxel as large as its
+frustum needs (never smaller than `voxel_size`, so PAN3D's own K keeps their exact grid), so every
+visible thing up to `depth_max` has voxels; `grid="pan3d"` keeps `voxel_size` and loses the sides of a
+wider frustum. The view's record holds the voxel it got and the share of its frustum outside the grid.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .volume_settings import GRIDS, UNSEEN, VolumeSettings, settings_of
+
+__all__ = ["GRIDS", "UNSEEN", "VolumeSettings", "settings_of"]  # their home is volume_settings (no numpy)
+
 FREE = 0  # semantic and instance value of a voxel far from every surface
-GRIDS = ("fit", "pan3d")
 
 
-@dataclass(frozen=True)
-class VolumeSettings:
-    """PAN3D's values by default (lib/config/defaults.py of xheon/panoptic-reconstruction)."""
-
-    size: int = 256
-    voxel_size: float = 0.03  # m
-    depth_min: float = 0.4  # m
-    depth_max: float = 6.0  # m
-    truncation: float = 12.0  # voxels: the distance stored; farther voxels are not stored
-    grid: str = "fit"  # fit: per view, the voxel that holds the frustum; pan3d: voxel_size always
-
-    def __post_init__(self):
-        if not (8 <= self.size <= 1024 and self.voxel_size > 0 and 0 < self.depth_min < self.depth_max
-                and self.truncation >= 1 and self.grid in GRIDS):
-            from .errors import UsageError
-
-            raise UsageError(f"--volume settings: size 8..1024, voxel size > 0, 0 < depth min < depth max, "
-                             f"truncation >= 1 voxel and grid one of {GRIDS}; got {self}")
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-    def for_view(self, K, width: int, height: int) -> VolumeSettings:
-        """The settings of one view's grid: under `fit`, the voxel grown until `size` of them span the
-        frustum's box along its longest side (idempotent: a view's own settings give themselves back)."""
-        if self.grid != "fit":
-            return self
-        _, extent = _frustum_box(np.asarray(K, float), width, height, self)
-        need = float(extent.max()) / self.size * (1 + 1e-9)  # the ceil in grid_to_camera stays at `size`
-        return self if need <= self.voxel_size else replace(self, voxel_size=need)
+def pan3d_depth_intrinsics(K: np.ndarray, width: int, height: int) -> np.ndarray:
+    """K brought to the half-resolution depth image PAN3D's model projects with (their
+    `adjust_intrinsic`: the focal lengths by the size ratio, the principal point by (w - 1) / (W - 1))."""
+    w, h = width // 2, height // 2
+    Kd = np.array(K, float)
+    Kd[0, 0] *= math.floor(h * width / height) / width
+    Kd[1, 1] *= h / height
+    Kd[0, 2] *= (w - 1) / (width - 1)
+    Kd[1, 2] *= (h - 1) / (height - 1)
+    return Kd
 
 
-def _frustum_box(K: np.ndarray, width: int, height: int, s: VolumeSettings) -> tuple[np.ndarray, np.ndarray]:
-    """Lower corner and extent of the frustum's box (camera frame, m), built as PAN3D builds it (corners
-    through pixel coordinates 0 and W, 0 and H), so its grid and ours are the same voxels."""
-    Kinv = np.linalg.inv(K)
-    us, vs = (0.0, float(width)), (0.0, float(height))
+def frustum_box(K: np.ndarray, width: int, height: int, s: VolumeSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Lower corner and extent of the frustum's box (camera frame, m), built as PAN3D's model builds it
+    (module docstring), so its grid and ours are the same voxels."""
+    Kinv = np.linalg.inv(pan3d_depth_intrinsics(K, width, height))
+    us, vs = (0.0, float(width // 2)), (0.0, float(height // 2))
     pts = np.array([Kinv @ [u * z, v * z, z] for z in (s.depth_min, s.depth_max) for u in us for v in vs])
     return pts.min(0), pts.max(0) - pts.min(0)
 
 
+def holds_frustum(K: np.ndarray, width: int, height: int, s: VolumeSettings) -> bool:
+    """The frustum's corners (pixel edges -0.5 and W - 0.5 at both depth limits) lie in the grid's voxels:
+    the frustum is convex and the grid a box, so then all of it does."""
+    g2c = grid_to_camera(K, width, height, s)
+    Kinv = np.linalg.inv(K)
+    pts = np.array([Kinv @ [u * z, v * z, z] for z in (s.depth_min, s.depth_max)
+                    for u in (-0.5, width - 0.5) for v in (-0.5, height - 0.5)])
+    idx = (pts - g2c[:3, 3]) / s.voxel_size
+    return bool(np.all((idx >= -0.5) & (idx < s.size - 0.5)))
+
+
 def grid_to_camera(K, width: int, height: int, s: VolumeSettings) -> np.ndarray:
     """4×4: a voxel's integer index (i, j, k) -> its centre in the OpenCV camera frame (m)."""
-    lo, extent = _frustum_box(np.asarray(K, float), width, height, s)
+    lo, extent = frustum_box(np.asarray(K, float), width, height, s)
     dims = np.array([math.ceil(e / s.voxel_size - 1e-9) for e in extent])
     pad = (s.size - dims) // 2  # negative where the frustum is wider than the grid: its sides are cut
     m = np.eye(4)
@@ -112,13 +109,6 @@ def frustum_outside(K, width: int, height: int, s: VolumeSettings, n: int = 48) 
     inside = np.all((idx >= -0.5) & (idx < s.size - 0.5), -1)
     w = zz**2
     return float(w[~inside].sum() / w.sum())
-
-
-def settings_of(record: dict) -> VolumeSettings:
-    """The settings an image's `volume` record was made with (a record without `grid` is older: PAN3D's)."""
-    lo, hi = record["depth_range"]
-    return VolumeSettings(size=record["size"], voxel_size=record["voxel_size"], depth_min=lo, depth_max=hi,
-                          truncation=record["truncation"], grid=record.get("grid", "pan3d"))
 
 
 @dataclass

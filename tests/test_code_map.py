@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
 LAYERS = {
     "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "bounded_json", "versions", "derived", "shard", "typed_json", "lock", "volume_grid", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
+             "atomic", "jsonio", "bounded_json", "versions", "derived", "shard", "typed_json", "lock", "volume_grid", "volume_settings", "presets", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
              "__init__"},
     "sample": {"sample_houses", "shapes"},
     "load": {"front3d", "cameras", "textures", "house_inputs"},
@@ -23,7 +23,7 @@ LAYERS = {
              "pass_outputs"},
     "consume": {"dataset", "coco_stream", "exporters", "validate", "version_check", "image_context", "volume_check", "amodal_depth_check",
                 "pass_output_checks", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
-                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "glb_export", "integrations",
+                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "reconstruction_quality", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets", "experiment", "experiment_train"},
 }
 ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},
@@ -109,7 +109,7 @@ def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
             "or m.startswith('front_render.'))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert not [m for m in loaded if not m.startswith("front_render.")], loaded
-    assert len(loaded) <= 11, loaded  # small, stdlib-only modules (of 80)
+    assert len(loaded) <= 13, loaded  # small, stdlib-only modules (of 83)
 
 
 def test_light_settings_are_read_only_through_the_scene_lights():

@@ -2,20 +2,17 @@
 
 Distances against trimesh's closest point on the triangles the job placed (read here from the raw job and
 the OBJs, not through volume.py); 2D and 3D instances against the depth and masks of every view; the
-grid's construction against PAN3D's own formula; the panoptic-reconstruction export through readers
-written here from their documented binary format (lib/data/io.py of xheon/panoptic-reconstruction)."""
+grid's construction against PAN3D's own formula (the export and the preset: tests/test_pan3d.py)."""
 
 from __future__ import annotations
 
 import json
 import shutil
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
 from pycocotools.coco import COCO
 
 from front_render import categories
@@ -23,8 +20,6 @@ from front_render.cli import main
 from front_render.conventions import FRONT_TO_BLENDER
 from front_render.dataset import FrontPanoptic3D
 from front_render.exrio import read_depth
-from front_render.image_files import rgb_to_id
-from front_render.pan3d_export import pan3d_class
 from front_render.paths import SPLITS, Layout
 from front_render.validate import validate
 from front_render.volume import DISTANCE_BOUND, LATTICE_BOUND, SPACING, lattice
@@ -45,23 +40,29 @@ PAN3D_K = np.array([[277.1281435, 0, 159.5], [0, 277.1281435, 119.5], [0, 0, 1]]
 
 # pure: the grid, the file, the lattice
 
-def test_the_grid_is_pan3ds_frustum_box_centred_in_256_cubed():
-    """Their generate_frustum / generate_frustum_volume at 320x240, f 277.13: corners through pixel
-    coordinates 0..W, 0..H at 0.4 and 6 m, box cut into 3 cm voxels (231 x 174 x 187), padded to 256 by
-    (256 - dims) // 2, a voxel's centre at index + 0.5."""
+def test_the_grid_is_pan3ds_model_grid_their_camera2frustum_plus_padding():
+    """Their maintainer's camera2grid at PAN3D's K (their issue 16: scale 1/0.03, offsets 114.7484, 85.8808,
+    -13.3333 voxels, from compute_camera2frustum_transform over the 160x120 depth intrinsics) plus their
+    padding to 256 ((256 - dims) // 2 for a 231 x 174 x 187 box); a point lies in voxel floor(grid coords).
+    Our voxel of a camera point (nearest centre) is theirs for every point."""
     s = VolumeSettings()
     g2c = grid_to_camera(PAN3D_K, 320, 240, s)
-    f = 277.1281435
-    lo = np.array([-159.5 / f * 6.0, -119.5 / f * 6.0, 0.4])
+    camera2grid = np.array([[33.3333, 0, 0, 114.7484], [0, 33.3333, 0, 85.8808], [0, 0, 33.3333, -13.3333]])
     pad = np.array([(256 - 231) // 2, (256 - 174) // 2, (256 - 187) // 2])
     assert np.allclose(g2c[:3, :3], np.eye(3) * 0.03)
-    assert np.allclose(g2c[:3, 3], lo + (0.5 - pad) * 0.03)
+    assert np.allclose(np.linalg.inv(g2c)[:3, 3] + 0.5, camera2grid[:, 3] + pad, atol=1e-3)
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([-3, -2, 0.4], [3, 2, 6], (20000, 3))
+    theirs = np.floor(pts @ (np.eye(3) / 0.03).T + camera2grid[:, 3] + pad)
+    ours = np.floor((pts - g2c[:3, 3]) / 0.03 + 0.5)
+    assert (theirs == ours).all(1).mean() > 0.999  # their 4-digit offsets leave a point within 1e-4 of a face
     fm = frustum_mask(PAN3D_K, 320, 240, s)
     ijk = np.argwhere(fm)
     centres = ijk * 0.03 + g2c[:3, 3]
     assert in_frustum(centres, PAN3D_K, 320, 240, s).all()
     assert centres[:, 2].min() >= 0.4 and centres[:, 2].max() <= 6.0
     assert ijk.min() >= 0 and ijk.max() <= 255 and 2_000_000 < len(ijk) < 4_000_000
+    assert s.for_view(PAN3D_K, 320, 240) == s and frustum_outside(PAN3D_K, 320, 240, s) == 0.0  # fit = theirs
 
 
 def _camera(vfov_deg: float, width: int = 320, height: int = 240) -> np.ndarray:
@@ -334,60 +335,6 @@ def test_post_reuses_grids_of_the_same_settings_and_drops_them_without_volume(vo
     assert not list(out.glob("volume/*/*.npz"))
     assert "volume" not in json.loads((out / "annotations" / "instances_train.json").read_text())["images"][0]
     assert main(["validate", str(out)]) == 0
-
-
-# PAN3D's reader, written from their documented format (lib/data/io.py)
-
-def _read_sparse(path: Path, value: str):
-    raw = path.read_bytes()
-    dims = struct.unpack("<3Q", raw[:24])
-    (n,) = struct.unpack("<Q", raw[24:32])
-    loc = np.frombuffer(raw, "<u4", 3 * n, 32).reshape(n, 3).astype(int)
-    vals = np.frombuffer(raw, value, n, 32 + 12 * n)
-    assert len(raw) == 32 + 16 * n
-    return dims, loc, vals
-
-
-def _dense(path: Path, default: float):
-    dims, loc, vals = _read_sparse(path, "<f4")
-    grid = np.full(dims, default, np.float32)
-    grid[loc[:, 0], loc[:, 1], loc[:, 2]] = vals
-    return grid
-
-
-def test_the_panoptic_reconstruction_export_reads_with_their_format(volume_build, tmp_path):
-    out = tmp_path / "ds"
-    shutil.copytree(volume_build.root, out, symlinks=True)
-    assert main(["export", "--format", "panoptic-reconstruction", str(out)]) == 0
-    root = out / "panoptic_reconstruction"
-    names = [n for sp in SPLITS for n in (root / f"{sp}.txt").read_text().split()]
-    images = {f"{im['house_uid']}/{im['view_index']:04d}": im for _, im, _, _ in _images(Layout(out))}
-    assert sorted(names) == sorted(images)
-    fm = _dense(root / "frustum_mask.npz", 0.0).astype(bool)
-    for name in names[:3]:
-        im, (scene, key) = images[name], name.split("/")
-        rec = im["volume"]
-        vol = SparseVolume.load(out / rec["file"])
-        assert np.array_equal(fm, frustum_mask(np.array(im["K"]), im["width"], im["height"], settings_of(rec)))
-        geometry = _dense(root / scene / f"geometry_{key}.df", 12.0)  # as their loader: default 12
-        assert np.array_equal(geometry[tuple(vol.locations.T)], vol.distance)
-        assert (geometry >= 0).all() and int((geometry < 12).sum()) == int((vol.distance < 12).sum())
-        _, loc, seg = _read_sparse(root / scene / f"segmentation_{key}.mapped.sem", "<u4")
-        sem3d, inst3d = seg // 1000, seg % 1000
-        near = vol.distance < 3
-        assert np.array_equal(loc, vol.locations[near])
-        assert np.array_equal(sem3d, [pan3d_class(int(c)) for c in vol.semantic[near]])
-        seg2d = np.load(root / scene / f"segmap_{key}.mapped.npz")  # their loader's np.load, then [..., 0/1]
-        ids = rgb_to_id(np.array(Image.open(out / "panoptic" / ("train" if "train" in rec["file"] else "test")
-                                            / f"{Path(im['file_name']).stem}.png").convert("RGB")))
-        assert seg2d.shape == (im["height"], im["width"], 2)
-        for t in rec["things"]:  # one instance number per thing, the same in 2D and 3D
-            if t["visible"]:
-                n2d = set(np.unique(seg2d[..., 1][ids == t["segment_id"]]).tolist())
-                assert len(n2d) == 1 and n2d <= set(np.unique(inst3d[vol.segment[near] == t["segment_id"]]).tolist())
-        depth = read_depth(root / scene / f"depth_{key}.exr")[::-1, ::-1]  # their loader's flip
-        assert np.array_equal(depth, read_depth(out / im["depth_file"]))
-        assert _dense(root / scene / f"weighting_{key}.df", 1.0).min() == 1.0
 
 
 @pytest.fixture(scope="module")
