@@ -23,7 +23,9 @@ binary `geometry_<view>.df`, `segmentation_<view>.mapped.sem`, `weighting_<view>
 (three uint64 dimensions, a uint64 count, uint32 (x, y, z) per voxel, then one float32 or uint32 value per
 voxel, little-endian) and `segmap` as a bare .npy.
 
-Instances are numbered 1..n per image, the same in 2D and 3D. Classes: PAN3D's 13-label set
+Instances are numbered 1..n per image over the things with voxels, the same in 2D and 3D (a thing seen
+only beyond the depth limits keeps its class in segmap and instance 0: it has no voxels, so their count
+rule holds in the files; `stats` counts such frames). Classes: PAN3D's 13-label set
 (`--pan3d-classes pan3d`, the default; the table below) or ours.
 """
 
