@@ -27,6 +27,8 @@ EXPORTERS = (
     Exporter("webdataset", "tar shards for streamed training", "webdataset/", "front_render.webdataset_export:run"),
     Exporter("panoptic-reconstruction", "PAN3D's files, from a --volume build", "panoptic_reconstruction/",
              "front_render.pan3d_export:run"),
+    Exporter("instpifu", "InstPIFu / Total3D's per-image boxes, masks and per-model occupancy",
+             "instpifu/, occupancy/", "front_render.instpifu_export:run"),
 )
 BY_NAME = {e.name: e for e in EXPORTERS}
 

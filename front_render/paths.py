@@ -257,6 +257,12 @@ class Layout:
         return self.root / "models"
 
     @property
+    def occupancy_root(self) -> Path:
+        """`export --format instpifu`: per jid a watertight solid and inside / outside samples, each made
+        from the raw model content its source.json records (occupancy.py), kept across versions."""
+        return self.root / "occupancy"
+
+    @property
     def experiment_root(self) -> Path:
         """`front-render experiment`: the seed's table (experiment.json, index.html) of the version trained on."""
         return self.root / "experiment"
@@ -264,9 +270,9 @@ class Layout:
     def derived(self) -> dict[Path, Path]:
         """Folders made from one published version, each with the file recording which ("version"): a post
         that publishes another removes them (publish.py)."""
-        pan3d = self.root / "panoptic_reconstruction"
+        pan3d, instpifu = self.root / "panoptic_reconstruction", self.root / "instpifu"
         return {self.report_root: self.report_root / "report.json", self.webdataset_root: self.webdataset_manifest,
-                pan3d: pan3d / "front-render.json", self.masks_root: self.masks_root / "front-render.json",
+                pan3d: pan3d / "front-render.json", instpifu: instpifu / "front-render.json", self.masks_root: self.masks_root / "front-render.json",
                 self.export3d_root: self.export3d_root / "front-render.json",
                 self.experiment_root: self.experiment_root / "front-render.json"}
 

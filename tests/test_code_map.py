@@ -23,7 +23,7 @@ LAYERS = {
              "pass_outputs"},
     "consume": {"dataset", "coco_stream", "exporters", "validate", "version_check", "image_context", "volume_check", "amodal_depth_check",
                 "pass_output_checks", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
-                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "reconstruction_quality", "occupancy", "glb_export", "integrations",
+                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "reconstruction_quality", "occupancy", "instpifu_export", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets", "experiment", "experiment_train"},
 }
 ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},
@@ -186,7 +186,7 @@ def test_registry_hooks_resolve_and_keep_to_their_layers():
 
 def test_every_exporter_resolves_and_what_it_writes_goes_with_its_set():
     """An export's folder is derived (removed when post publishes another set) or it lies in annotations/
-    (the set's own folder); models/ alone is kept, made again from the raw model it records."""
+    (the set's own folder); models/ and occupancy/ alone are kept, made again from the raw model they record."""
     from front_render.exporters import EXPORTERS
     from front_render.outputs import hook
     from front_render.paths import Layout
@@ -195,4 +195,5 @@ def test_every_exporter_resolves_and_what_it_writes_goes_with_its_set():
     for e in EXPORTERS:
         assert callable(hook(e.run)), e.run
         for part in e.writes.split(", "):
-            assert part.startswith("annotations/") or part == "models/" or ds.root / part.rstrip("/") in ds.derived(), part
+            kept = part in ("models/", "occupancy/")
+            assert part.startswith("annotations/") or kept or ds.root / part.rstrip("/") in ds.derived(), part
