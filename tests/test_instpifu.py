@@ -21,6 +21,7 @@ from front_render.objio import bounds
 from front_render.paths import SPLITS, Layout
 
 from .conftest import FAKE_WORKER
+from .test_pan3d import real_pan3d  # noqa: F401 (a fixture: the trimmed real house under the preset)
 
 
 @pytest.fixture(scope="module")
@@ -66,20 +67,24 @@ def _their_item(root: Path, occ: Path, mode: str, task: str, obj: int, avg_size:
             "jid": jid, "id": int(boxes["id"][obj]), "tran": boxes["tran_matrix"][obj], "wrd2cam": wrd2cam}
 
 
-def test_their_loader_puts_the_samples_on_our_amodal_masks_and_in_the_box(instpifu_build):
-    root, occ, ds = instpifu_build / "instpifu", instpifu_build / "occupancy", Layout(instpifu_build)
+def _replay(out: Path) -> tuple[int, float]:
+    """Every exported (task, obj) through their __getitem__: the pose is the annotation's (as the Mesh R-CNN
+    and PAN3D exports have it), the 2D box is its amodal box, the inside samples lie in the box (to one cell
+    of the solid) and land on its amodal mask. Returns the items and that share."""
+    root, occ, ds = out / "instpifu", out / "occupancy", Layout(out)
     with open(root / "3dfuture-mean_size.pkl", "rb") as f:
         mean = pickle.load(f)
     avg_size = np.vstack([mean.get(c, np.ones(3)) for c in CLASSES])  # their bins.py: rows by label id
     rng = np.random.default_rng(0)
     hit = seen = items = 0
     for mode in SPLITS:
+        if not (root / "split" / mode / "all.json").exists():
+            continue
         amodal = {a["id"]: a for a in ds.load("amodal", mode)["annotations"]}
         for task, obj in json.loads((root / "split" / mode / "all.json").read_text()):
             it = _their_item(root, occ, mode, task, obj, avg_size, rng)
             a = amodal[it["id"]]
             h, w = it["seq"]["rgb_img"].shape[:2]
-            # the pose is the annotation's, as the Mesh R-CNN and PAN3D exports have it
             placed = it["wrd2cam"] @ it["tran"] @ np.diag([*a["scale"], 1.0])
             assert np.allclose(placed, CV_TO_THEIRS @ np.array(a["object_to_camera"]), atol=1e-5)
             x, y, bw, bh = a["bbox"]
@@ -92,11 +97,25 @@ def test_their_loader_puts_the_samples_on_our_amodal_masks_and_in_the_box(instpi
             pitch = json.loads((occ / it["jid"] / "source.json").read_text())["pitch_m"]
             lo, hi = bounds(ds.future_root() / a["model"])
             tol = 2 * pitch / (hi - lo)  # a solid's cell reaches at most one cell past the model's box
-            assert np.all(np.abs(it["canonical"][:2048]) <= 1 + tol + 1e-6)  # inside points: in the box
+            assert np.all(np.abs(it["canonical"][:2048]) <= 1 + tol + 1e-6)
             vis = np.array(Image.open(root / "mask" / f"{task}_{obj}.png"))
             assert vis.shape == (h, w) and set(np.unique(vis)) <= {0, 255}
             items += 1
-    assert items >= 10 and hit / seen > 0.97, (hit, seen)
+    return items, hit / max(seen, 1)
+
+
+def test_their_loader_puts_the_samples_on_our_amodal_masks_and_in_the_box(instpifu_build):
+    items, share = _replay(instpifu_build)
+    assert items >= 10 and share > 0.97, (items, share)  # 45 boxes, 98.0 %
+
+
+def test_the_real_house_reads_the_same_way(real_pan3d, tmp_path):  # noqa: F811 (the fixture)
+    """The trimmed real 3D-FRONT house (not watertight, two-layer ceilings, openings), its four in-room views."""
+    out = tmp_path / "ds"
+    shutil.copytree(real_pan3d.root, out, symlinks=True)
+    assert main(["export", "--format", "instpifu", str(out)]) == 0
+    items, share = _replay(out)
+    assert items >= 6 and share > 0.95, (items, share)
 
 
 def test_only_their_classes_on_the_floor_and_their_mean_sizes(instpifu_build):
