@@ -118,7 +118,8 @@ def _write(ds: Layout, root: Path, future: Path, progress: bool) -> tuple[dict, 
     from tqdm import tqdm
 
     occ, failed, solid = ds.occupancy_root, [], {}
-    per_split = {sp: _boxes(ds, sp, future) for sp in SPLITS}
+    counts = {"boxes": 0, "left_out_off_the_floor": 0, "left_out_class_unseen_in_train": 0}
+    per_split = {sp: _boxes(ds, sp, future, counts) for sp in SPLITS}
     jids = sorted({b["jid"] for sp in SPLITS for _, boxes in per_split[sp] for b in boxes})
     for jid in tqdm(jids, desc="instpifu occupancy", unit="model", disable=not progress):
         try:
@@ -131,7 +132,6 @@ def _write(ds: Layout, root: Path, future: Path, progress: bool) -> tuple[dict, 
             for c in sorted({b["size_cls"] for b in train})}
     with atomic_path(root / "3dfuture-mean_size.pkl") as tmp, open(tmp, "wb") as f:
         pickle.dump(mean, f)
-    counts = {"boxes": 0, "left_out_class_unseen_in_train": 0}
     for sp in SPLITS:
         lists: dict[str, list] = {c: [] for c in CLASSES}
         for im, boxes in per_split[sp]:
@@ -147,8 +147,8 @@ def _write(ds: Layout, root: Path, future: Path, progress: bool) -> tuple[dict, 
             "left_out_models": failed, **counts}, failed
 
 
-def _boxes(ds: Layout, split: str, future: Path) -> list[tuple[dict, list[dict]]]:
-    """Per image, its things of their classes standing on the floor (the others counted in the log)."""
+def _boxes(ds: Layout, split: str, future: Path, counts: dict) -> list[tuple[dict, list[dict]]]:
+    """Per image, its things of their classes standing on the floor (the others counted in `counts`)."""
     doc, amodal = ds.load("instances", split), ds.load("amodal", split)
     boxes_of = by_image(amodal["annotations"])
     out = []
@@ -160,7 +160,8 @@ def _boxes(ds: Layout, split: str, future: Path) -> list[tuple[dict, list[dict]]
                 continue
             o2c = np.asarray(a["object_to_camera"], float)
             if abs((np.linalg.inv(w2c) @ o2c)[1, 3]) > ON_FLOOR:
-                continue  # their loader puts every model on the floor
+                counts["left_out_off_the_floor"] += 1  # their loader puts every model on the floor
+                continue
             b = _box(future / a["model"], o2c, w2c, np.asarray(a["scale"], float), THEIRS[a["category_id"]])
             x, y, bw, bh = a["bbox"]
             rows.append(b | {"jid": a["jid"], "id": a["id"], "bdb2D_pos": 2 * np.array([x, y, x + bw, y + bh]),

@@ -122,6 +122,13 @@ def test_only_their_classes_on_the_floor_and_their_mean_sizes(instpifu_build):
     root, ds = instpifu_build / "instpifu", Layout(instpifu_build)
     rec = json.loads((root / "front-render.json").read_text())
     assert rec["classes"] == list(CLASSES) and not rec["left_out_models"]
+    off_floor = 0
+    for mode in SPLITS:
+        images = {im["id"]: im for im in ds.load("amodal", mode)["images"]}
+        for a in ds.load("amodal", mode)["annotations"]:
+            o2w = np.array(images[a["image_id"]]["camera_to_world"]) @ np.array(a["object_to_camera"])
+            off_floor += a["category_id"] in THEIRS and abs(o2w[1, 3]) > 0.01
+    assert rec["left_out_off_the_floor"] == off_floor
     sizes: dict[int, list] = {}
     for a in ds.load("amodal", "train")["annotations"]:
         if a["category_id"] in THEIRS:
