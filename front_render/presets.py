@@ -8,7 +8,7 @@ forward (their sampler is not public; "forward-looking, similar to the original 
 official cameras' pitch, -3.1° on average, so -6..0°), the frustum grid of their model (256³, 3 cm,
 0.4-6 m) and 3D instances only for things some pixel shows (their loader drops frames whose 2D and 3D
 instance counts differ). Official cameras keep their pose and are rendered at PAN3D's intrinsic. Their
-classes are the export's (`export --format panoptic-reconstruction`, pan3d_export.PAN3D_LABELS).
+classes are the export's (`export --format panoptic-reconstruction`, pan3d_export.pan3d_class).
 """
 
 from __future__ import annotations
