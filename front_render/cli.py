@@ -406,11 +406,11 @@ def cmd_evaluate(a) -> int:
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
-    if a.predictions is None and a.panoptic is None and a.layout_depth is None and a.volumes is None:
-        raise UsageError("give PREDICTIONS (detections), --panoptic, --layout-depth or --volumes")
+    if all(x is None for x in (a.predictions, a.panoptic, a.layout_depth, a.volumes, a.objects)):
+        raise UsageError("give PREDICTIONS (detections), --panoptic, --layout-depth, --volumes or --objects")
     res = evaluate(a.out, None if a.predictions is None else load_predictions(a.predictions), a.split, a.future,
                    a.panoptic, a.layout_depth, a.against, a.mesh_z, source=a.predictions or "predictions",
-                   models=a.models, volumes=a.volumes)
+                   models=a.models, volumes=a.volumes, objects=a.objects)
     print(json.dumps(res, indent=1))
     return 0
 
@@ -482,6 +482,29 @@ def _experiment_command(sub) -> None:
     p.set_defaults(fn=cmd_experiment)
 
 
+def _evaluate_command(sub) -> None:
+    p = sub.add_parser("evaluate", help="the seed's metrics on a split: AP box/mask/mesh @0.5 (Mesh R-CNN's "
+                       "protocol, every visible thing), COCO AP, PQ/SQ/RQ, layout depth errors; PRQ of volumes, "
+                       "F-score and chamfer of object meshes")
+    p.add_argument("out", type=Path)
+    p.add_argument("predictions", type=Path, nargs="?", help="JSON list of detections (see front_render/evaluate.py)")
+    p.add_argument("--panoptic", type=Path, help="COCO panoptic results JSON; its PNGs in the folder of its name")
+    p.add_argument("--layout-depth", type=Path, help="folder of predicted layout depth: <stem>.npy|.exr|.png (mm)")
+    p.add_argument("--volumes", type=Path, help="folder of predicted volumes of a --volume build: <stem>.npz with "
+                   "distance (voxels), instance and semantic (PAN3D's labels) over the image's grid: PRQ, RSQ, RRQ")
+    p.add_argument("--objects", type=Path, help="folder of predicted object meshes of an instpifu export: "
+                   "<task>_<obj>.ply|.obj in the box's canonical frame: InstPIFu's F-score and chamfer")
+    p.add_argument("--against", default="instances", choices=("instances", "amodal"),
+                   help="ground truth boxes and masks: modal (instances) or amodal (default %(default)s)")
+    p.add_argument("--mesh-z", default="gt", choices=("gt", "predicted"),
+                   help="AP^mesh depth: Mesh R-CNN's ground-truth z-centre (default) or the predicted one")
+    p.add_argument("--split", default="test", choices=("train", "test"))
+    p.add_argument("--future", type=Path, help="3D-FUTURE root (default: the one the build recorded)")
+    p.add_argument("--models", type=Path, help="folder of the predicted meshes, when it is neither under the "
+                   "3D-FUTURE root nor beside PREDICTIONS (no other path is read)")
+    p.set_defaults(fn=cmd_evaluate)
+
+
 def _reader_commands(sub) -> None:
     """The commands that read a built dataset."""
     p = sub.add_parser("preview", help="contact sheets + index.html under OUT/preview")
@@ -498,23 +521,7 @@ def _reader_commands(sub) -> None:
                    help="minimum pose re-projection IoU at the pixel centres (default %(default)s)")
     p.add_argument("--workers", type=_int_at_least(1), default=1, help="processes for the pose check")
     p.set_defaults(fn=cmd_validate)
-    p = sub.add_parser("evaluate", help="the seed's metrics on a split: AP box/mask/mesh @0.5 (Mesh R-CNN's "
-                       "protocol, every visible thing), COCO AP, PQ/SQ/RQ, layout depth errors")
-    p.add_argument("out", type=Path)
-    p.add_argument("predictions", type=Path, nargs="?", help="JSON list of detections (see front_render/evaluate.py)")
-    p.add_argument("--panoptic", type=Path, help="COCO panoptic results JSON; its PNGs in the folder of its name")
-    p.add_argument("--layout-depth", type=Path, help="folder of predicted layout depth: <stem>.npy|.exr|.png (mm)")
-    p.add_argument("--volumes", type=Path, help="folder of predicted volumes of a --volume build: <stem>.npz with "
-                   "distance (voxels), instance and semantic (PAN3D's labels) over the image's grid: PRQ, RSQ, RRQ")
-    p.add_argument("--against", default="instances", choices=("instances", "amodal"),
-                   help="ground truth boxes and masks: modal (instances) or amodal (default %(default)s)")
-    p.add_argument("--mesh-z", default="gt", choices=("gt", "predicted"),
-                   help="AP^mesh depth: Mesh R-CNN's ground-truth z-centre (default) or the predicted one")
-    p.add_argument("--split", default="test", choices=("train", "test"))
-    p.add_argument("--future", type=Path, help="3D-FUTURE root (default: the one the build recorded)")
-    p.add_argument("--models", type=Path, help="folder of the predicted meshes, when it is neither under the "
-                   "3D-FUTURE root nor beside PREDICTIONS (no other path is read)")
-    p.set_defaults(fn=cmd_evaluate)
+    _evaluate_command(sub)
     p = sub.add_parser("stats", help="dataset statistics per split")
     p.add_argument("out", type=Path)
     p.add_argument("--json", action="store_true")

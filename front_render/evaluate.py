@@ -10,6 +10,8 @@
 - Predicted volumes of a `--volume` build (a folder of `<stem>.npz`, each with `distance` in voxels,
   `instance` and `semantic` in PAN3D's 13 labels, dense over the image's grid): PRQ, RSQ, RRQ
   (`reconstruction_quality`).
+- Predicted object meshes of an `export --format instpifu` build (a folder of `<task>_<obj>.ply|.obj` in
+  each box's canonical frame): InstPIFu's F-score and chamfer (`holistic_metrics`).
 
 Ground truth is the instances file, or with `against="amodal"` the amodal one (for models trained on
 amodal boxes and masks, as the Mesh R-CNN adapter is by default).
@@ -48,7 +50,7 @@ from .volume_grid import SparseVolume
 def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", future: Path | None = None,
              panoptic: Path | None = None, layout_depth: Path | None = None, against: str = "instances",
              mesh_z: str = "gt", gt_file: Path | None = None, source: str | Path = "predictions",
-             models: Path | None = None, volumes: Path | None = None) -> dict:
+             models: Path | None = None, volumes: Path | None = None, objects: Path | None = None) -> dict:
     """`gt_file` replaces the split's instances (or amodal) file by another file of the same records (a
     subset, or one thing per image as Mesh R-CNN's evaluator wants); `source` names the detections in
     errors (their file). Predicted meshes (`model`) must lie under the 3D-FUTURE root, the folder of
@@ -68,6 +70,10 @@ def evaluate(out: Path, predictions: list[dict] | None, split: str = "test", fut
         res["layout_depth"] = depth_errors(ds, Path(layout_depth), split)
     if volumes is not None:
         res["reconstruction"] = reconstruction_metrics(ds, Path(volumes), split)
+    if objects is not None:
+        from .holistic_metrics import evaluate_objects
+
+        res["objects"] = evaluate_objects(ds, Path(objects), split)
     return res
 
 

@@ -165,3 +165,45 @@ def test_a_model_without_a_solid_is_left_out_with_its_things_and_named(instpifu_
         for task, obj in json.loads((root / "split" / mode / "all.json").read_text()):
             with open(root / "prepare_data" / mode / f"{task}.pkl", "rb") as f:
                 assert pickle.load(f)["boxes"]["jid"][obj] != bad
+
+
+# InstPIFu's object metric
+
+def test_f_score_and_chamfer_as_their_formulas_by_hand():
+    """Two point sets with known nearest distances: F at squared distance <= 0.002 in percent, chamfer
+    the two mean squared distances added."""
+    from front_render.holistic_metrics import chamfer, f_score
+
+    gt = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    pred = gt + np.array([[0.01, 0, 0], [0.01, 0, 0], [0.1, 0, 0], [0.1, 0, 0]])  # 2 near, 2 at 0.1
+    # precision = recall = 50 % (0.1² = 0.01 > 0.002)
+    assert f_score(pred, gt) == pytest.approx(50.0, abs=1e-6)
+    assert chamfer(pred, gt) == pytest.approx(2 * np.mean([0.01**2, 0.01**2, 0.1**2, 0.1**2]))
+
+
+def test_evaluate_scores_the_ground_truth_best_and_a_moved_mesh_less(instpifu_build, tmp_path):
+    """The watertight ground truth as prediction (in each box's canonical frame): F-score near 100;
+    moved by a tenth of the box, far less."""
+    from front_render.evaluate import evaluate
+    from front_render.objio import read_mesh
+
+    ds = Layout(instpifu_build)
+    root = instpifu_build / "instpifu"
+    items = json.loads((root / "split" / "test" / "all.json").read_text())
+    for shift, folder in ((0.0, tmp_path / "same"), (0.2, tmp_path / "moved")):
+        folder.mkdir()
+        for task, obj in items:
+            with open(root / "prepare_data" / "test" / f"{task}.pkl", "rb") as f:
+                jid = pickle.load(f)["boxes"]["jid"][obj]
+            v, faces = read_mesh(instpifu_build / "occupancy" / jid / "watertight.obj")
+            lo, hi = bounds(ds.future_root() / jid / "raw_model.obj")
+            v = (v - (lo + hi) / 2) / ((hi - lo) / 2) + [shift, 0, 0]
+            (folder / f"{task}_{obj}.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
+                                                      + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces))
+        r = evaluate(instpifu_build, None, "test", objects=folder)["objects"]
+        assert r["objects"] == len(items) > 0 and r["missing"] == 0 and r["aligned"] is False
+        if shift == 0:
+            assert r["f_score"] > 95 and r["chamfer"] < 1e-3
+            best = r
+        else:
+            assert r["f_score"] < best["f_score"] - 20 and r["chamfer"] > 10 * best["chamfer"]

@@ -1,0 +1,110 @@
+"""The holistic family's object reconstruction metric (InstPIFu's evaluate_object_reconstruction.py) over
+an `export --format instpifu` build: per exported box, the predicted mesh in the box's canonical frame
+(the frame of its samples: [-1, 1] along each model axis) against the watertight ground truth in that
+frame, both scaled by size / max(size) as theirs are; 10,000 area-weighted points on each; F-score at
+their threshold (squared distance <= 0.002, in percent) and chamfer (mean squared nearest distance both
+ways); means overall and per class, over the first 2,001 boxes of the split as their loop takes them.
+
+Not reproduced: their alignment of each prediction to the ground truth with GAPS `mshalign` (PCA with a
+flip search, then a similarity ICP) before the distances. Predictions are scored in the frame they are
+given in (`aligned: false` in the result), so a prediction their alignment would have moved scores lower
+here; the scores equal theirs where that alignment is the identity.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+from .instpifu_export import CLASSES
+from .objio import bounds
+from .paths import Layout
+
+F_TAU = 0.002  # squared distance, their f_score's threshold
+SAMPLES = 10_000
+FIRST = 2001  # their loop breaks after index 2000
+EPS = 1e-9  # their OCCNET_FSCORE_EPS
+
+
+def surface_points(v: np.ndarray, f: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    tri = v[f]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    pick = rng.choice(len(tri), n, p=area / area.sum())
+    r1, r2 = rng.random((2, n, 1))
+    s = np.sqrt(r1)
+    t = tri[pick]
+    return (1 - s) * t[:, 0] + s * (1 - r2) * t[:, 1] + s * r2 * t[:, 2]
+
+
+def f_score(pred: np.ndarray, gt: np.ndarray, tau: float = F_TAU) -> float:
+    """Their fscore: precision and recall in percent of points whose squared nearest distance <= tau."""
+    d_pg, _ = cKDTree(gt).query(pred)
+    d_gp, _ = cKDTree(pred).query(gt)
+    precision = float(np.mean(d_pg**2 <= tau)) * 100
+    recall = float(np.mean(d_gp**2 <= tau)) * 100
+    return 2 * precision * recall / (precision + recall + EPS)
+
+
+def chamfer(pred: np.ndarray, gt: np.ndarray) -> float:
+    """Their chamfer loss: the mean squared nearest distance from gt to pred plus from pred to gt."""
+    d_gp, _ = cKDTree(pred).query(gt)
+    d_pg, _ = cKDTree(gt).query(pred)
+    return float(np.mean(d_gp**2) + np.mean(d_pg**2))
+
+
+def _mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    try:
+        m: Any = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many kinds for a damaged file
+        raise InputError(path, "mesh", f"not a mesh ({type(e).__name__}: {e})") from None
+    v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+    if not len(f) or not np.isfinite(v).all():
+        raise InputError(path, "mesh", "no faces or non-finite vertices")
+    return v, f
+
+
+def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 0) -> dict:
+    """Predictions are `<folder>/<task>_<obj>.ply|.obj`, their result files' names."""
+    root = ds.root / "instpifu"
+    listing = root / "split" / split / "all.json"
+    if not listing.is_file():
+        raise InputError(listing, "file", "no instpifu export of this split: run export --format instpifu")
+    with open(root / "3dfuture-mean_size.pkl", "rb") as fh:
+        mean = pickle.load(fh)
+    rng = np.random.default_rng(seed)
+    rows, missing = [], 0
+    for task, obj in json.loads(listing.read_text())[:FIRST]:
+        pred = next((p for p in (folder / f"{task}_{obj}.ply", folder / f"{task}_{obj}.obj") if p.is_file()), None)
+        if pred is None:
+            missing += 1  # theirs: skipped
+            continue
+        with open(root / "prepare_data" / split / f"{task}.pkl", "rb") as fh:
+            boxes = pickle.load(fh)["boxes"]
+        rows.append(_score(ds, boxes, obj, pred, mean, rng))
+    per_class = {c: {"f_score": float(np.mean([r[1] for r in rows if r[0] == c])),
+                     "chamfer": float(np.mean([r[2] for r in rows if r[0] == c])),
+                     "objects": sum(r[0] == c for r in rows)} for c in sorted({r[0] for r in rows})}
+    return {"objects": len(rows), "missing": missing, "aligned": False,
+            "f_score": float(np.mean([r[1] for r in rows])) if rows else 0.0,
+            "chamfer": float(np.mean([r[2] for r in rows])) if rows else 0.0, "per_class": per_class}
+
+
+def _score(ds: Layout, boxes: dict, obj: int, pred: Path, mean: dict, rng) -> tuple[str, float, float]:
+    """One box: class, F-score, chamfer (module docstring)."""
+    name = CLASSES[int(boxes["size_cls"][obj])]
+    size = np.asarray(mean[name]) * (1 + boxes["size_reg"][obj])
+    gv, gf = _mesh(ds.occupancy_root / boxes["jid"][obj] / "watertight.obj")
+    lo, hi = bounds(ds.future_root() / boxes["jid"][obj] / "raw_model.obj")
+    gv = (gv - (lo + hi) / 2) / ((hi - lo) / 2)  # the canonical frame of the samples
+    pv, pf = _mesh(pred)
+    k = size / size.max()
+    p, g = surface_points(pv * k, pf, SAMPLES, rng), surface_points(gv * k, gf, SAMPLES, rng)
+    return name, f_score(p, g), chamfer(p, g)
