@@ -24,22 +24,13 @@ from scipy.spatial import cKDTree
 from .errors import InputError
 from .instpifu_export import CLASSES
 from .objio import bounds
+from .occupancy import surface_points
 from .paths import Layout
 
 F_TAU = 0.002  # squared distance, their f_score's threshold
 SAMPLES = 10_000
 FIRST = 2001  # their loop breaks after index 2000
 EPS = 1e-9  # their OCCNET_FSCORE_EPS
-
-
-def surface_points(v: np.ndarray, f: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    tri = v[f]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    pick = rng.choice(len(tri), n, p=area / area.sum())
-    r1, r2 = rng.random((2, n, 1))
-    s = np.sqrt(r1)
-    t = tri[pick]
-    return (1 - s) * t[:, 0] + s * (1 - r2) * t[:, 1] + s * r2 * t[:, 2]
 
 
 def f_score(pred: np.ndarray, gt: np.ndarray, tau: float = F_TAU) -> float:
@@ -80,15 +71,16 @@ def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 
     with open(root / "3dfuture-mean_size.pkl", "rb") as fh:
         mean = pickle.load(fh)
     rng = np.random.default_rng(seed)
-    rows, missing = [], 0
+    rows, missing, tasks = [], 0, {}
     for task, obj in json.loads(listing.read_text())[:FIRST]:
         pred = next((p for p in (folder / f"{task}_{obj}.ply", folder / f"{task}_{obj}.obj") if p.is_file()), None)
         if pred is None:
             missing += 1  # theirs: skipped
             continue
-        with open(root / "prepare_data" / split / f"{task}.pkl", "rb") as fh:
-            boxes = pickle.load(fh)["boxes"]
-        rows.append(_score(ds, boxes, obj, pred, mean, rng))
+        if task not in tasks:
+            with open(root / "prepare_data" / split / f"{task}.pkl", "rb") as fh:
+                tasks[task] = pickle.load(fh)["boxes"]
+        rows.append(_score(ds, tasks[task], obj, pred, mean, rng))
     per_class = {c: {"f_score": float(np.mean([r[1] for r in rows if r[0] == c])),
                      "chamfer": float(np.mean([r[2] for r in rows if r[0] == c])),
                      "objects": sum(r[0] == c for r in rows)} for c in sorted({r[0] for r in rows})}

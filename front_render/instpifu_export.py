@@ -94,7 +94,8 @@ def _layout(ds: Layout, im: dict) -> dict:
     rows, cols = np.nonzero(d > 0)
     z = d[rows, cols].astype(np.float64)
     cam = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(np.asarray(im["K"], float)).T
-    world = cam @ np.asarray(im["camera_to_world"], float)[:3, :3].T + np.asarray(im["camera_to_world"], float)[:3, 3]
+    c2w = np.asarray(im["camera_to_world"], float)
+    world = cam @ c2w[:3, :3].T + c2w[:3, 3]
     lo, hi = np.percentile(world, 1, axis=0), np.percentile(world, 99, axis=0)
     corners = np.array([[x, y, zz, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for zz in (lo[2], hi[2])])
     pitch, roll = pitch_roll(im["world_to_camera"])

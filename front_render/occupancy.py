@@ -19,7 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path, write_json
 from .consumer_exports import voxelize
+from .errors import InputError
+from .fingerprint import file_digest
+from .jsonio import read_json
+from .objio import read_mesh
 
 VOXELS = 128
 SURFACE_SAMPLES = 3 * 30_000
@@ -110,17 +115,21 @@ class Samples:
     near_outside: int
 
 
+def surface_points(v: np.ndarray, f: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n area-weighted points on a triangle mesh (what their trimesh.sample calls draw)."""
+    tri = v[f]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    pick = rng.choice(len(tri), n, p=area / area.sum())
+    r1, r2 = rng.random((2, n, 1))
+    s = np.sqrt(r1)
+    t = tri[pick]
+    return (1 - s) * t[:, 0] + s * (1 - r2) * t[:, 1] + s * r2 * t[:, 2]
+
+
 def sample(solid: Solid, seed: int = SEED) -> Samples:
     """Their counts and distributions, labelled by the solid (module docstring)."""
     rng = np.random.default_rng(seed)
-    v, f = solid.surface()
-    tri = v[f]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    pick = rng.choice(len(tri), SURFACE_SAMPLES, p=area / area.sum())
-    r1, r2 = rng.random((2, SURFACE_SAMPLES, 1))
-    s1 = np.sqrt(r1)
-    t = tri[pick]
-    near = (1 - s1) * t[:, 0] + s1 * (1 - r2) * t[:, 1] + s1 * r2 * t[:, 2]
+    near = surface_points(*solid.surface(), SURFACE_SAMPLES, rng)
     near = near + rng.normal(scale=SIGMA, size=near.shape)
     lo, hi = solid.box[0] * 1.1, solid.box[1] * 1.1
     uniform = rng.random((UNIFORM_SAMPLES, 3)) * (hi - lo) + lo
@@ -135,8 +144,6 @@ def sample(solid: Solid, seed: int = SEED) -> Samples:
 
 def write_points(path: Path, points: np.ndarray) -> None:
     """`v x y z` lines, as their read_obj_point reads them (4 decimals, as their save_obj_mesh writes)."""
-    from .atomic import atomic_path
-
     with atomic_path(path) as tmp, open(tmp, "w") as fh:
         fh.writelines(f"v {x:.4f} {y:.4f} {z:.4f}\n" for x, y, z in points)
 
@@ -145,12 +152,6 @@ def write_occupancy(raw: Path, folder: Path, voxels: int = VOXELS) -> dict:
     """`folder`/{watertight.obj, inside_points.obj, outside_points.obj} of one model, made once per model
     content (source.json holds its digest and the settings); NotWatertight, or ValueError for an
     unreadable OBJ, when it has none."""
-    from .atomic import atomic_path, write_json
-    from .errors import InputError
-    from .fingerprint import file_digest
-    from .jsonio import read_json
-    from .objio import read_mesh
-
     source = {"raw": file_digest(raw), "voxels": voxels, "seed": SEED, "surface": SURFACE_SAMPLES,
               "uniform": UNIFORM_SAMPLES, "sigma": SIGMA}
     names = ("watertight.obj", "inside_points.obj", "outside_points.obj")

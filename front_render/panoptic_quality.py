@@ -23,6 +23,14 @@ class ClassStat:
     fp: int = 0
     fn: int = 0
 
+    def quality(self) -> dict[str, float] | None:
+        """PQ = ΣIoU / (TP + FP/2 + FN/2), SQ = ΣIoU / TP, RQ = TP / (TP + FP/2 + FN/2); None when there is
+        nothing to score."""
+        denom = self.tp + 0.5 * self.fp + 0.5 * self.fn
+        if denom == 0:
+            return None
+        return {"pq": self.iou / denom, "sq": self.iou / self.tp if self.tp else 0.0, "rq": self.tp / denom}
+
 
 @dataclass
 class PQStat:
@@ -68,10 +76,8 @@ class PQStat:
     def summary(self, isthing: dict[int, bool]) -> dict:
         per = {}
         for c, st in sorted(self.per_class.items()):
-            denom = st.tp + 0.5 * st.fp + 0.5 * st.fn
-            if denom == 0:
-                continue
-            per[c] = {"pq": st.iou / denom, "sq": st.iou / st.tp if st.tp else 0.0, "rq": st.tp / denom}
+            if (q := st.quality()) is not None:
+                per[c] = q
         out: dict = {"per_class": per}
         for name, keep in (("all", lambda c: True), ("things", lambda c: isthing.get(c, False)),
                            ("stuff", lambda c: not isthing.get(c, False))):

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import panoptic_quality
+
 MATCH_IOU = 0.25
 WALL, FLOOR, CEILING = 10, 11, 12
 THINGS = tuple(range(1, 10))
@@ -25,11 +27,7 @@ STUFF = (WALL, FLOOR)
 
 
 @dataclass
-class ClassStat:
-    iou: float = 0.0
-    tp: int = 0
-    fp: int = 0
-    fn: int = 0
+class ClassStat(panoptic_quality.ClassStat):
     n: int = 0  # ground-truth segments
 
 
@@ -101,8 +99,9 @@ class ReconstructionQuality:
         for label, s in sorted(self.classes.items()):
             if s.n == 0:
                 continue
-            d = s.tp + 0.5 * s.fp + 0.5 * s.fn
-            per[label] = {"prq": s.iou / d, "rsq": s.iou / s.tp if s.tp else 0.0, "rrq": s.tp / d, "n": s.n}
+            q = s.quality()
+            assert q is not None  # n > 0: a TP or an FN
+            per[label] = {"prq": q["pq"], "rsq": q["sq"], "rrq": q["rq"], "n": s.n}
         res: dict = {}
         for name, keep in (("", None), ("_thing", THINGS), ("_stuff", STUFF)):
             rows = [v for k, v in per.items() if keep is None or k in keep]

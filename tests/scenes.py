@@ -172,3 +172,23 @@ def cramped_house(root: Path) -> tuple[Path, Path]:
              "scene": {"room": [{"type": r.split("-")[0], "instanceid": r, "children": c} for r, c in kids.items()]}}
     (front / "cramped.json").write_text(json.dumps(house))
     return front, future
+
+
+def trimmed_real_house(root: Path, cameras: list[tuple[list, list, float]]) -> tuple[Path, Path, Path]:
+    """The trimmed real 3D-FRONT house of the fixtures (two-layer ceilings, a CustomizedFeatureWall, windows
+    and a door, walls cut away by the trim: not watertight) with a stand-in table for every valid model,
+    and an official-format camera file of (pos, target, vertical fov) views. Returns front, future, cameras."""
+    from .conftest import fixture_path
+
+    data = json.loads(fixture_path("front3d/sample_house_v2.json").read_text())
+    for f in data["furniture"]:
+        if f.get("valid"):
+            write_model(root / "future" / f["jid"], shapes.table(0.6, 0.5, 0.4), (0.5, 0.5, 0.5), random.Random(0))
+    (root / "front").mkdir()
+    (root / "front" / f"{data['uid']}.json").write_text(json.dumps(data))
+    cams = {f"{data['uid']}_{k}.jpg": {"scene_file": "", "camera": {"aspect": 4 / 3, "far": 1000, "fov": fov,
+                                                                     "near": 0.1, "pos": pos, "target": target,
+                                                                     "up": [0, 1, 0]}}
+            for k, (pos, target, fov) in enumerate(cameras)}
+    (root / "cams.json").write_text(json.dumps(cams))
+    return root / "front", root / "future", root / "cams.json"

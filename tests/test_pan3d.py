@@ -8,10 +8,8 @@ contract) on the sample houses' official cameras (21 fovs) and on the trimmed re
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import random
 import shutil
 import struct
 from pathlib import Path
@@ -35,7 +33,7 @@ from front_render.validate import validate
 from front_render.volume import DISTANCE_BOUND
 from front_render.volume_grid import SparseVolume
 
-from .conftest import FAKE_WORKER, fixture_path
+from .conftest import FAKE_WORKER
 
 F = 277.1281435  # their config's MODEL.PROJECTION.INTRINSIC at 320x240, principal point (159.5, 119.5)
 
@@ -62,24 +60,12 @@ REAL_CAMERAS = [([0.0, 1.3, 2.5], [0.0, 0.8, -1.0], 82.0), ([1.5, 1.2, -3.3], [-
 
 @pytest.fixture(scope="module")
 def real_pan3d(tmp_path_factory) -> Layout:
-    """The trimmed real 3D-FRONT house (two-layer ceilings, a CustomizedFeatureWall, openings, walls cut
-    away: not watertight) with stand-in models, official-style cameras at 42-82°, under the preset."""
-    from front_render.sample_houses import write_model
-    from front_render.shapes import table
+    """The trimmed real 3D-FRONT house (tests/scenes.py), official-style cameras at 42-82°, under the preset."""
+    from .scenes import trimmed_real_house
 
     root = tmp_path_factory.mktemp("real_pan3d")
-    data = json.loads(fixture_path("front3d/sample_house_v2.json").read_text())
-    for f in data["furniture"]:
-        if f.get("valid"):
-            write_model(root / "future" / f["jid"], table(0.6, 0.5, 0.4), (0.5, 0.5, 0.5), random.Random(0))
-    (root / "front").mkdir()
-    (root / "front" / f"{data['uid']}.json").write_text(json.dumps(data))
-    cams = {f"{data['uid']}_{k}.jpg": {"scene_file": "", "camera": {"aspect": 4 / 3, "far": 1000, "fov": fov,
-                                                                     "near": 0.1, "pos": pos, "target": target,
-                                                                     "up": [0, 1, 0]}}
-            for k, (pos, target, fov) in enumerate(REAL_CAMERAS)}
-    (root / "cams.json").write_text(json.dumps(cams))
-    assert _build(root / "out", root / "front", root / "future", root / "cams.json", "--preset", "pan3d",
+    front, future, cams = trimmed_real_house(root, REAL_CAMERAS)
+    assert _build(root / "out", front, future, cams, "--preset", "pan3d",
                   "--train-houses", "1", "--test-houses", "0", "--allow-empty-split") == 0
     return Layout(root / "out")
 

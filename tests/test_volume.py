@@ -147,28 +147,12 @@ REAL_CAMERAS = [([4.8, 1.4, 1.5], [3.6, 1.0, -2.0]), ([0.0, 1.4, 5.5], [0.0, 1.0
 @pytest.fixture(scope="module")
 @renders
 def real_volume_build(tmp_path_factory) -> Layout:
-    """The trimmed real 3D-FRONT house (two-layer ceilings, a CustomizedFeatureWall, windows and a door,
-    walls cut away by the trim: not watertight) with stand-in models, a camera in each room, 48x36, with
+    """The trimmed real 3D-FRONT house (tests/scenes.py) with a camera in each room, 48x36, with
     `--classes extended` (door and window surfaces carry their classes in the grid)."""
-    import random
-
-    from front_render.sample_houses import write_model
-    from front_render.shapes import table
-
-    from .conftest import fixture_path
+    from .scenes import trimmed_real_house
 
     root = tmp_path_factory.mktemp("real_volume")
-    data = json.loads(fixture_path("front3d/sample_house_v2.json").read_text())
-    for f in data["furniture"]:
-        if f.get("valid"):
-            write_model(root / "future" / f["jid"], table(0.6, 0.5, 0.4), (0.5, 0.5, 0.5), random.Random(0))
-    (root / "front").mkdir()
-    (root / "front" / f"{data['uid']}.json").write_text(json.dumps(data))
-    cams = {f"{data['uid']}_{k}.jpg": {"scene_file": "", "camera": {"aspect": 4 / 3, "far": 1000, "fov": 60.0,
-                                                                     "near": 0.1, "pos": pos, "target": target,
-                                                                     "up": [0, 1, 0]}}
-            for k, (pos, target) in enumerate(REAL_CAMERAS)}
-    (root / "cams.json").write_text(json.dumps(cams))
+    trimmed_real_house(root, [(pos, target, 60.0) for pos, target in REAL_CAMERAS])
     assert main(["build", "--front", str(root / "front"), "--future", str(root / "future"), "--cameras",
                  str(root / "cams.json"), "--out", str(root / "out"), "--resolution", "48x36", "--samples", "1",
                  "--volume", "--keep-empty", "--classes", "extended"]) == 0
