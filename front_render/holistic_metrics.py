@@ -68,6 +68,8 @@ def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 
     listing = root / "split" / split / "all.json"
     if not listing.is_file():
         raise InputError(listing, "file", "no instpifu export of this split: run export --format instpifu")
+    if not folder.is_dir():
+        raise InputError(folder, "--objects", "not a directory")
     with open(root / "3dfuture-mean_size.pkl", "rb") as fh:
         mean = pickle.load(fh)
     rng = np.random.default_rng(seed)
@@ -81,6 +83,8 @@ def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 
             with open(root / "prepare_data" / split / f"{task}.pkl", "rb") as fh:
                 tasks[task] = pickle.load(fh)["boxes"]
         rows.append(_score(ds, tasks[task], obj, pred, mean, rng))
+    if not rows and missing:  # theirs skips a box without a prediction; none at all is a wrong folder
+        raise InputError(folder, "--objects", f"no <task>_<obj>.ply|.obj for any of the {missing} boxes of {split}")
     per_class = {c: {"f_score": float(np.mean([r[1] for r in rows if r[0] == c])),
                      "chamfer": float(np.mean([r[2] for r in rows if r[0] == c])),
                      "objects": sum(r[0] == c for r in rows)} for c in sorted({r[0] for r in rows})}

@@ -205,5 +205,7 @@ def test_evaluate_scores_the_ground_truth_best_and_a_moved_mesh_less(instpifu_bu
         if shift == 0:
             assert r["f_score"] > 95 and r["chamfer"] < 1e-3
             best = r
+            assert main(["evaluate", str(instpifu_build), "--objects", str(tmp_path / "typo")]) == 2
+            assert main(["evaluate", str(instpifu_build), "--objects", str(tmp_path)]) == 2  # no prediction in it
         else:
             assert r["f_score"] < best["f_score"] - 20 and r["chamfer"] > 10 * best["chamfer"]
