@@ -14,7 +14,7 @@ OUT     ?= out/dataset
 HOUSES  ?=
 ARGS    ?=
 
-.PHONY: setup setup-render meshrcnn-stack browser render test test-pure coverage-pure bench quality exposure sheets volume-cost scale lint sample
+.PHONY: setup setup-render meshrcnn-stack mshalign browser render test test-pure coverage-pure bench quality exposure sheets volume-cost scale lint sample
 
 setup: $(STAMP)
 
@@ -64,6 +64,22 @@ meshrcnn-stack: setup $(STACK)/detectron2/.git $(STACK)/pytorch3d/.git $(STACK)/
 	FORCE_CUDA=$(FORCE_CUDA) MAX_JOBS=$${MAX_JOBS:-2} $(BIN)/pip install -q --no-build-isolation -e $(STACK)/pytorch3d
 	$(BIN)/pip install -q --no-build-isolation -e $(STACK)/meshrcnn --config-settings editable_mode=compat
 	$(BIN)/python -c "from front_render import meshrcnn_adapter as m; r = m.available(); print(r or 'Mesh R-CNN stack: ok'); raise SystemExit(bool(r))"
+
+# GAPS `mshalign`, the alignment InstPIFu's object metric runs before its distances: tests/test_mesh_alignment.py
+# compares front_render.mesh_alignment with it (skipped without it). Needs the internet and GL/GLU's libraries;
+# GLEW's headers are replaced by a stand-in (mshalign draws nothing). CI does not run it.
+GAPS_COMMIT := c7e5b3231c4d1eff25ef0e4f04273e094494a3e1
+GAPS_FLAGS  := USER_CFLAGS="-I$(abspath $(STACK))/gaps-glew -w"
+mshalign: $(STACK)/gaps/bin/x86_64/mshalign
+
+$(STACK)/gaps/bin/x86_64/mshalign:
+	test -d $(STACK)/gaps/.git || git clone -q https://github.com/tomfunkhouser/gaps.git $(STACK)/gaps
+	git -C $(STACK)/gaps checkout -q $(GAPS_COMMIT)
+	mkdir -p $(STACK)/gaps-glew/GL
+	printf '#define GL_GLEXT_PROTOTYPES 1\n#include <GL/gl.h>\n#include <GL/glext.h>\n#define GLEW_OK 0\nstatic inline int glewInit(void) { return GLEW_OK; }\n' \
+	  > $(STACK)/gaps-glew/GL/glew.h
+	for p in RNBasics R2Shapes R3Shapes jpeg png fglut; do $(MAKE) -s -C $(STACK)/gaps/pkgs/$$p opt $(GAPS_FLAGS) || exit 1; done
+	$(MAKE) -s -C $(STACK)/gaps/apps/mshalign opt $(GAPS_FLAGS) OPENGL_LIBS="-pthread -lfglut -lGLU -lGL -lm"
 
 # Chromium for the report's browser test (tests/test_report.py): installed where this may (root with apt-get);
 # elsewhere that test skips and names the command.

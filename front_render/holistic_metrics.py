@@ -5,10 +5,9 @@ frame, both scaled by size / max(size) as theirs are; 10,000 area-weighted point
 their threshold (squared distance <= 0.002, in percent) and chamfer (mean squared nearest distance both
 ways); means overall and per class, over the first 2,001 boxes of the split as their loop takes them.
 
-Not reproduced: their alignment of each prediction to the ground truth with GAPS `mshalign` (PCA with a
-flip search, then a similarity ICP) before the distances. Predictions are scored in the frame they are
-given in (`aligned: false` in the result), so a prediction their alignment would have moved scores lower
-here; the scores equal theirs where that alignment is the identity.
+Before the distances each prediction is aligned to its ground truth by a similarity, as their GAPS
+`mshalign` call does it (`mesh_alignment`); `align=False` scores predictions in the frame they are given in
+(the result says which).
 """
 
 from __future__ import annotations
@@ -23,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InputError
 from .instpifu_export import CLASSES
+from .mesh_alignment import align as align_to
 from .objio import bounds
 from .occupancy import surface_points
 from .paths import Layout
@@ -62,7 +62,7 @@ def _mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
-def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 0) -> dict:
+def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 0, align: bool = True) -> dict:
     """Predictions are `<folder>/<task>_<obj>.ply|.obj`, their result files' names."""
     root = ds.root / "instpifu"
     listing = root / "split" / split / "all.json"
@@ -82,18 +82,18 @@ def evaluate_objects(ds: Layout, folder: Path, split: str = "test", seed: int = 
         if task not in tasks:
             with open(root / "prepare_data" / split / f"{task}.pkl", "rb") as fh:
                 tasks[task] = pickle.load(fh)["boxes"]
-        rows.append(_score(ds, tasks[task], obj, pred, mean, rng))
+        rows.append(_score(ds, tasks[task], obj, pred, mean, rng, align))
     if not rows and missing:  # theirs skips a box without a prediction; none at all is a wrong folder
         raise InputError(folder, "--objects", f"no <task>_<obj>.ply|.obj for any of the {missing} boxes of {split}")
     per_class = {c: {"f_score": float(np.mean([r[1] for r in rows if r[0] == c])),
                      "chamfer": float(np.mean([r[2] for r in rows if r[0] == c])),
                      "objects": sum(r[0] == c for r in rows)} for c in sorted({r[0] for r in rows})}
-    return {"objects": len(rows), "missing": missing, "aligned": False,
+    return {"objects": len(rows), "missing": missing, "aligned": align,
             "f_score": float(np.mean([r[1] for r in rows])) if rows else 0.0,
             "chamfer": float(np.mean([r[2] for r in rows])) if rows else 0.0, "per_class": per_class}
 
 
-def _score(ds: Layout, boxes: dict, obj: int, pred: Path, mean: dict, rng) -> tuple[str, float, float]:
+def _score(ds: Layout, boxes: dict, obj: int, pred: Path, mean: dict, rng, align: bool) -> tuple[str, float, float]:
     """One box: class, F-score, chamfer (module docstring)."""
     name = CLASSES[int(boxes["size_cls"][obj])]
     size = np.asarray(mean[name]) * (1 + boxes["size_reg"][obj])
@@ -102,5 +102,9 @@ def _score(ds: Layout, boxes: dict, obj: int, pred: Path, mean: dict, rng) -> tu
     gv = (gv - (lo + hi) / 2) / ((hi - lo) / 2)  # the canonical frame of the samples
     pv, pf = _mesh(pred)
     k = size / size.max()
-    p, g = surface_points(pv * k, pf, SAMPLES, rng), surface_points(gv * k, gf, SAMPLES, rng)
+    pv, gv = pv * k, gv * k
+    if align:
+        m = align_to((pv, pf), (gv, gf), rng)
+        pv = pv @ m[:3, :3].T + m[:3, 3]
+    p, g = surface_points(pv, pf, SAMPLES, rng), surface_points(gv, gf, SAMPLES, rng)
     return name, f_score(p, g), chamfer(p, g)

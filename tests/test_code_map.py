@@ -23,7 +23,7 @@ LAYERS = {
              "pass_outputs"},
     "consume": {"dataset", "coco_stream", "exporters", "validate", "version_check", "image_context", "volume_check", "amodal_depth_check",
                 "pass_output_checks", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
-                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "reconstruction_quality", "occupancy", "instpifu_export", "holistic_metrics", "glb_export", "integrations",
+                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "reconstruction_quality", "occupancy", "instpifu_export", "mesh_alignment", "holistic_metrics", "glb_export", "integrations",
                 "meshrcnn_adapter", "meshrcnn_targets", "experiment", "experiment_train"},
 }
 ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},

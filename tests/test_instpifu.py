@@ -181,31 +181,36 @@ def test_f_score_and_chamfer_as_their_formulas_by_hand():
     assert chamfer(pred, gt) == pytest.approx(2 * np.mean([0.01**2, 0.01**2, 0.1**2, 0.1**2]))
 
 
-def test_evaluate_scores_the_ground_truth_best_and_a_moved_mesh_less(instpifu_build, tmp_path):
-    """The watertight ground truth as prediction (in each box's canonical frame): F-score near 100;
-    moved by a tenth of the box, far less."""
+def test_evaluate_aligns_a_moved_ground_truth_back_as_their_protocol_does(instpifu_build, tmp_path):
+    """The watertight ground truth as prediction (in each box's canonical frame): F-score near 100. Moved
+    by a similarity (shift 0.2, 20° about up, scale 1.1), their alignment brings it back near that score;
+    scored unaligned it loses far more."""
     from front_render.evaluate import evaluate
+    from front_render.holistic_metrics import evaluate_objects
     from front_render.objio import read_mesh
 
     ds = Layout(instpifu_build)
     root = instpifu_build / "instpifu"
     items = json.loads((root / "split" / "test" / "all.json").read_text())
-    for shift, folder in ((0.0, tmp_path / "same"), (0.2, tmp_path / "moved")):
+    c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+    move = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) * 1.1
+    scores = {}
+    for name, m, t in (("same", np.eye(3), 0.0), ("moved", move, 0.2)):
+        folder = tmp_path / name
         folder.mkdir()
         for task, obj in items:
             with open(root / "prepare_data" / "test" / f"{task}.pkl", "rb") as f:
                 jid = pickle.load(f)["boxes"]["jid"][obj]
             v, faces = read_mesh(instpifu_build / "occupancy" / jid / "watertight.obj")
             lo, hi = bounds(ds.future_root() / jid / "raw_model.obj")
-            v = (v - (lo + hi) / 2) / ((hi - lo) / 2) + [shift, 0, 0]
+            v = ((v - (lo + hi) / 2) / ((hi - lo) / 2)) @ m.T + [t, 0, 0]
             (folder / f"{task}_{obj}.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
                                                       + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces))
         r = evaluate(instpifu_build, None, "test", objects=folder)["objects"]
-        assert r["objects"] == len(items) > 0 and r["missing"] == 0 and r["aligned"] is False
-        if shift == 0:
-            assert r["f_score"] > 95 and r["chamfer"] < 1e-3
-            best = r
-            assert main(["evaluate", str(instpifu_build), "--objects", str(tmp_path / "typo")]) == 2
-            assert main(["evaluate", str(instpifu_build), "--objects", str(tmp_path)]) == 2  # no prediction in it
-        else:
-            assert r["f_score"] < best["f_score"] - 20 and r["chamfer"] > 10 * best["chamfer"]
+        assert r["objects"] == len(items) > 0 and r["missing"] == 0 and r["aligned"] is True
+        scores[name] = r, evaluate_objects(ds, folder, align=False)
+    (same, _), (moved, raw) = scores["same"], scores["moved"]
+    assert same["f_score"] > 95 and same["chamfer"] < 1e-3
+    assert moved["f_score"] > same["f_score"] - 15 and raw["f_score"] < same["f_score"] - 40, (moved, raw)
+    assert main(["evaluate", str(instpifu_build), "--objects", str(tmp_path / "typo")]) == 2
+    assert main(["evaluate", str(instpifu_build), "--objects", str(tmp_path)]) == 2  # no prediction in it
