@@ -66,7 +66,7 @@ meshrcnn-stack: setup $(STACK)/detectron2/.git $(STACK)/pytorch3d/.git $(STACK)/
 	$(BIN)/python -c "from front_render import meshrcnn_adapter as m; r = m.available(); print(r or 'Mesh R-CNN stack: ok'); raise SystemExit(bool(r))"
 
 # GAPS `mshalign`, the alignment InstPIFu's object metric runs before its distances: tests/test_mesh_alignment.py
-# compares front_render.mesh_alignment with it (skipped without it). Needs the internet and GL/GLU's libraries;
+# compares front_render.evaluate.mesh_alignment with it (skipped without it). Needs the internet and GL/GLU's libraries;
 # GLEW's headers are replaced by a stand-in (mshalign draws nothing). CI does not run it.
 GAPS_COMMIT := c7e5b3231c4d1eff25ef0e4f04273e094494a3e1
 GAPS_FLAGS  := USER_CFLAGS="-I$(abspath $(STACK))/gaps-glew -w"
@@ -95,7 +95,7 @@ test: setup browser
 test-pure: setup  # the tier that starts no Blender (conftest enforces it): about 3 minutes
 	$(BIN)/python -m pytest -q -m "not render" $(PYTEST_ARGS)
 
-COVERED := front_render/post.py,front_render/convert.py,front_render/merge.py,front_render/validate.py,front_render/evaluate.py,front_render/outputs.py,front_render/pass_outputs.py,front_render/pass_output_checks.py,front_render/image_context.py,front_render/typed_json.py
+COVERED := front_render/post/post.py,front_render/post/convert.py,front_render/post/merge.py,front_render/consume/validate.py,front_render/evaluate/evaluate.py,front_render/core/outputs.py,front_render/post/pass_outputs.py,front_render/consume/pass_output_checks.py,front_render/consume/image_context.py,front_render/core/typed_json.py
 coverage-pure: setup  # line coverage of the tier without Blender (its dataset: tests/fake_worker.py's raw files)
 	$(BIN)/python -m coverage erase
 	$(BIN)/python -m coverage run -m pytest -q -m "not render" $(PYTEST_ARGS)

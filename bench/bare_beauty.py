@@ -14,8 +14,8 @@ from pathlib import Path
 
 import bpy
 
-from front_render.raw_contract import Job
-from front_render.workers import WORKER
+from front_render.core.raw_contract import Job
+from front_render.render.workers import WORKER
 
 _spec = importlib.util.spec_from_file_location("render_house", WORKER)
 worker = importlib.util.module_from_spec(_spec)

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from front_render.config import RenderConfig
-from front_render.render import Execution, render_houses
-from front_render.textures import TextureLibrary
+from front_render.core.config import RenderConfig
+from front_render.load.textures import TextureLibrary
+from front_render.render.render import Execution, render_houses
 
 
 def render(data: Path, out: Path, cfg: RenderConfig, **kw) -> list:

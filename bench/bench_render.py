@@ -26,17 +26,17 @@ from pathlib import Path
 
 import bench_data
 
-from front_render.camera_sampler import SamplerConfig, sample_views
-from front_render.cameras import CameraFile
-from front_render.config import RenderConfig, parse_resolution
-from front_render.front3d import load_house, load_model_info
-from front_render.jobs import JobWriter
-from front_render.paths import Layout
-from front_render.post import run_post
-from front_render.report import stage_seconds
-from front_render.splits import SplitOptions
-from front_render.textures import TextureLibrary
-from front_render.validate import validate
+from front_render.consume.validate import validate
+from front_render.core.config import RenderConfig, parse_resolution
+from front_render.core.paths import Layout
+from front_render.load.cameras import CameraFile
+from front_render.load.front3d import load_house, load_model_info
+from front_render.load.textures import TextureLibrary
+from front_render.post.post import run_post
+from front_render.post.splits import SplitOptions
+from front_render.render.camera_sampler import SamplerConfig, sample_views
+from front_render.render.jobs import JobWriter
+from front_render.render.report import stage_seconds
 
 
 def run(data: Path, out: Path, cfg: RenderConfig) -> dict:

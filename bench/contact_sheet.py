@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from front_render import categories
 from front_render.cli import main as front_render
-from front_render.image_files import rgb_to_id
-from front_render.jsonio import read_json
-from front_render.paths import SPLITS, Layout
+from front_render.core import categories
+from front_render.core.image_files import rgb_to_id
+from front_render.core.jsonio import read_json
+from front_render.core.paths import SPLITS, Layout
 
 
 def tiles(ds: Layout, width: int) -> list[tuple[str, Image.Image]]:

@@ -20,10 +20,10 @@ import bench_data
 import numpy as np
 from PIL import Image
 
-from front_render.config import EXPOSURES, RenderConfig, parse_resolution
-from front_render.exrio import read_passes
-from front_render.image_files import dataset_srgb
-from front_render.paths import Layout
+from front_render.core.config import EXPOSURES, RenderConfig, parse_resolution
+from front_render.core.exrio import read_passes
+from front_render.core.image_files import dataset_srgb
+from front_render.core.paths import Layout
 
 BAND = (90.0, 130.0)  # mean sRGB brightness a view should have; natural light's views: 103-113
 

@@ -18,10 +18,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from front_render.front3d import load_model_info  # noqa: E402
-from front_render.house_inputs import InputDigests  # noqa: E402
-from front_render.paths import Layout  # noqa: E402
-from front_render.raw_contract import file_record  # noqa: E402
+from front_render.core.paths import Layout  # noqa: E402
+from front_render.core.raw_contract import file_record  # noqa: E402
+from front_render.load.front3d import load_model_info  # noqa: E402
+from front_render.load.house_inputs import InputDigests  # noqa: E402
 
 
 def _timed(fn) -> float:

@@ -16,7 +16,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from front_render.dataset import FIELDS, FrontPanoptic3D  # noqa: E402
+from front_render.consume.dataset import FIELDS, FrontPanoptic3D  # noqa: E402
 
 SETS = {"nothing (ids, K, pose)": (), "image + instances (Mask R-CNN)": ("image", "instances"),
         "image + instances + amodal": ("image", "instances", "amodal"), "everything": FIELDS}

@@ -1,4 +1,4 @@
-"""Where Mesh R-CNN's own ROI target code puts our things (front_render.meshrcnn_targets), on a build
+"""Where Mesh R-CNN's own ROI target code puts our things (front_render.train.meshrcnn_targets), on a build
 exported with `front-render export --format meshrcnn OUT`; needs the Mesh R-CNN stack.
 
     python bench/meshrcnn_targets.py OUT [--split train] [--json bench/results/meshrcnn_targets.json]
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from front_render.meshrcnn_targets import target_ious
+from front_render.train.meshrcnn_targets import target_ious
 
 
 def main() -> None:

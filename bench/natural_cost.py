@@ -17,8 +17,8 @@ from pathlib import Path
 
 import bench_data
 
-from front_render.config import RenderConfig, parse_resolution
-from front_render.paths import Layout
+from front_render.core.config import RenderConfig, parse_resolution
+from front_render.core.paths import Layout
 
 
 def per_house(data: Path, out: Path, cfg: RenderConfig) -> dict[str, dict]:

@@ -21,10 +21,10 @@ import bench_data
 import numpy as np
 from PIL import Image
 
-from front_render.config import LIGHTING, RenderConfig, parse_resolution
-from front_render.exrio import read_passes
-from front_render.image_files import dataset_srgb
-from front_render.paths import Layout
+from front_render.core.config import LIGHTING, RenderConfig, parse_resolution
+from front_render.core.exrio import read_passes
+from front_render.core.image_files import dataset_srgb
+from front_render.core.paths import Layout
 
 # label -> the settings that differ from RenderConfig's defaults
 SETTINGS = {  # every row names its samples: the default moved from 16 to 12 spp after this study

@@ -39,14 +39,15 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from front_render import categories, coco_stream, masks  # noqa: E402
-from front_render.atomic import write_json  # noqa: E402
-from front_render.config import RenderConfig  # noqa: E402
-from front_render.image_files import save_depth, save_gray, save_jpeg, save_panoptic  # noqa: E402
-from front_render.paths import Layout, stem  # noqa: E402
-from front_render.raw_contract import file_record  # noqa: E402
-from front_render.shard import VERSION as SHARD_VERSION  # noqa: E402
-from front_render.splits import SplitOptions, assign_splits  # noqa: E402
+from front_render.consume import coco_stream  # noqa: E402
+from front_render.core import categories, masks  # noqa: E402
+from front_render.core.atomic import write_json  # noqa: E402
+from front_render.core.config import RenderConfig  # noqa: E402
+from front_render.core.image_files import save_depth, save_gray, save_jpeg, save_panoptic  # noqa: E402
+from front_render.core.paths import Layout, stem  # noqa: E402
+from front_render.core.raw_contract import file_record  # noqa: E402
+from front_render.core.shard import VERSION as SHARD_VERSION  # noqa: E402
+from front_render.post.splits import SplitOptions, assign_splits  # noqa: E402
 
 W, H, VIEWS, MODELS = 320, 240, 20, 16563
 F = 277.13  # PAN3D's focal length at 320x240
@@ -159,9 +160,9 @@ def post(out: Path, keep_empty: int = 1) -> None:
     are kept even without a usable thing (`keep_empty`): models drawn uniformly from 16,563 leave almost
     none valid on the train side at full size (the test houses show nearly every model), and the point
     here is the dataset's full size."""
-    from front_render.lock import OutLock
-    from front_render.merge import ShardSummary, merge
-    from front_render.shard import Shard
+    from front_render.core.lock import OutLock
+    from front_render.core.shard import Shard
+    from front_render.post.merge import ShardSummary, merge
 
     ds = Layout(out)
     houses = json.loads(ds.settings.read_text())["houses"]
@@ -172,34 +173,34 @@ def post(out: Path, keep_empty: int = 1) -> None:
 
 
 def validate(out: Path) -> None:
-    from front_render.validate import validate as run
+    from front_render.consume.validate import validate as run
 
     rep = run(out)
     assert rep.ok, {k: v for k, v in rep.as_dict().items() if v["failed"]}
 
 
 def reader(out: Path) -> None:
-    from front_render.dataset import FrontPanoptic3D
+    from front_render.consume.dataset import FrontPanoptic3D
 
     d = FrontPanoptic3D(out, "train")
     assert len(d) and d[len(d) - 1].instances
 
 
 def reader_stream(out: Path) -> None:
-    from front_render.dataset import iter_split
+    from front_render.consume.dataset import iter_split
 
     assert sum(len(r.instances) for r in iter_split(out, "train"))
 
 
 def export(out: Path) -> None:
-    from front_render.webdataset_export import export_webdataset
+    from front_render.export.webdataset_export import export_webdataset
 
     export_webdataset(out, progress=False)
 
 
 def report(out: Path) -> None:
-    from front_render.dataset_report import write_report
-    from front_render.stats import compute
+    from front_render.consume.dataset_report import write_report
+    from front_render.consume.stats import compute
 
     assert compute(out)["train"]["thing_instances"]
     write_report(out)

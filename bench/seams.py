@@ -3,7 +3,7 @@
 Renders tests/scenes.seam_house (a CustomizedCeiling under the ceiling and a feature wall in front of a
 wall, both tiles with cracks and T-junctions) from many random views, per crack width, and counts per
 view the pixels where layout depth lies more than 1 cm in front of the modal depth, and whether any two
-touch. validate.SEAM_FRACTION is set from these numbers. Writes bench/results/seams.json.
+touch. checks.SEAM_FRACTION is set from these numbers. Writes bench/results/seams.json.
     python bench/seams.py [--views 200] [--resolution 320x240] [--gaps 2e-5,2e-4,2e-3]
 """
 
@@ -21,8 +21,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from front_render.cli import main  # noqa: E402
-from front_render.exrio import read_depth  # noqa: E402
-from front_render.validate import seams_only  # noqa: E402
+from front_render.consume.checks import seams_only  # noqa: E402
+from front_render.core.exrio import read_depth  # noqa: E402
 from tests import scenes  # noqa: E402
 
 

@@ -26,7 +26,7 @@ sys.path.insert(0, str(REPO / "bench"))
 
 import scale  # noqa: E402
 
-from front_render.atomic import write_json  # noqa: E402
+from front_render.core.atomic import write_json  # noqa: E402
 
 # file_record is counted only where the version calls it (the digests of what convert writes and of the set;
 # the raw renders' checksums in DONE predate it)
@@ -64,7 +64,7 @@ def _row(what: str, total: float, parts: dict[str, float]) -> dict:
 
 
 def full_size(work: Path, houses: int) -> list[dict]:
-    from front_render.validate import validate
+    from front_render.consume.validate import validate
 
     out = work / f"h{houses}"
     shutil.rmtree(out, ignore_errors=True)
@@ -82,7 +82,7 @@ def _stream(path: Path) -> dict:
     """The bounded stream (nesting and string lengths checked) against ijson alone, on one annotation file."""
     import ijson
 
-    from front_render import coco_stream
+    from front_render.consume import coco_stream
 
     t = time.perf_counter()
     with open(path, "rb") as f:
@@ -98,10 +98,10 @@ def _stream(path: Path) -> dict:
 
 def sample(work: Path) -> list[dict]:
     """Post from the raw renders (every house converted) and validate, on the fake worker's sample build."""
-    from front_render import workers
     from front_render.cli import main
-    from front_render.sample_houses import generate
-    from front_render.validate import validate
+    from front_render.consume.validate import validate
+    from front_render.render import workers
+    from front_render.sample.sample_houses import generate
 
     sys.path.insert(0, str(REPO / "tests"))
     root = work / "sample"

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import bench_data
 
-from front_render.config import RenderConfig, parse_resolution
-from front_render.paths import Layout
-from front_render.raw_contract import Job
-from front_render.volume import LabelledSurfaces, view_volume
-from front_render.volume_grid import VolumeSettings
+from front_render.core.config import RenderConfig, parse_resolution
+from front_render.core.paths import Layout
+from front_render.core.raw_contract import Job
+from front_render.core.volume_grid import VolumeSettings
+from front_render.post.volume import LabelledSurfaces, view_volume
 
 
 def per_house(data: Path, out: Path, cfg: RenderConfig, s: VolumeSettings) -> list[dict]:

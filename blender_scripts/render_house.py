@@ -1,4 +1,4 @@
-"""Runs under bpy: executes job specs written by front_render.jobspec.
+"""Runs under bpy: executes job specs written by front_render.render.jobspec.
 
 Thin on purpose: every decision (pass indices, matrices, seeds, lights) is in the job.
 Writes raw/<house>/beauty_<k>.exr and ids_<k>.exr (the id pass), meta.json, then RENDERED last (the parent
@@ -21,8 +21,8 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix, Vector
 
-from front_render.config import RenderConfig
-from front_render.raw_contract import (
+from front_render.core.config import RenderConfig
+from front_render.core.raw_contract import (
     PROGRESS_MARKER,
     Job,
     RenderedHouse,

@@ -18,8 +18,8 @@ from pathlib import Path
 import torch
 import torchvision
 
-from front_render.categories import THING_IDS
 from front_render.dataset import FrontPanoptic3D
+from front_render.core.categories import THING_IDS
 
 log = logging.getLogger("train_maskrcnn")
 
@@ -71,7 +71,7 @@ def train(root: Path, iterations: int = 20, lr: float = 0.005, batch: int = 2, i
 
 def predict(model, root: Path, split: str = "test", min_score: float = 0.05) -> list[dict]:
     """`front-render evaluate` detections of every image of a split (2D only: no mesh, mesh AP is 0)."""
-    from front_render import masks
+    from front_render.core import masks
 
     view = FrontPanoptic3D(root, split, fields=("image",)).torch()
     model.eval()

@@ -16,7 +16,7 @@ import json
 import logging
 from pathlib import Path
 
-from front_render import meshrcnn_adapter
+from front_render.train import meshrcnn_adapter
 
 log = logging.getLogger("train_meshrcnn")
 

@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import outputs
-from .config import (
+from .core import outputs
+from .core.config import (
     IOU_MIN,
     MAX_SIDE,
     SAMPLES_PER_SHARD,
@@ -26,11 +26,11 @@ from .config import (
     option_name,
     parse_resolution,
 )
-from .errors import FrontRenderError, InputError, UsageError
-from .exporters import EXPORTERS
-from .paths import Layout
-from .presets import PRESETS
-from .volume_settings import GRIDS, UNSEEN
+from .core.errors import FrontRenderError, InputError, UsageError
+from .core.paths import Layout
+from .core.presets import PRESETS
+from .core.volume_settings import GRIDS, UNSEEN
+from .export.exporters import EXPORTERS
 
 log = logging.getLogger("front_render")
 
@@ -200,7 +200,7 @@ def _config(a) -> RenderConfig:
 
 
 def cmd_sample(a) -> int:
-    from .sample_houses import generate
+    from .sample.sample_houses import generate
 
     uids = generate(a.out, a.houses, a.seed, a.model_faces)
     log.info("wrote %d sample houses to %s: %s", len(uids), a.out, ", ".join(uids))
@@ -208,8 +208,8 @@ def cmd_sample(a) -> int:
 
 
 def cmd_inspect(a) -> int:
-    from . import categories
-    from .front3d import load_house, load_model_info, summary
+    from .core import categories
+    from .load.front3d import load_house, load_model_info, summary
 
     mi = Path(a.future) / "model_info.json"
     scene = load_house(Path(a.front) / f"{a.house}.json", a.future, load_model_info(mi if mi.exists() else None))
@@ -234,8 +234,8 @@ def cmd_inspect(a) -> int:
 
 
 def _render(a):
-    from .render import CameraSampling, Execution, Resume, render_houses
-    from .textures import BUNDLED, TextureLibrary
+    from .load.textures import BUNDLED, TextureLibrary
+    from .render.render import CameraSampling, Execution, Resume, render_houses
 
     if importlib.util.find_spec("bpy") is None:
         where = "" if sys.version_info[:2] == (3, 11) else (
@@ -281,7 +281,7 @@ def _print_render_summary(results, seconds, run_warnings=()) -> None:
 
 
 def _post_options(a):
-    from .splits import SplitOptions
+    from .post.splits import SplitOptions
 
     if a.splits_subset and not a.splits:
         raise UsageError("--splits-subset: only with --splits")
@@ -297,7 +297,7 @@ def _post_options(a):
         raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation / --volume-grid / "
                          "--volume-unseen: only with --volume")
     if a.volume:
-        from .volume_grid import VolumeSettings
+        from .core.volume_grid import VolumeSettings
 
         volume = VolumeSettings(**given)
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
@@ -322,8 +322,8 @@ def _print_post_summary(s) -> None:
 
 
 def cmd_render(a) -> int:
-    from .lock import OutLock
-    from .report import write_run_report
+    from .core.lock import OutLock
+    from .render.report import write_run_report
 
     with OutLock(a.out):
         results, secs, warns = _render(a)
@@ -333,7 +333,7 @@ def cmd_render(a) -> int:
 
 
 def cmd_post(a) -> int:
-    from .post import run_post
+    from .post.post import run_post
 
     s = run_post(a.out, _post_options(a))
     _print_post_summary(s)
@@ -341,9 +341,9 @@ def cmd_post(a) -> int:
 
 
 def cmd_build(a) -> int:
-    from .lock import OutLock
-    from .post import run_post
-    from .report import write_run_report
+    from .core.lock import OutLock
+    from .post.post import run_post
+    from .render.report import write_run_report
 
     opt = _post_options(a)
     with OutLock(a.out):  # one writer from the first render to the last annotation file
@@ -357,7 +357,7 @@ def cmd_build(a) -> int:
 
 
 def cmd_preview(a) -> int:
-    from .preview import write_preview
+    from .consume.preview import write_preview
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -367,7 +367,7 @@ def cmd_preview(a) -> int:
 
 
 def cmd_report(a) -> int:
-    from .dataset_report import write_report
+    from .consume.dataset_report import write_report
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -378,7 +378,7 @@ def cmd_report(a) -> int:
 def _warn_if_being_written(out: Path) -> None:
     """Readers are pinned to the version published when they start (versions.py); say that a writer is at
     work, since a newer version may appear while they read."""
-    from .lock import active_writer
+    from .core.lock import active_writer
 
     if who := active_writer(out):
         log.warning("%s is being written right now (%s): this command reads the version published when it "
@@ -386,7 +386,7 @@ def _warn_if_being_written(out: Path) -> None:
 
 
 def cmd_validate(a) -> int:
-    from .validate import validate
+    from .consume.validate import validate
 
     _warn_if_being_written(a.out)
     rep = validate(a.out, a.future, a.iou, a.workers)
@@ -402,7 +402,7 @@ def cmd_validate(a) -> int:
 
 
 def cmd_evaluate(a) -> int:
-    from .evaluate import evaluate, load_predictions
+    from .evaluate.evaluate import evaluate, load_predictions
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -416,7 +416,7 @@ def cmd_evaluate(a) -> int:
 
 
 def cmd_stats(a) -> int:
-    from .stats import compute, format_table
+    from .consume.stats import compute, format_table
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -426,7 +426,7 @@ def cmd_stats(a) -> int:
 
 
 def cmd_export_3d(a) -> int:
-    from .glb_export import export_3d
+    from .export.glb_export import export_3d
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -440,7 +440,7 @@ def cmd_export_3d(a) -> int:
 
 
 def cmd_export(a) -> int:
-    from .exporters import export
+    from .export.exporters import export
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -450,7 +450,7 @@ def cmd_export(a) -> int:
 
 
 def cmd_experiment(a) -> int:
-    from .experiment import SCHEDULES, markdown, run
+    from .train.experiment import SCHEDULES, markdown, run
 
     Layout(a.out).require()
     _warn_if_being_written(a.out)
@@ -487,7 +487,7 @@ def _evaluate_command(sub) -> None:
                        "protocol, every visible thing), COCO AP, PQ/SQ/RQ, layout depth errors; PRQ of volumes, "
                        "F-score and chamfer of object meshes")
     p.add_argument("out", type=Path)
-    p.add_argument("predictions", type=Path, nargs="?", help="JSON list of detections (see front_render/evaluate.py)")
+    p.add_argument("predictions", type=Path, nargs="?", help="JSON list of detections (see front_render/evaluate/evaluate.py)")
     p.add_argument("--panoptic", type=Path, help="COCO panoptic results JSON; its PNGs in the folder of its name")
     p.add_argument("--layout-depth", type=Path, help="folder of predicted layout depth: <stem>.npy|.exr|.png (mm)")
     p.add_argument("--volumes", type=Path, help="folder of predicted volumes of a --volume build: <stem>.npz with "

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from front_render import workers
-from front_render.sample_houses import generate
+from front_render.render import workers
+from front_render.sample.sample_houses import generate
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 BLENDER_WORKER = workers.WORKER  # the real one, whatever a fixture swaps in (fake_worker.py)
@@ -72,7 +72,7 @@ def sample_data(tmp_path_factory) -> Path:
 def built_dataset(sample_data, tmp_path_factory):
     """The sample houses built end to end at tiny resolution: the dataset build CI relies on."""
     from front_render.cli import main
-    from front_render.paths import Layout
+    from front_render.core.paths import Layout
 
     out = tmp_path_factory.mktemp("ds")
     rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
@@ -103,7 +103,7 @@ def fake_built(sample_data, tmp_path_factory):
     """The sample houses built end to end by the real render and post stages, with tests/fake_worker.py
     (an Embree ray cast in the worker's raw-file contract) in place of Blender: the pure tier's dataset."""
     from front_render.cli import main
-    from front_render.paths import Layout
+    from front_render.core.paths import Layout
 
     out = tmp_path_factory.mktemp("fake") / "ds"
     with pytest.MonkeyPatch.context() as mp:
@@ -118,7 +118,7 @@ def fake_built(sample_data, tmp_path_factory):
 def reseal(out: Path, *edited: Path) -> None:
     """A test that edits a per-view file on purpose (a seam pixel, a swapped label) records its new digest in
     the dataset's manifest, so that validate judges the edit by the rule under test, not as damage."""
-    from front_render.raw_contract import file_record
+    from front_render.core.raw_contract import file_record
 
     manifest = Path(out) / "manifest.json"
     doc = json.loads(manifest.read_text())

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from front_render.conventions import FRONT_TO_BLENDER
-from front_render.objio import read_mesh
-from front_render.raw_contract import Job, RenderedHouse, Timing, done_record, file_record
-from front_render.raycast import RayScene, pixel_rays
+from front_render.core.conventions import FRONT_TO_BLENDER
+from front_render.core.objio import read_mesh
+from front_render.core.raw_contract import Job, RenderedHouse, Timing, done_record, file_record
+from front_render.core.raycast import RayScene, pixel_rays
 
 MISS_DEPTH = 1e10  # what Blender's Z pass holds where a ray hits nothing
 

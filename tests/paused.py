@@ -1,7 +1,7 @@
 """The real CLI with one function paused at a barrier, for tests of what happens beside a run or when it is
 killed at a given instant: the Nth call of MODULE:NAME touches PAUSED, then waits until RESUME exists.
 
-    python tests/paused.py front_render.merge:publish 1 PAUSED RESUME post OUT ...
+    python tests/paused.py front_render.post.merge:publish 1 PAUSED RESUME post OUT ...
 """
 
 import importlib

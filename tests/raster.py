@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from front_render.conventions import transform_points
+from front_render.core.conventions import transform_points
 
 
 def silhouette(vertices: np.ndarray, triangles: np.ndarray, object_to_camera: np.ndarray, K: np.ndarray,

@@ -5,8 +5,8 @@ import math
 import random
 from pathlib import Path
 
-from front_render import shapes
-from front_render.sample_houses import write_model
+from front_render.sample import shapes
+from front_render.sample.sample_houses import write_model
 
 BOX_JID = "box-0000"
 SOFA_JID = "lsofa-0000"

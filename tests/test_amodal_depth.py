@@ -11,12 +11,12 @@ import shutil
 import numpy as np
 import pytest
 
-from front_render import masks, objio, outputs
 from front_render.cli import main
-from front_render.conventions import transform_points
-from front_render.dataset import FrontPanoptic3D
-from front_render.paths import SPLITS, Layout
-from front_render.validate import validate
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.consume.validate import validate
+from front_render.core import masks, objio, outputs
+from front_render.core.conventions import transform_points
+from front_render.core.paths import SPLITS, Layout
 
 from . import raster
 

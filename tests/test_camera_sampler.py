@@ -5,14 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from front_render import categories
-from front_render.camera_sampler import SamplerConfig, sample_views
-from front_render.cameras import CameraFile
 from front_render.cli import main
-from front_render.conventions import camera_to_world
-from front_render.exrio import read_passes
-from front_render.front3d import load_house, load_model_info
-from front_render.paths import Layout
+from front_render.core import categories
+from front_render.core.conventions import camera_to_world
+from front_render.core.exrio import read_passes
+from front_render.core.paths import Layout
+from front_render.load.cameras import CameraFile
+from front_render.load.front3d import load_house, load_model_info
+from front_render.render.camera_sampler import SamplerConfig, sample_views
 
 
 def _scenes(sample_data):
@@ -71,7 +71,7 @@ def test_sampled_views_render_furniture_and_no_void(sample_data, tmp_path):
 def test_a_cramped_bedroom_gets_its_views_by_relaxing_one_step(tmp_path, monkeypatch):
     """The issue's case: every strict candidate in a small, full bedroom is too close to a wall or a
     wardrobe; relaxing the clearance finds both views, and the report says so."""
-    from front_render import camera_sampler
+    from front_render.render import camera_sampler
 
     from . import scenes
 

@@ -11,50 +11,105 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "front_render"
-LAYERS = {
-    "core": {"categories", "conventions", "paths", "raw_contract", "records", "config", "fingerprint", "errors",
-             "atomic", "jsonio", "bounded_json", "versions", "derived", "shard", "typed_json", "lock", "volume_grid", "volume_settings", "presets", "outputs", "failures", "scene", "openings", "objio", "exrio", "image_files", "masks", "raycast", "pools",
-             "__init__"},
-    "sample": {"sample_houses", "shapes"},
-    "load": {"front3d", "cameras", "textures", "house_inputs"},
-    "render": {"resume", "jobs", "jobspec", "lighting", "camera_sampler", "executors", "workers", "render", "report",
-               "certify"},
-    "post": {"post", "splits", "convert", "merge", "publish", "instance3d", "house_rays", "volume", "amodal_depth",
-             "pass_outputs"},
-    "consume": {"dataset", "coco_stream", "exporters", "validate", "version_check", "image_context", "volume_check", "amodal_depth_check",
-                "pass_output_checks", "evaluate", "seed_metrics", "shape_metrics", "panoptic_quality",
-                "depth_metrics", "stats", "dataset_report", "preview", "consumer_exports", "webdataset_export", "pan3d_export", "reconstruction_quality", "occupancy", "instpifu_export", "mesh_alignment", "holistic_metrics", "glb_export", "integrations",
-                "meshrcnn_adapter", "meshrcnn_targets", "experiment", "experiment_train"},
-}
-ALLOWED = {"core": {"core"}, "sample": {"core", "sample"}, "load": {"core", "load"},
-           "render": {"core", "load", "render"}, "post": {"core", "load", "post"}, "consume": {"core", "consume"}}
+ROOT = {"__init__", "cli", "entry"}  # the package and the commands, on top of every layer
+# What each layer (a folder of front_render/) may import besides itself; docs/architecture.md's table says the
+# same (test_the_architecture_doc_is_the_tree)
+ALLOWED = {"core": set(), "sample": {"core"}, "load": {"core"}, "render": {"core", "load"},
+           "post": {"core", "load"}, "consume": {"core"}, "export": {"core", "consume"},
+           "evaluate": {"core", "consume", "export"}, "train": {"core", "consume", "export", "evaluate"}}
 
 
-def _imports(path: Path) -> set[str]:
+def _modules() -> dict[str, Path]:
+    """Every module of the package by dotted name (package data folders left out)."""
+    return {".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__"): p
+            for p in PKG.rglob("*.py") if not p.relative_to(PKG).parts[0].startswith("_")}
+
+
+def _imports(name: str, path: Path) -> set[str]:
+    """The package's modules (and packages) a module imports anywhere in it, TYPE_CHECKING and function
+    bodies included: a circle through a lazy import is still a circle."""
+    known = _modules()
+    here = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
-            out |= {node.module} if node.module else {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("front_render."):
-            out.add(node.module.split(".")[1])
+        if isinstance(node, ast.ImportFrom):
+            base = ".".join(here.split(".")[:len(here.split(".")) - node.level + 1]) if node.level else ""
+            mod = ".".join(x for x in (base, node.module or "") if x)
+            out |= {m for m in (mod, *(f"{mod}.{a.name}" for a in node.names)) if m in known}
         elif isinstance(node, ast.Import):
-            out |= {a.name.split(".")[0] for a in node.names}
+            out |= {a.name for a in node.names if a.name in known}
+    return out - {name}
+
+
+def _layer(name: str) -> str | None:
+    parts = name.split(".")
+    return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in ALLOWED) else None
+
+
+def _public_aliases() -> dict[str, str]:
+    """Root modules other than the package and the commands: each is one star import of a layer's module
+    (the names the README gives users: front_render.dataset, ...)."""
+    out = {}
+    for p in PKG.glob("*.py"):
+        if p.stem not in ROOT:
+            body = [n for n in ast.parse(p.read_text()).body if not isinstance(n, ast.Expr)]
+            assert len(body) == 1 and isinstance(body[0], ast.ImportFrom) and body[0].names[0].name == "*", p.name
+            out[p.stem] = f"front_render.{body[0].module}"
     return out
 
 
-def test_every_module_has_a_layer_and_imports_only_what_its_layer_may():
-    layer_of = {m: layer for layer, ms in LAYERS.items() for m in ms}
-    modules = {p.stem for p in PKG.glob("*.py")} - {"cli", "entry"}  # the commands: on top of everything
-    assert modules == set(layer_of), f"modules without a layer: {sorted(modules - set(layer_of))}"
-    for m in sorted(modules):
-        deps = _imports(PKG / f"{m}.py")
-        assert "bpy" not in deps, m
-        for d in deps & set(layer_of):
-            assert layer_of[d] in ALLOWED[layer_of[m]], f"{m} ({layer_of[m]}) imports {d} ({layer_of[d]})"
+def test_every_module_lies_in_a_layer_folder_and_imports_only_what_its_layer_may():
+    folders = {p.name for p in PKG.iterdir() if p.is_dir() and not p.name.startswith(("_", "."))}
+    assert folders == set(ALLOWED), f"folders without a rule (or rules without a folder): {folders ^ set(ALLOWED)}"
+    aliases = _public_aliases()
+    for name, path in _modules().items():
+        layer = _layer(name)
+        deps = _imports(name, path)
+        assert "bpy" not in {n.split(".")[0] for n in deps}, name
+        if layer is None:
+            continue  # the root: the package, the commands and the public aliases
+        for d in deps:
+            assert d == "front_render" or _layer(d) in {layer} | ALLOWED[layer], \
+                f"{name} ({layer}) imports {d} ({_layer(d) or 'the root'})"
+    for alias, target in aliases.items():
+        import importlib
+
+        mod = importlib.import_module(f"front_render.{alias}")
+        assert all(getattr(mod, k) is v for k, v in vars(importlib.import_module(target)).items()
+                   if not k.startswith("_")), alias
+
+
+def test_no_import_circles():
+    """No module reaches itself through the package's imports (lazy and TYPE_CHECKING ones included)."""
+    graph = {m: _imports(m, p) for m, p in _modules().items()}
+    circles = []
+    for start in graph:
+        seen, todo = set(), list(graph[start])
+        while todo:
+            m = todo.pop()
+            if m == start:
+                circles.append(start)
+                break
+            if m not in seen:
+                seen.add(m)
+                todo += graph[m]
+    assert not circles, f"modules on an import circle: {sorted(circles)}"
+
+
+def test_the_architecture_doc_is_the_tree():
+    """docs/architecture.md's module map names every layer folder, exactly its modules and exactly what it may
+    import."""
+    text = (REPO / "docs" / "architecture.md").read_text()
+    rows = re.findall(r"^\| `(\w+)/` \|[^|]*\|([^|]*)\|([^|]*)\|$", text, re.M)
+    assert {r[0] for r in rows} == set(ALLOWED), rows
+    for folder, modules, may in rows:
+        tree = {p.stem for p in (PKG / folder).glob("*.py")} - {"__init__"}
+        assert set(re.findall(r"`(\w+)`", modules)) == tree, folder
+        assert set(re.findall(r"`(\w+)`", may)) == ALLOWED[folder], folder
 
 
 def test_every_doc_reference_resolves():
-    sources = [*REPO.glob("front_render/*.py"), *REPO.glob("blender_scripts/*.py"), *REPO.glob("bench/*.py"),
+    sources = [*PKG.rglob("*.py"), *REPO.glob("blender_scripts/*.py"), *REPO.glob("bench/*.py"),
                *REPO.glob("tests/*.py"), *REPO.glob("docs/*.md"), REPO / "README.md"]
     for p in sources:
         text = p.read_text()
@@ -63,7 +118,7 @@ def test_every_doc_reference_resolves():
 
 
 def test_no_function_is_too_long_to_read():
-    for p in [*PKG.glob("*.py"), *REPO.glob("blender_scripts/*.py")]:
+    for p in [*PKG.rglob("*.py"), *REPO.glob("blender_scripts/*.py")]:
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 n = node.end_lineno - node.lineno + 1
@@ -73,7 +128,7 @@ def test_no_function_is_too_long_to_read():
 def test_the_pure_tier_cannot_start_blender():
     """Outside the render tier, starting a Blender worker fails the test that tries (conftest's guard), so
     a green `make test-pure` proves that no Blender ran."""
-    from front_render import workers
+    from front_render.render import workers
 
     from .conftest import BlenderStarted
 
@@ -92,12 +147,12 @@ def test_tests_using_a_rendering_fixture_are_left_out_of_the_pure_tier():
 
 
 def test_the_output_contract_doc_holds_the_records_schema():
-    from front_render.records import markdown
+    from front_render.core.records import markdown
 
     text = (REPO / "docs" / "output_contract.md").read_text()
     table = text.split("<!-- records:begin -->\n", 1)[1].split("<!-- records:end -->", 1)[0]
     assert table == markdown(), ("docs/output_contract.md is out of date; paste the output of "
-                                 "python -c 'from front_render.records import markdown; print(markdown(), end=\"\")'")
+                                 "python -c 'from front_render.core.records import markdown; print(markdown(), end=\"\")'")
 
 
 def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
@@ -109,18 +164,19 @@ def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
             "or m.startswith('front_render.'))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert not [m for m in loaded if not m.startswith("front_render.")], loaded
-    assert len(loaded) <= 13, loaded  # small, stdlib-only modules (of 83)
+    modules = [m for m in loaded if m.count(".") == 2 or m == "front_render.cli"]  # not the packages
+    assert len(modules) <= 13, modules  # small, stdlib-only modules (of 87)
 
 
 def test_light_settings_are_read_only_through_the_scene_lights():
     """The settings a lighting mode ignores are derived from `RenderConfig.lights()`; a worker or post line
     reading `cfg.sun_strength` itself would make that derivation wrong (renders of other settings reused)."""
-    from front_render.config import unused_by_mode
+    from front_render.core.config import unused_by_mode
 
     light = set().union(*unused_by_mode().values())
     assert {"light_energy", "sun_strength", "exposure", "portals"} <= light
     found = []
-    for path in [*(REPO / "front_render").glob("*.py"), *(REPO / "blender_scripts").glob("*.py")]:
+    for path in [*PKG.rglob("*.py"), *(REPO / "blender_scripts").glob("*.py")]:
         if path.name == "config.py":
             continue
         for n in ast.walk(ast.parse(path.read_text())):
@@ -134,7 +190,7 @@ def test_light_settings_are_read_only_through_the_scene_lights():
 def test_what_each_lighting_mode_ignores_is_what_its_lights_do_not_show():
     import dataclasses
 
-    from front_render.config import RenderConfig, unused_by_mode
+    from front_render.core.config import RenderConfig, unused_by_mode
 
     for mode, unused in unused_by_mode().items():
         base = RenderConfig(lighting=mode)
@@ -147,19 +203,19 @@ def test_what_each_lighting_mode_ignores_is_what_its_lights_do_not_show():
 
 
 def test_the_conventions_doc_holds_the_conventions_every_dataset_states():
-    from front_render import records
-    from front_render.conventions import CONVENTIONS, markdown
+    from front_render.core import records
+    from front_render.core.conventions import CONVENTIONS, markdown
 
     text = (REPO / "docs" / "conventions.md").read_text()
     table = text.split("<!-- conventions:begin -->\n", 1)[1].split("<!-- conventions:end -->", 1)[0]
     assert table == markdown(), ("docs/conventions.md is out of date; paste the output of "
-                                 "python -c 'from front_render.conventions import markdown; print(markdown(), end=\"\")'")
+                                 "python -c 'from front_render.core.conventions import markdown; print(markdown(), end=\"\")'")
     k_doc = next(f for f in dataclasses.fields(records.ImageEntry) if f.name == "K").metadata["doc"]
     assert CONVENTIONS["K"] in k_doc and CONVENTIONS["K"] in (REPO / "docs" / "output_contract.md").read_text()
 
 
 def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exist():
-    from front_render import outputs, records
+    from front_render.core import outputs, records
 
     text = (REPO / "docs" / "output_contract.md").read_text()
     table = text.split("<!-- outputs:begin -->\n", 1)[1].split("<!-- outputs:end -->", 1)[0]
@@ -173,23 +229,22 @@ def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exis
 def test_registry_hooks_resolve_and_keep_to_their_layers():
     """Producers, checks and tiles are imported by name when used (outputs.hook): each must exist and live
     in the layer that may run it (a producer and its ids in post, a check and a tile in consume)."""
-    from front_render import outputs
+    from front_render.core import outputs
 
-    layer_of = {m: layer for layer, mods in LAYERS.items() for m in mods}
     for o in outputs.VIEW_OUTPUTS:
         assert bool(o.option) == bool(o.producer), f"{o.kind}: an optional output has a producer, no other has"
         for spec, layer in ((o.producer, "post"), (o.global_ids, "post"), (o.check, "consume"), (o.tile, "consume")):
             if spec:
                 assert callable(outputs.hook(spec)), spec
-                assert layer_of[spec.split(":")[0].rsplit(".", 1)[-1]] == layer, spec
+                assert _layer(spec.split(":")[0]) == layer, spec
 
 
 def test_every_exporter_resolves_and_what_it_writes_goes_with_its_set():
     """An export's folder is derived (removed when post publishes another set) or it lies in annotations/
     (the set's own folder); models/ and occupancy/ alone are kept, made again from the raw model they record."""
-    from front_render.exporters import EXPORTERS
-    from front_render.outputs import hook
-    from front_render.paths import Layout
+    from front_render.core.outputs import hook
+    from front_render.core.paths import Layout
+    from front_render.export.exporters import EXPORTERS
 
     ds = Layout(Path("/OUT"))
     for e in EXPORTERS:

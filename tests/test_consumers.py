@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from front_render import categories, masks
-from front_render.consumer_exports import export_cocoa, export_meshrcnn
-from front_render.dataset import FrontPanoptic3D
-from front_render.integrations import panoptic_separated_metadata, thing_metadata
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.core import categories, masks
+from front_render.export.consumer_exports import export_cocoa, export_meshrcnn
+from front_render.train.integrations import panoptic_separated_metadata, thing_metadata
 
 from . import scenes
 
@@ -132,7 +132,7 @@ def test_installed_wheel_finds_its_script_and_textures_and_renders(tmp_path):
                         str(wheel)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
     env = dict(os.environ, PYTHONPATH=str(target))
-    probe = ("import front_render, front_render.workers as r, front_render.textures as t;"
+    probe = ("import front_render, front_render.render.workers as r, front_render.load.textures as t;"
              "print(front_render.__file__); print(r.WORKER.is_file(), (t.BUNDLED / 'manifest.json').is_file())")
     r = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, env=env, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -2,8 +2,7 @@
 
 import numpy as np
 
-from front_render.cameras import parse_camera
-from front_render.conventions import (
+from front_render.core.conventions import (
     FRONT_TO_BLENDER,
     blender_camera_matrix,
     camera_to_world,
@@ -11,6 +10,7 @@ from front_render.conventions import (
     project,
     transform_points,
 )
+from front_render.load.cameras import parse_camera
 
 
 def test_official_camera_K_and_pose(conventions):
@@ -49,7 +49,7 @@ def test_blender_camera_looks_along_opencv_z(conventions):
 
 
 def test_tone_curve_is_monotonic_with_white_at_one():
-    from front_render.image_files import TONE_WHITE, linear_to_srgb, tonemap
+    from front_render.core.image_files import TONE_WHITE, linear_to_srgb, tonemap
 
     x = np.linspace(0, 10, 1001)
     y = tonemap(x)

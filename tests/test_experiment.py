@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from front_render import experiment
-from front_render.consumer_exports import export_meshrcnn
-from front_render.paths import Layout
+from front_render.core.paths import Layout
+from front_render.export.consumer_exports import export_meshrcnn
+from front_render.train import experiment
 
 
 @pytest.fixture(scope="module")

@@ -10,13 +10,13 @@ from pycocotools import mask as mask_utils
 from scipy import io as sio
 from scipy import ndimage
 
-from front_render import masks, objio
 from front_render.cli import main
-from front_render.consumer_exports import export_cocoa, export_meshrcnn, outer_polygon
-from front_render.dataset import FrontPanoptic3D
-from front_render.glb_export import backproject, export_3d
-from front_render.paths import Layout
-from front_render.records import usable_for_shape
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.core import masks, objio
+from front_render.core.paths import Layout
+from front_render.core.records import usable_for_shape
+from front_render.export.consumer_exports import export_cocoa, export_meshrcnn, outer_polygon
+from front_render.export.glb_export import backproject, export_3d
 
 from . import raster
 from .test_seed_metrics import uncompressed
@@ -114,7 +114,7 @@ def test_glb_has_points_and_meshes_aligned(fake_built, sample_data):
     meshes = [g for g in geoms if isinstance(g, trimesh.Trimesh)]
     anns = [a for a in d["annotations"] if a["image_id"] == im["id"]]
     assert len(clouds) == 1 and len(clouds[0].vertices) > 100 and len(meshes) == len(anns)
-    from front_render.exrio import read_depth
+    from front_render.core.exrio import read_depth
 
     pts = backproject(read_depth(root / im["depth_file"]), np.array(im["K"]))
     for a in anns:
@@ -158,8 +158,8 @@ def test_python_api_and_torch_view(fake_built):
 def test_torch_view_decodes_only_the_fields_asked_for(fake_built):
     import torch
 
-    from front_render.dataset import FIELDS, FrontPanoptic3D
-    from front_render.errors import UsageError
+    from front_render.consume.dataset import FIELDS, FrontPanoptic3D
+    from front_render.core.errors import UsageError
 
     full = FrontPanoptic3D(fake_built.root, "train").torch()[0]
     light = FrontPanoptic3D(fake_built.root, "train", fields=("image", "instances")).torch()[0]
@@ -184,7 +184,7 @@ def _perfect(ds_root, split):
 
 def test_multi_object_evaluation_scores_perfect_predictions_at_one_and_sees_errors(fake_built, tmp_path, capsys,
                                                                                     caplog):
-    from front_render.evaluate import evaluate
+    from front_render.evaluate.evaluate import evaluate
 
     root = fake_built.root
     perfect = _perfect(root, "test")
@@ -223,8 +223,8 @@ def _box_polygon(b):
 def test_evaluate_scores_panoptic_and_layout_depth_predictions(fake_built, tmp_path):
     import shutil
 
-    from front_render import exrio
-    from front_render.evaluate import evaluate
+    from front_render.core import exrio
+    from front_render.evaluate.evaluate import evaluate
 
     root = fake_built.root
     pan = json.loads((root / "annotations" / "panoptic_test.json").read_text())
@@ -249,7 +249,7 @@ def test_evaluate_scores_panoptic_and_layout_depth_predictions(fake_built, tmp_p
 
 
 def test_voxelize_is_solid_and_keeps_the_models_extent():
-    from front_render.consumer_exports import voxelize
+    from front_render.export.consumer_exports import voxelize
 
     box = trimesh.creation.box(extents=(2.0, 1.0, 0.5))
     g = voxelize(box.vertices, box.faces, 33)  # pitch 2/32: 33 x 17 x 9 cell centres span the box
@@ -300,7 +300,7 @@ def test_a_model_edited_in_place_is_read_again_by_the_same_process(tmp_path):
 
 
 def test_the_reader_decodes_every_per_view_file_the_build_wrote(fake_built):
-    from front_render import outputs
+    from front_render.core import outputs
 
     r = FrontPanoptic3D(fake_built.root, "train")[0]
     built = {*outputs.ALWAYS, "normals", "albedo"}  # the fake build asks for --normals --albedo

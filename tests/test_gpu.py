@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from front_render.config import RenderConfig
-from front_render.exrio import read_passes
-from front_render.paths import Layout
-from front_render.render import Execution, render_houses
-from front_render.workers import WORKER
+from front_render.core.config import RenderConfig
+from front_render.core.exrio import read_passes
+from front_render.core.paths import Layout
+from front_render.render.render import Execution, render_houses
+from front_render.render.workers import WORKER
 
 from . import scenes
 

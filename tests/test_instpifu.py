@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import masks, workers
 from front_render.cli import main
-from front_render.instpifu_export import CLASSES, CV_TO_THEIRS, THEIRS
-from front_render.objio import bounds
-from front_render.paths import SPLITS, Layout
+from front_render.core import masks
+from front_render.core.objio import bounds
+from front_render.core.paths import SPLITS, Layout
+from front_render.export.instpifu_export import CLASSES, CV_TO_THEIRS, THEIRS
+from front_render.render import workers
 
 from .conftest import FAKE_WORKER
 from .test_pan3d import real_pan3d  # noqa: F401 (a fixture: the trimmed real house under the preset)
@@ -172,7 +173,7 @@ def test_a_model_without_a_solid_is_left_out_with_its_things_and_named(instpifu_
 def test_f_score_and_chamfer_as_their_formulas_by_hand():
     """Two point sets with known nearest distances: F at squared distance <= 0.002 in percent, chamfer
     the two mean squared distances added."""
-    from front_render.holistic_metrics import chamfer, f_score
+    from front_render.evaluate.holistic_metrics import chamfer, f_score
 
     gt = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     pred = gt + np.array([[0.01, 0, 0], [0.01, 0, 0], [0.1, 0, 0], [0.1, 0, 0]])  # 2 near, 2 at 0.1
@@ -185,9 +186,9 @@ def test_evaluate_aligns_a_moved_ground_truth_back_as_their_protocol_does(instpi
     """The watertight ground truth as prediction (in each box's canonical frame): F-score near 100. Moved
     by a similarity (shift 0.2, 20° about up, scale 1.1), their alignment brings it back near that score;
     scored unaligned it loses far more."""
-    from front_render.evaluate import evaluate
-    from front_render.holistic_metrics import evaluate_objects
-    from front_render.objio import read_mesh
+    from front_render.core.objio import read_mesh
+    from front_render.evaluate.evaluate import evaluate
+    from front_render.evaluate.holistic_metrics import evaluate_objects
 
     ds = Layout(instpifu_build)
     root = instpifu_build / "instpifu"

@@ -2,11 +2,11 @@
 
 import numpy as np
 
-from front_render.cameras import CameraFile
-from front_render.config import RenderConfig
-from front_render.front3d import load_house, load_model_info
-from front_render.jobspec import build_job, view_seed
-from front_render.raycast import mesh_silhouette, pixel_box
+from front_render.core.config import RenderConfig
+from front_render.core.raycast import mesh_silhouette, pixel_box
+from front_render.load.cameras import CameraFile
+from front_render.load.front3d import load_house, load_model_info
+from front_render.render.jobspec import build_job, view_seed
 
 
 def test_pixel_box_is_conservative_and_culls():
@@ -56,7 +56,7 @@ def test_job_and_meta_round_trip_and_refuse_another_format(sample_data):
 
     import pytest
 
-    from front_render.raw_contract import ContractError, Job
+    from front_render.core.raw_contract import ContractError, Job
 
     house = sorted((sample_data / "3D-FRONT").glob("*.json"))[0]
     scene = load_house(house, sample_data / "3D-FUTURE-model")

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import categories
 from front_render.cli import main
-from front_render.config import CAMERA_SAMPLES, MODES, NATURAL_SAMPLES, RenderConfig
-from front_render.conventions import FRONT_TO_BLENDER, transform_points
-from front_render.front3d import load_house, load_model_info
-from front_render.image_files import CLIP_QUANTILE, MIDDLE_GREY, beauty_to_srgb, exposed_to_srgb
-from front_render.lighting import daylight, lamp_strength, view_lighting
-from front_render.paths import Layout
-from front_render.validate import validate
+from front_render.consume.validate import validate
+from front_render.core import categories
+from front_render.core.config import CAMERA_SAMPLES, MODES, NATURAL_SAMPLES, RenderConfig
+from front_render.core.conventions import FRONT_TO_BLENDER, transform_points
+from front_render.core.image_files import CLIP_QUANTILE, MIDDLE_GREY, beauty_to_srgb, exposed_to_srgb
+from front_render.core.paths import Layout
+from front_render.load.front3d import load_house, load_model_info
+from front_render.render.lighting import daylight, lamp_strength, view_lighting
 from tests import raster
 
 from .conftest import renders
@@ -147,7 +147,7 @@ def _luma(ds, sp, im):
 
 def test_lamps_glow_and_the_sky_shows_through_openings(natural_extended):
     ds = natural_extended
-    from front_render.image_files import rgb_to_id
+    from front_render.core.image_files import rgb_to_id
 
     lamp_ratio, sky = [], []
     for sp, im in _images(ds):
@@ -228,7 +228,7 @@ def test_door_and_window_pixels_agree_with_the_oracle(natural_extended, sample_d
     """Every stuff class against an independent z-buffer of the house's meshes and its placed models at
     the pixel centres, with the opening rule of docs/openings.md: a window's pieces and whatever is seen
     through its box are window, a door's pieces are door, what is seen through a doorway is itself."""
-    from front_render.objio import read_mesh
+    from front_render.core.objio import read_mesh
 
     ds = natural_extended
     mi = load_model_info(sample_data / "3D-FUTURE-model" / "model_info.json")
@@ -295,7 +295,7 @@ def test_the_seed_build_has_no_new_classes_and_records_only_its_exposure(built_d
 
 
 def test_mixed_adds_a_camera_fill_to_the_same_daylight(natural_extended, sample_data, tmp_path):
-    from front_render.exrio import read_passes
+    from front_render.core.exrio import read_passes
 
     house = sorted(p.stem for p in (sample_data / "3D-FRONT").glob("*.json"))[0]
     out = tmp_path / "mixed"
@@ -314,7 +314,7 @@ def test_mixed_adds_a_camera_fill_to_the_same_daylight(natural_extended, sample_
 
 
 def test_detectron2_metadata_follows_the_class_set():
-    from front_render.integrations import panoptic_separated_metadata
+    from front_render.train.integrations import panoptic_separated_metadata
 
     seed, ext = panoptic_separated_metadata(), panoptic_separated_metadata("extended")
     assert seed["stuff_classes"] == ["things", "wall", "floor", "ceiling"]

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from front_render import categories, objio
-from front_render.cameras import CameraFile
 from front_render.cli import main
-from front_render.errors import InputError
-from front_render.front3d import load_house, load_model_info
-from front_render.sample_houses import generate, write_model
-from front_render.shapes import table
+from front_render.core import categories, objio
+from front_render.core.errors import InputError
+from front_render.load.cameras import CameraFile
+from front_render.load.front3d import load_house, load_model_info
+from front_render.sample.sample_houses import generate, write_model
+from front_render.sample.shapes import table
 
 from .conftest import fixture_path
 
@@ -209,8 +209,8 @@ def test_instance_keys_made_unique_even_when_the_suffix_is_taken(sample_data, tm
 
 
 def test_resampled_cameras_replace_only_their_own_house(tmp_path):
-    from front_render.cameras import View, write_official
-    from front_render.paths import Layout
+    from front_render.core.paths import Layout
+    from front_render.load.cameras import View, write_official
 
     ds = Layout(tmp_path)
     ds.cameras.write_text(json.dumps({"house_1.jpg": {"camera": {}}, "house_b_0.jpg": {"camera": {}}}))

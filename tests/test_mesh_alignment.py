@@ -1,4 +1,4 @@
-"""The similarity alignment of InstPIFu's object metric (front_render.mesh_alignment): recovery of known
+"""The similarity alignment of InstPIFu's object metric (front_render.evaluate.mesh_alignment): recovery of known
 similarities, and equality with GAPS `mshalign` itself where it is built (`make mshalign`)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from front_render.mesh_alignment import align, align_by
+from front_render.evaluate.mesh_alignment import align, align_by
 
 MSHALIGN = Path(os.environ.get("MSHALIGN", Path(__file__).parents[1] / ".stack/gaps/bin/x86_64/mshalign"))
 

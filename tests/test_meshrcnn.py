@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from front_render import masks, meshrcnn_adapter
-from front_render.consumer_exports import export_meshrcnn, meshrcnn_pose
+from front_render.core import masks
+from front_render.export.consumer_exports import export_meshrcnn, meshrcnn_pose
+from front_render.train import meshrcnn_adapter
 
 REASON = meshrcnn_adapter.available()
 pytestmark = [pytest.mark.render, pytest.mark.skipif(REASON is not None, reason=f"Mesh R-CNN stack: {REASON}")]
@@ -98,7 +99,7 @@ def test_mesh_rcnn_trains_on_every_visible_thing_with_shape_losses_on_usable_one
 
 
 def test_mesh_rcnn_own_targets_land_on_our_masks(exported):
-    from front_render.meshrcnn_targets import target_ious
+    from front_render.train.meshrcnn_targets import target_ious
 
     res = target_ious(exported, "train", prefix="t_targets")
     for k, v in res.items():
@@ -127,9 +128,9 @@ def test_evaluate_equals_pix3d_evaluator_on_one_thing_per_image(exported, tmp_pa
     from detectron2.structures import Boxes, Instances
     from meshrcnn.utils import shape as shape_utils
 
-    from front_render import objio
-    from front_render.categories import THING_IDS
-    from front_render.evaluate import evaluate
+    from front_render.core import objio
+    from front_render.core.categories import THING_IDS
+    from front_render.evaluate.evaluate import evaluate
 
     split = "train"  # the bigger split: more things, more cases
     ours_gt, ev = _one_per_image(exported, split)
@@ -204,9 +205,10 @@ def test_experiment_trains_both_models_each_ending_with_its_evaluation(sample_da
     the table."""
     from detectron2.data import DatasetCatalog
 
-    from front_render import experiment, experiment_train, workers
     from front_render.cli import main
-    from front_render.paths import Layout
+    from front_render.core.paths import Layout
+    from front_render.render import workers
+    from front_render.train import experiment, experiment_train
 
     from .conftest import FAKE_WORKER
 

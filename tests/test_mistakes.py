@@ -16,8 +16,8 @@ import pytest
 from PIL import Image
 
 from front_render.cli import main
-from front_render.lock import LOCK_NAME
-from front_render.paths import Layout
+from front_render.core.lock import LOCK_NAME
+from front_render.core.paths import Layout
 
 from . import scenes
 
@@ -214,8 +214,8 @@ def test_killed_worker_stays_a_failure_on_a_plain_rerun(box, tmp_path, capsys):
 
 
 def test_a_missing_house_does_not_reshuffle_the_splits(tmp_path):
-    from front_render.post import _universe
-    from front_render.splits import SplitOptions, assign_splits
+    from front_render.post.post import _universe
+    from front_render.post.splits import SplitOptions, assign_splits
 
     ds = Layout(tmp_path)
     ds.raw_root.mkdir(parents=True)
@@ -262,8 +262,8 @@ def test_bad_camera_entry_fails_its_own_house_only(box, tmp_path):
 
 
 def test_two_camera_keys_for_one_view_index_are_an_error(tmp_path):
-    from front_render.cameras import CameraFile
-    from front_render.errors import InputError
+    from front_render.core.errors import InputError
+    from front_render.load.cameras import CameraFile
 
     cam = {"pos": [0, 1, 0], "target": [0, 1, 1], "up": [0, 1, 0], "fov": 60}
     p = tmp_path / "cams.json"
@@ -371,7 +371,7 @@ def test_every_render_setting_can_be_set_from_the_cli(tmp_path):
     import dataclasses
 
     from front_render.cli import _config, _render_args
-    from front_render.config import RenderConfig, option_name
+    from front_render.core.config import RenderConfig, option_name
 
     p = argparse.ArgumentParser()
     _render_args(p)
@@ -410,7 +410,7 @@ def test_rendering_without_blender_says_what_to_install(tmp_path, caplog, monkey
 
 def test_a_bug_keeps_its_traceback_and_a_user_error_is_one_line(tmp_path, monkeypatch, caplog):
     from front_render import cli
-    from front_render.errors import UsageError
+    from front_render.core.errors import UsageError
 
     def bug(a):
         raise ValueError("an internal bug")

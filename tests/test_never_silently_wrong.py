@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from front_render import masks
 from front_render.cli import main
-from front_render.errors import InputError
-from front_render.fingerprint import file_digest
-from front_render.house_inputs import InputDigests
-from front_render.lock import LOCK_NAME, LockedError, LockLostError, OutLock, ensure_held
-from front_render.paths import Layout
-from front_render.raw_contract import file_record
+from front_render.core import masks
+from front_render.core.errors import InputError
+from front_render.core.fingerprint import file_digest
+from front_render.core.lock import LOCK_NAME, LockedError, LockLostError, OutLock, ensure_held
+from front_render.core.paths import Layout
+from front_render.core.raw_contract import file_record
+from front_render.load.house_inputs import InputDigests
 
 from . import scenes
 from .test_week_long_run import SMALL, _args, _two_houses
@@ -103,7 +103,7 @@ def test_a_deleted_lock_stops_the_first_build_before_it_certifies_more_and_the_n
 
 @pytest.mark.render
 def test_a_render_cut_short_by_a_full_disk_gets_no_done_and_the_next_run_renders_it(tmp_path, monkeypatch, caplog):
-    from front_render import render as render_mod
+    from front_render.render import render as render_mod
 
     front, future, cams = scenes.box_house(tmp_path / "in")
     out = tmp_path / "out"
@@ -129,7 +129,7 @@ def test_a_render_cut_short_by_a_full_disk_gets_no_done_and_the_next_run_renders
 
 @pytest.mark.render
 def test_a_certified_house_post_cannot_read_is_rendered_again_by_retry_failed(tmp_path, capsys):
-    from front_render.exrio import write_depth
+    from front_render.core.exrio import write_depth
 
     front, future, cams = scenes.box_house(tmp_path / "in")
     out = tmp_path / "out"
@@ -177,7 +177,8 @@ def _published(out: Path) -> dict[str, bytes]:
 
 def test_a_full_disk_while_post_publishes_leaves_the_old_set_or_the_new_one_never_a_mix(fake_built, tmp_path,
                                                                                       monkeypatch):
-    from front_render import atomic, merge
+    from front_render.core import atomic
+    from front_render.post import merge
 
     out = _copy(fake_built, tmp_path / "ds")
     assert main(["post", str(out), "--post-workers", "1"]) == 0  # the copy's own set, published once
@@ -335,7 +336,7 @@ def test_a_bad_prediction_field_is_one_error_naming_the_entry_and_field(fake_bui
 
 
 def test_predicted_meshes_are_read_beside_the_predictions_or_under_models_only(fake_built, tmp_path, capsys):
-    from front_render.evaluate import evaluate
+    from front_render.evaluate.evaluate import evaluate
 
     preds = _perfect(fake_built, "test")
     future = fake_built.future_root()
@@ -353,7 +354,7 @@ def test_predicted_meshes_are_read_beside_the_predictions_or_under_models_only(f
 
 
 def test_a_predictions_file_nested_200000_deep_is_one_error(tmp_path, caplog):
-    from front_render.evaluate import load_predictions
+    from front_render.evaluate.evaluate import load_predictions
 
     f = tmp_path / "p.json"
     f.write_text("[" * 200_000 + "]" * 200_000)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import categories
 from front_render.cli import main
-from front_render.dataset import FrontPanoptic3D
-from front_render.validate import validate
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.consume.validate import validate
+from front_render.core import categories
 
 from . import scenes
 
@@ -65,7 +65,7 @@ def test_albedo_is_the_diffuse_colour_and_everything_is_referenced(normals_build
 def test_validate_catches_normals_that_face_away(normals_build, tmp_path):
     import shutil
 
-    from front_render.exrio import read_vectors, write_vectors
+    from front_render.core.exrio import read_vectors, write_vectors
 
     ds = tmp_path / "ds"
     shutil.copytree(normals_build, ds, ignore=shutil.ignore_patterns("raw", "shards"))

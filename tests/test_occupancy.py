@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from front_render.objio import read_mesh
-from front_render.occupancy import (
+from front_render.core.objio import read_mesh
+from front_render.export.occupancy import (
     MIN_INSIDE,
     SURFACE_SAMPLES,
     UNIFORM_SAMPLES,

@@ -15,14 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from front_render import coco_stream, outputs
-from front_render.atomic import write_json
 from front_render.cli import main
-from front_render.dataset import FrontPanoptic3D, iter_split
-from front_render.errors import InputError
-from front_render.lock import OutLock
-from front_render.paths import SPLITS, Layout
-from front_render.raw_contract import file_record
+from front_render.consume import coco_stream
+from front_render.consume.dataset import FrontPanoptic3D, iter_split
+from front_render.core import outputs
+from front_render.core.atomic import write_json
+from front_render.core.errors import InputError
+from front_render.core.lock import OutLock
+from front_render.core.paths import SPLITS, Layout
+from front_render.core.raw_contract import file_record
 
 PY = sys.executable
 CLI = [str(Path(PY).parent / "front-render")]
@@ -124,7 +125,7 @@ def _webdataset_matches(out: Path) -> bool:
 
 def test_a_post_and_a_second_export_started_during_an_export_wait_and_no_export_describes_another_set(ds, tmp_path):
     before = _iscrowd(ds)
-    export, _, resume = _paused("front_render.webdataset_export:_sample", 2, tmp_path, "export", "--format",
+    export, _, resume = _paused("front_render.export.webdataset_export:_sample", 2, tmp_path, "export", "--format",
                                 "webdataset", str(ds), "--samples-per-shard", "2")
     post = _started([*CLI, "post", str(ds), *OTHER_SET], tmp_path / "post.err")
     second = _started([*CLI, "export", "--format", "webdataset", str(ds)], tmp_path / "second.err")
@@ -139,7 +140,7 @@ def test_a_post_and_a_second_export_started_during_an_export_wait_and_no_export_
 
 
 def test_an_export_started_while_post_publishes_waits_and_reads_the_new_set(ds, tmp_path):
-    post, _, resume = _paused("front_render.merge:publish", 1, tmp_path, "post", str(ds), *OTHER_SET)
+    post, _, resume = _paused("front_render.post.merge:publish", 1, tmp_path, "post", str(ds), *OTHER_SET)
     export = subprocess.Popen([*CLI, "export", "--format", "cocoa", str(ds)], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: export.poll() is not None or (ds / ".front-render.lock").exists(), "the export to start")
@@ -272,9 +273,9 @@ def with_amodal(ds) -> Path:
     return ds
 
 
-@pytest.mark.parametrize("instant", ["front_render.convert:_shard_ok:2", "front_render.merge:publish:1",
-                                     "front_render.publish:_link:2", "front_render.publish:_retire:1",
-                                     "front_render.paths:Layout.sweep_view_files:1"])
+@pytest.mark.parametrize("instant", ["front_render.post.convert:_shard_ok:2", "front_render.post.merge:publish:1",
+                                     "front_render.post.publish:_link:2", "front_render.post.publish:_retire:1",
+                                     "front_render.core.paths:Layout.sweep_view_files:1"])
 def test_kill_9_of_a_post_that_drops_an_output_leaves_a_whole_version_and_the_next_post_heals(with_amodal, tmp_path,
                                                                                               instant):
     out = with_amodal
@@ -310,7 +311,7 @@ def _limited(cmd: list[str]) -> subprocess.CompletedProcess:
 
 def test_json_nested_200000_deep_is_one_line_in_a_bounded_memory(ds):
     _deep(ds)
-    code = f"from front_render.dataset import FrontPanoptic3D; FrontPanoptic3D({str(ds)!r})"
+    code = f"from front_render.consume.dataset import FrontPanoptic3D; FrontPanoptic3D({str(ds)!r})"
     for cmd in ([*CLI, "stats", str(ds)], [*CLI, "export", "--format", "webdataset", str(ds)],
                 [PY, "-c", code]):
         r = _limited(cmd)
@@ -453,7 +454,7 @@ def test_soak_readers_two_exports_and_posts_for_60_s_every_record_from_one_versi
 
 _SOAK = """
 import json, sys
-from front_render.dataset import iter_split
+from front_render.consume.dataset import iter_split
 
 for split in ("train", "test"):  # each split one pass of the reader: one pinned version
     for rec in iter_split(sys.argv[1], split):

@@ -4,9 +4,9 @@ from pathlib import Path
 
 import numpy as np
 
-from front_render import categories, openings
-from front_render.front3d import load_house
-from front_render.scene import StuffMesh
+from front_render.core import categories, openings
+from front_render.core.scene import StuffMesh
+from front_render.load.front3d import load_house
 
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "front3d" / "sample_house_v2.json"  # the real house
 

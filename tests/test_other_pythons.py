@@ -14,9 +14,9 @@ REPO = Path(__file__).resolve().parents[1]
 READ = """
 import sys
 from pathlib import Path
-from front_render.dataset import FrontPanoptic3D
-from front_render.evaluate import evaluate
-from front_render.paths import Layout
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.evaluate.evaluate import evaluate
+from front_render.core.paths import Layout
 
 out = Path(sys.argv[1])
 ds = FrontPanoptic3D(out, "test")

@@ -19,19 +19,19 @@ import pytest
 from PIL import Image
 from pycocotools.coco import COCO
 
-from front_render import workers
-from front_render.cameras import CameraFile
 from front_render.cli import build_parser, main
-from front_render.exrio import read_depth
-from front_render.image_files import rgb_to_id
-from front_render.pan3d_export import pan3d_class
-from front_render.paths import SPLITS, Layout
-from front_render.presets import PRESETS
-from front_render.reconstruction_quality import ReconstructionQuality, segments
-from front_render.stats import compute
-from front_render.validate import validate
-from front_render.volume import DISTANCE_BOUND
-from front_render.volume_grid import SparseVolume
+from front_render.consume.stats import compute
+from front_render.consume.validate import validate
+from front_render.core.exrio import read_depth
+from front_render.core.image_files import rgb_to_id
+from front_render.core.paths import SPLITS, Layout
+from front_render.core.presets import PRESETS
+from front_render.core.volume_grid import SparseVolume
+from front_render.evaluate.reconstruction_quality import ReconstructionQuality, segments
+from front_render.export.pan3d_export import pan3d_class
+from front_render.load.cameras import CameraFile
+from front_render.post.volume import DISTANCE_BOUND
+from front_render.render import workers
 
 from .conftest import FAKE_WORKER
 
@@ -309,7 +309,7 @@ def test_prq_counts_as_their_metric_a_hand_made_case():
 
 def test_evaluate_reports_prq_for_predicted_volumes(pan3d_build, tmp_path):
     """The build's own volumes as predictions score 1; moved 3 voxels, less."""
-    from front_render.evaluate import evaluate
+    from front_render.evaluate.evaluate import evaluate
 
     ds = pan3d_build
     to_pan3d = np.vectorize(lambda c: pan3d_class(int(c)) if c else 0, otypes=[np.int64])

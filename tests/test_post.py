@@ -10,11 +10,11 @@ from PIL import Image
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from front_render import masks, objio
 from front_render.cli import main
-from front_render.exrio import read_depth
-from front_render.image_files import rgb_to_id
-from front_render.paths import Layout
+from front_render.core import masks, objio
+from front_render.core.exrio import read_depth
+from front_render.core.image_files import rgb_to_id
+from front_render.core.paths import Layout
 
 from . import raster, scenes
 
@@ -167,7 +167,7 @@ def test_boundary_only_image_is_dropped_and_post_is_idempotent(tmp_path):
 
 
 def test_split_assignment():
-    from front_render.splits import SplitOptions, assign_splits
+    from front_render.post.splits import SplitOptions, assign_splits
 
     houses = [f"h{i:02d}" for i in range(20)]
     s = assign_splits(houses, SplitOptions())
@@ -181,8 +181,8 @@ def test_split_assignment():
 
 
 def test_splits_file(tmp_path):
-    from front_render.errors import InputError
-    from front_render.splits import SplitOptions, assign_splits
+    from front_render.core.errors import InputError
+    from front_render.post.splits import SplitOptions, assign_splits
 
     f = tmp_path / "splits.json"
     f.write_text(json.dumps({"train": ["a", "b"], "test": ["c"]}))

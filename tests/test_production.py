@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from front_render.cli import main
-from front_render.errors import InputError
-from front_render.front3d import load_house
+from front_render.core.errors import InputError
+from front_render.load.front3d import load_house
 
 from .conftest import fixture_path, renders
 

@@ -5,14 +5,15 @@ import json
 import numpy as np
 import pytest
 
-from front_render import jobs as jobs_mod
-from front_render import jobspec, masks, objio
-from front_render.config import RenderConfig
-from front_render.exrio import read_passes
-from front_render.house_rays import HouseRays
-from front_render.paths import Layout
-from front_render.raw_contract import InstanceSpec, Job, ViewSpec, from_json
-from front_render.render import Execution, render_houses
+from front_render.core import masks, objio
+from front_render.core.config import RenderConfig
+from front_render.core.exrio import read_passes
+from front_render.core.paths import Layout
+from front_render.core.raw_contract import InstanceSpec, Job, ViewSpec, from_json
+from front_render.post.house_rays import HouseRays
+from front_render.render import jobs as jobs_mod
+from front_render.render import jobspec
+from front_render.render.render import Execution, render_houses
 
 from . import raster, scenes
 from .conftest import renders
@@ -124,7 +125,7 @@ def test_layout_depth_and_stuff_ids(box):
 
 @pytest.mark.render
 def test_window_is_no_surface(box, tmp_path):
-    from front_render.convert import _depth
+    from front_render.post.convert import _depth
 
     raw, meta, _ = box
     b = read_passes(raw.id_pass(0))
@@ -190,7 +191,7 @@ def test_gpu_request_falls_back_to_cpu_with_a_warning(box, tmp_path):
 def test_one_served_process_renders_house_after_house_as_fresh_ones_would(sample_data, tmp_path, monkeypatch):
     import re
 
-    from front_render import executors, workers
+    from front_render.render import executors, workers
 
     cfg = RenderConfig(width=32, height=24, samples=1)
     args = (sample_data / "3D-FRONT", sample_data / "3D-FUTURE-model")
@@ -235,7 +236,7 @@ def test_baseboards_are_wall_in_the_labels_and_in_layout_depth(tmp_path):
     from PIL import Image
 
     from front_render.cli import main
-    from front_render.exrio import read_depth
+    from front_render.core.exrio import read_depth
 
     front, future, cams = scenes.box_house(tmp_path / "in")
     house = json.loads((front / "box-house.json").read_text())

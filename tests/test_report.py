@@ -10,8 +10,8 @@ from PIL import Image
 from pycocotools.coco import COCO
 
 from front_render.cli import main
-from front_render.dataset_report import PLOTS
-from front_render.paths import SPLITS, Layout
+from front_render.consume.dataset_report import PLOTS
+from front_render.core.paths import SPLITS, Layout
 
 from .browser import INSTALL, Page, chromium
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 from pycocotools.coco import COCO
 
-from front_render.dataset import FrontPanoptic3D, iter_split
-from front_render.errors import InputError
-from front_render.paths import SPLITS, Layout
-from front_render.validate import validate
+from front_render.consume.dataset import FrontPanoptic3D, iter_split
+from front_render.consume.validate import validate
+from front_render.core.errors import InputError
+from front_render.core.paths import SPLITS, Layout
 
 _spec = importlib.util.spec_from_file_location("scale", Path(__file__).resolve().parents[1] / "bench" / "scale.py")
 scale = importlib.util.module_from_spec(_spec)
@@ -152,8 +152,8 @@ def test_a_file_cut_short_is_a_finding_not_a_traceback(copy_of):
 
 
 def test_stats_and_the_report_streamed_count_what_pycocotools_counts(synthetic):
-    from front_render.dataset_report import gather
-    from front_render.stats import compute
+    from front_render.consume.dataset_report import gather
+    from front_render.consume.stats import compute
 
     got, facts = compute(synthetic.root), gather(synthetic, depth_views=2)
     for split in SPLITS:
@@ -169,7 +169,7 @@ def test_stats_and_the_report_streamed_count_what_pycocotools_counts(synthetic):
 
 
 def test_preview_streams_the_first_images_of_each_split(copy_of):
-    from front_render.preview import write_preview
+    from front_render.consume.preview import write_preview
 
     page = write_preview(copy_of.root, max_images=2).read_text()
     for split in SPLITS:

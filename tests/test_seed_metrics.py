@@ -8,11 +8,12 @@ import pytest
 from PIL import Image
 from pycocotools import mask as mask_utils
 
-from front_render import depth_metrics, masks, shape_metrics
-from front_render.errors import InputError
-from front_render.evaluate import to_rle
-from front_render.panoptic_quality import PQStat
-from front_render.seed_metrics import Detection, Truth, ap50, voc_ap
+from front_render.core import masks
+from front_render.core.errors import InputError
+from front_render.evaluate import depth_metrics, shape_metrics
+from front_render.evaluate.evaluate import to_rle
+from front_render.evaluate.panoptic_quality import PQStat
+from front_render.evaluate.seed_metrics import Detection, Truth, ap50, voc_ap
 
 
 def _mask(h, w, x0, y0, x1, y1):

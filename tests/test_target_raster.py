@@ -3,7 +3,7 @@ test it replaced: per triangle, every grid point's barycentric coordinates. Pure
 
 import numpy as np
 
-from front_render.meshrcnn_targets import covered
+from front_render.train.meshrcnn_targets import covered
 
 
 def _every_point(verts, faces, xs, ys):

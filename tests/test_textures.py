@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import categories
-from front_render.config import RenderConfig
-from front_render.exrio import read_passes
-from front_render.front3d import load_house
-from front_render.paths import Layout
-from front_render.render import Execution, render_houses
-from front_render.scene import Room, Scene, StuffMesh, Warnings
-from front_render.textures import BUNDLED, RoomFinder, TextureLibrary, surface_of, world_uvs
+from front_render.core import categories
+from front_render.core.config import RenderConfig
+from front_render.core.exrio import read_passes
+from front_render.core.paths import Layout
+from front_render.core.scene import Room, Scene, StuffMesh, Warnings
+from front_render.load.front3d import load_house
+from front_render.load.textures import BUNDLED, RoomFinder, TextureLibrary, surface_of, world_uvs
+from front_render.render.render import Execution, render_houses
 
 from . import scenes
 

@@ -5,8 +5,8 @@ real torch and torchvision: the loss over those images falls by more than half."
 import importlib.util
 from pathlib import Path
 
-from front_render.categories import THING_IDS
-from front_render.dataset import FrontPanoptic3D
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.core.categories import THING_IDS
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "train_maskrcnn.py"
 

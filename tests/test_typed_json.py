@@ -9,8 +9,8 @@ import random
 
 import pytest
 
-from front_render import records, typed_json
-from front_render.raw_contract import ContractError, Job
+from front_render.core import records, typed_json
+from front_render.core.raw_contract import ContractError, Job
 
 
 def _mutations(d: dict, rng: random.Random, n: int):

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import masks, outputs
 from front_render.cli import main
-from front_render.exrio import read_depth, read_vectors, write_depth, write_vectors
-from front_render.image_files import rgb_to_id, save_panoptic
-from front_render.stats import compute
-from front_render.validate import validate
+from front_render.consume.stats import compute
+from front_render.consume.validate import validate
+from front_render.core import masks, outputs
+from front_render.core.exrio import read_depth, read_vectors, write_depth, write_vectors
+from front_render.core.image_files import rgb_to_id, save_panoptic
 
 
 @pytest.fixture(params=["fake", pytest.param("blender", marks=pytest.mark.render)])

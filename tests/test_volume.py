@@ -15,23 +15,24 @@ import pytest
 import trimesh
 from pycocotools.coco import COCO
 
-from front_render import categories
 from front_render.cli import main
-from front_render.conventions import FRONT_TO_BLENDER
-from front_render.dataset import FrontPanoptic3D
-from front_render.exrio import read_depth
-from front_render.paths import SPLITS, Layout
-from front_render.validate import validate
-from front_render.volume import DISTANCE_BOUND, LATTICE_BOUND, SPACING, lattice
-from front_render.volume_grid import (
+from front_render.consume.dataset import FrontPanoptic3D
+from front_render.consume.validate import validate
+from front_render.core import categories
+from front_render.core.conventions import FRONT_TO_BLENDER
+from front_render.core.exrio import read_depth
+from front_render.core.paths import SPLITS, Layout
+from front_render.core.volume_grid import (
     SparseVolume,
     VolumeSettings,
+    for_view,
     frustum_mask,
     frustum_outside,
     grid_to_camera,
     in_frustum,
     settings_of,
 )
+from front_render.post.volume import DISTANCE_BOUND, LATTICE_BOUND, SPACING, lattice
 
 from .conftest import FAKE_WORKER, renders, reseal
 
@@ -62,7 +63,7 @@ def test_the_grid_is_pan3ds_model_grid_their_camera2frustum_plus_padding():
     assert in_frustum(centres, PAN3D_K, 320, 240, s).all()
     assert centres[:, 2].min() >= 0.4 and centres[:, 2].max() <= 6.0
     assert ijk.min() >= 0 and ijk.max() <= 255 and 2_000_000 < len(ijk) < 4_000_000
-    assert s.for_view(PAN3D_K, 320, 240) == s and frustum_outside(PAN3D_K, 320, 240, s) == 0.0  # fit = theirs
+    assert for_view(s, PAN3D_K, 320, 240) == s and frustum_outside(PAN3D_K, 320, 240, s) == 0.0  # fit = theirs
 
 
 def _camera(vfov_deg: float, width: int = 320, height: int = 240) -> np.ndarray:
@@ -81,8 +82,8 @@ def _outside_by_voxels(K, s: VolumeSettings, width: int = 320, height: int = 240
 def test_the_fit_grid_holds_every_real_cameras_frustum_and_pan3ds_keeps_their_voxel(vfov):
     K = _camera(vfov)
     pan3d = VolumeSettings(grid="pan3d")
-    fit = VolumeSettings().for_view(K, 320, 240)
-    assert fit.for_view(K, 320, 240) == fit  # a view's own settings give themselves back
+    fit = for_view(VolumeSettings(), K, 320, 240)
+    assert for_view(fit, K, 320, 240) == fit  # a view's own settings give themselves back
     assert settings_of({"size": fit.size, "voxel_size": fit.voxel_size, "truncation": fit.truncation,
                         "depth_range": [fit.depth_min, fit.depth_max], "grid": fit.grid}) == fit
     assert frustum_outside(K, 320, 240, fit) == 0.0
@@ -325,7 +326,7 @@ def test_post_reuses_grids_of_the_same_settings_and_drops_them_without_volume(vo
 def fake_volume(sample_data, tmp_path_factory):
     """The sample houses (their cameras: 21 fovs) through tests/fake_worker.py, a 32³ grid: 3 cm voxels hold
     less than a metre of any frustum."""
-    from front_render import workers
+    from front_render.render import workers
 
     out = tmp_path_factory.mktemp("fake_volume") / "ds"
     with pytest.MonkeyPatch.context() as mp:
@@ -337,7 +338,7 @@ def fake_volume(sample_data, tmp_path_factory):
 
 
 def test_validate_fails_visible_things_a_grid_leaves_out_and_the_fit_grid_leaves_none(fake_volume):
-    from front_render.stats import compute
+    from front_render.consume.stats import compute
 
     records = {sp: [im["volume"] for s, im, _, _ in _images(Layout(fake_volume)) if s == sp] for sp in SPLITS}
     assert all(r["grid"] == "fit" and r["frustum_outside"] == 0 and r["voxel_size"] > 0.03

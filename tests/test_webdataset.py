@@ -14,9 +14,9 @@ from PIL import Image
 from pycocotools.coco import COCO
 
 from front_render.cli import main
-from front_render.exrio import read_depth
-from front_render.image_files import rgb_to_id
-from front_render.paths import SPLITS, Layout
+from front_render.core.exrio import read_depth
+from front_render.core.image_files import rgb_to_id
+from front_render.core.paths import SPLITS, Layout
 
 wds = pytest.importorskip("webdataset", reason="pip install webdataset==1.0.2 (the dev extra)")
 

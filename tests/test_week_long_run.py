@@ -19,15 +19,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from front_render import render as render_mod
-from front_render import workers
 from front_render.cli import main
-from front_render.config import RenderConfig
-from front_render.exrio import read_depth, write_depth, write_vectors
-from front_render.lock import LOCK_NAME, OutLock
-from front_render.paths import Layout
-from front_render.render import Execution, render_houses
-from front_render.validate import SEAM_FRACTION, seams_only, validate
+from front_render.consume.checks import SEAM_FRACTION, seams_only
+from front_render.consume.validate import validate
+from front_render.core.config import RenderConfig
+from front_render.core.exrio import read_depth, write_depth, write_vectors
+from front_render.core.lock import LOCK_NAME, OutLock
+from front_render.core.paths import Layout
+from front_render.render import render as render_mod
+from front_render.render import workers
+from front_render.render.render import Execution, render_houses
 
 from . import scenes
 from .conftest import renders, reseal
@@ -344,7 +345,7 @@ def _set_png(ds, kind, value):
 
 
 def _half_nan_normals(ds):
-    from front_render.exrio import read_vectors
+    from front_render.core.exrio import read_vectors
 
     p = _first(ds, "normals", "*.exr")
     n = read_vectors(p)
@@ -394,7 +395,7 @@ time.sleep(60)
 
 _RACE = """
 import sys
-from front_render.lock import OutLock, LockedError
+from front_render.core.lock import OutLock, LockedError
 print("ready", flush=True)
 sys.stdin.readline()  # the barrier: both start their takeover at the parent's word
 try:

@@ -1,0 +1,39 @@
+"""One image of a written dataset as a per-image check or preview tile sees it (outputs.py's `check`
+and `tile` hooks): its entry, its records in the three annotation files, and its per-view files, each
+decoded once however many hooks read it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..core import outputs
+from ..core.paths import Layout
+
+if TYPE_CHECKING:
+    from .checks import Report
+
+
+@dataclass
+class ImageContext:
+    ds: Layout
+    split: str
+    image: dict
+    got: dict[str, list[dict]]  # instances, amodal, panoptic
+    things: list[dict] = field(default_factory=list)  # validate: the instances records that passed its checks
+    report: Report | None = None  # validate's: the build's class set, what is compared across images
+    _decoded: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def stem(self) -> str:
+        return Path(self.image["file_name"]).stem
+
+    def path(self, kind: str) -> Path:
+        return self.ds.path(kind, self.split, self.stem)
+
+    def read(self, kind: str):
+        """outputs.decode of the image's file of that kind (its errors propagate, and are not cached)."""
+        if kind not in self._decoded:
+            self._decoded[kind] = outputs.decode(kind, self.path(kind))
+        return self._decoded[kind]

@@ -1,0 +1,1 @@
+"""What every layer shares and nothing else needs: conventions, the category table, the output layout and registry, records, settings, fingerprints, atomic and bounded file IO, locks, the scene model and the geometry kernels (ray casting, masks)."""

@@ -1,0 +1,242 @@
+"""Every per-view file of a dataset, described once: where it lives, what makes it, when it is written,
+which record names it, and how readers decode, check and show it. The layout (paths.Layout), convert's
+producers, merge's image entries, the cleanup of a house's files, validate (its per-output checks and
+orphans), the reader (dataset.ImageRecord.read and its torch view), the WebDataset export, preview and the
+layout table of docs/output_contract.md are made from this table.
+
+An optional output is asked for by its `option`. One that needs a Blender pass (`render_pass`) is a
+render setting (asking for it re-renders); any other is made in post from the raw renders and the job,
+so asking for it never re-renders: its flag appears on `post` and `build` (by hand in the CLI when it
+has settings of its own: `settings`). Convert calls its `producer` per view, merge names it in the image
+entry (`record_field`, else `files`), validate calls its `check` and preview its `tile`. A new ground
+truth is an entry here and the module with its producer and its check.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .errors import InputError
+
+if TYPE_CHECKING:  # the decoders import numpy, PIL and OpenEXR when used: paths (and the CLI) need none
+    import numpy as np
+
+
+class DamagedError(InputError):
+    """A per-view file that does not hold what its registry entry says (keys, shapes, dtypes, finite values)."""
+
+
+class BadDepthError(DamagedError):
+    """Depths that are NaN, infinite or negative (0 means no surface)."""
+
+
+@dataclass(frozen=True)
+class ViewOutput:
+    kind: str  # the folder: OUT/<kind>/<split>/<stem>.<ext>
+    ext: str
+    holds: str  # what the file holds (the docs)
+    made_by: str  # the pass or stage that makes it
+    option: str | None = None  # the build option that asks for it; None: every view has it
+    render_pass: str | None = None  # the id-pass pass Blender must write for it (`option` is a RenderConfig field)
+    settings: str | None = None  # "module:Class" of its settings (SplitOptions.<kind>, dataset_info post.<kind>)
+    record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its
+    # record); an optional output without one is named in the entry's `files`
+    decoder: str | None = None  # how readers decode it (DECODERS)
+    sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
+    producer: str | None = None  # "module:function" (post layer), per view: (convert.ViewContext) -> its record
+    # when it has one (a dict for `record_field`), else None
+    global_ids: str | None = None  # "module:function" (post): (record, {pass index: annotation id}, next free
+    # id) -> (record, next free id): merge's global ids in a record that names things
+    check: str | None = None  # "module:function" (consume) validate calls per image: (ImageContext, Check)
+    tile: str | None = None  # "module:function" (consume): (ImageContext, dmax) -> (title, (H, W, 3) uint8), its
+    # preview tile; None: the decoded image as it is (uint8) or in depth colours (metres, nearest first)
+
+    @property
+    def dest(self) -> str:
+        """Its option's argparse name."""
+        return (self.option or "").lstrip("-").replace("-", "_")
+
+
+VIEW_OUTPUTS = (
+    ViewOutput("images", "jpg", "RGB, sRGB JPEG q95", "the beauty render, exposed in post", decoder="rgb",
+               sample_key="jpg"),
+    ViewOutput("depth", "exr", "float32 channel Z, planar metres, 0 = no surface", "the id pass",
+               record_field="depth_file", decoder="depth", sample_key="depth.npy"),
+    ViewOutput("depth_mm", "png", "uint16 millimetres", "the id pass"),
+    ViewOutput("layout_depth", "exr", "walls, floors, ceilings only", "ray cast in post",
+               record_field="layout_depth_file", decoder="depth", sample_key="layout_depth.npy"),
+    ViewOutput("panoptic", "png", "COCO panoptic ids (R + 256 G + 256² B), 0 = void", "the id pass",
+               decoder="panoptic", sample_key="panoptic.png"),
+    ViewOutput("panoptic_stuff", "png", "uint8: 0 = thing, 1..3 = wall/floor/ceiling, 4..5 = door/window "
+               "(--classes extended), 255 = void", "the id pass", decoder="gray"),
+    ViewOutput("normals", "exr", "float32 X, Y, Z unit normals, OpenCV camera frame, 0 = no surface", "the id pass",
+               option="--normals", render_pass="Normal", record_field="normal_file", decoder="vectors",
+               sample_key="normals.npy", producer="front_render.post.pass_outputs:normals",
+               check="front_render.consume.pass_output_checks:normals", tile="front_render.consume.preview:normals_tile"),
+    ViewOutput("albedo", "png", "sRGB diffuse colour", "the id pass", option="--albedo", render_pass="Diffuse Color",
+               record_field="albedo_file", decoder="rgb", sample_key="albedo.png",
+               producer="front_render.post.pass_outputs:albedo", check="front_render.consume.pass_output_checks:albedo"),
+    ViewOutput("volume", "npz", "the frustum grid (see \"Volume\" below)", "computed in post", option="--volume",
+               settings="front_render.core.volume_grid:VolumeSettings", record_field="volume",
+               producer="front_render.post.volume:produce", global_ids="front_render.post.volume:global_ids",
+               check="front_render.consume.volume_check:check", tile="front_render.consume.preview:volume_tile"),
+    ViewOutput("amodal_depth", "npz", "per thing, in annotation order, the planar depth in metres of its own surface "
+               "over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], `boxes` (N, 4) x, y, w, "
+               "h and `values`, the boxes' float32 crops one after another", "ray cast in post",
+               option="--amodal-depth", decoder="amodal_depth", sample_key="amodal_depth.npy",
+               producer="front_render.post.amodal_depth:produce", check="front_render.consume.amodal_depth_check:check"),
+)
+BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
+ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
+OPTIONAL = tuple(o.kind for o in VIEW_OUTPUTS if o.option is not None)
+RENDERED = tuple(o for o in VIEW_OUTPUTS if o.render_pass)  # asked for by a render setting
+POST = tuple(o for o in VIEW_OUTPUTS if o.option and not o.render_pass)  # made in post alone, asked for on post
+FLAGS = tuple(o for o in POST if not o.settings)  # ... by a flag of their own (the others: their settings)
+
+
+def hook(spec: str) -> Callable:
+    """A producer's or a check's function, imported when first needed (a post module must not load with
+    the reader, nor a validate check with post)."""
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _rgb(p: Path) -> np.ndarray:
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(p).convert("RGB"))
+
+
+def _gray(p: Path) -> np.ndarray:
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(p))
+
+
+def _panoptic(p: Path) -> np.ndarray:
+    from .image_files import rgb_to_id
+
+    return rgb_to_id(_rgb(p))
+
+
+def _vectors(p: Path) -> np.ndarray:
+    from .exrio import read_vectors
+
+    return read_vectors(p)
+
+
+def _depth(p: Path) -> np.ndarray:
+    from .exrio import read_depth
+
+    return _finite_depth(p, "Z", read_depth(p))
+
+
+def _finite_depth(p: Path, field: str, d: np.ndarray) -> np.ndarray:
+    import numpy as np
+
+    if not np.isfinite(d).all() or (d < 0).any():
+        raise BadDepthError(p, field, f"{int((~np.isfinite(d)).sum())} NaN or infinite and {int((d < 0).sum())} "
+                           "negative depths (0 = no surface; metres otherwise)")
+    return d
+
+
+MAX_PIXELS = 1 << 26  # a per-view file's image size: a damaged header must not ask for terabytes
+
+
+def npz_arrays(p: Path, want: dict[str, tuple[str, int]]) -> dict[str, np.ndarray]:
+    """The arrays of an npz, each of the dtype kind (numpy's `i`, `u`, `f`) and number of dimensions `want`
+    says: a damaged file is a DamagedError naming it and the array."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if missing := sorted(set(want) - set(z.files)):
+                raise DamagedError(p, missing[0], f"missing (holds {', '.join(z.files) or 'nothing'})")
+            arrays = {k: z[k] for k in want}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise DamagedError(p, "npz", f"unreadable ({type(e).__name__}: {e})") from None
+    for k, (kinds, ndim) in want.items():
+        a = arrays[k]
+        if a.dtype.kind not in kinds or a.ndim != ndim:
+            raise DamagedError(p, k, f"is {a.dtype} with {a.ndim} dimensions, not {kinds} with {ndim}")
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise DamagedError(p, k, f"holds {int((~np.isfinite(a)).sum())} NaN or infinite values")
+    return arrays
+
+
+def _amodal_depth(p: Path) -> np.ndarray:
+    """(N, H, W) float32: the k-th thing's depth over its amodal mask."""
+    import numpy as np
+
+    z = npz_arrays(p, {"size": ("iu", 1), "boxes": ("iu", 2), "values": ("f", 1)})
+    size, boxes = z["size"].tolist(), z["boxes"].astype(np.int64)
+    if len(size) != 2 or not 0 < size[0] * size[1] <= MAX_PIXELS:
+        raise DamagedError(p, "size", f"{size} is no image size")
+    h, w = size
+    if boxes.shape[1:] != (4,) or (boxes < 0).any() or (boxes[:, 0] + boxes[:, 2] > w).any() \
+            or (boxes[:, 1] + boxes[:, 3] > h).any():
+        raise DamagedError(p, "boxes", f"not (N, 4) boxes x, y, w, h inside the {w}x{h} image")
+    if len(z["values"]) != (covered := int((boxes[:, 2] * boxes[:, 3]).sum())):
+        raise DamagedError(p, "values", f"{len(z['values'])} values, the boxes cover {covered}")
+    values = _finite_depth(p, "values", z["values"])  # the crops, before the (N, H, W) stack is made
+    out = np.zeros((len(boxes), h, w), np.float32)
+    start = 0
+    for k, (x, y, bw, bh) in enumerate(boxes.tolist()):
+        out[k, y:y + bh, x:x + bw] = values[start:start + bw * bh].reshape(bh, bw)
+        start += bw * bh
+    return out
+
+
+DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,
+                                              "vectors": _vectors, "amodal_depth": _amodal_depth}
+
+
+def written(image: dict, kind: str) -> bool:
+    """Whether the build wrote this per-view file for the image entry (`image`: its JSON record)."""
+    o = BY_KIND[kind]
+    if o.option is None:
+        return True
+    return bool(image.get(o.record_field)) if o.record_field else kind in (image.get("files") or {})
+
+
+def named(image: dict, kind: str) -> object:
+    """The path (relative to OUT) the image entry gives its file of this kind, or None."""
+    o = BY_KIND[kind]
+    value = image.get(o.record_field) if o.record_field else (image.get("files") or {}).get(kind)
+    return value.get("file") if isinstance(value, dict) else value
+
+
+def asked(config: dict, post: dict) -> frozenset[str]:
+    """The optional outputs a build asked for, from dataset_info's `config` and `post` (merge writes them)."""
+    flags = post.get("outputs") or []
+    return frozenset(o.kind for o in RENDERED if config.get(o.dest)) | frozenset(
+        o.kind for o in POST if (post.get(o.kind) if o.settings else o.kind in flags))
+
+
+def decode(kind: str, path: Path) -> Any:
+    """A per-view file as readers see it: (H, W, 3) uint8 RGB, (H, W) float32 metres, segment ids, ..."""
+    name = BY_KIND[kind].decoder
+    if name is None:
+        raise ValueError(f"{kind}: no decoder (its records say how to read it)")
+    try:
+        return DECODERS[name](path)
+    except DamagedError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, SyntaxError) as e:  # PIL's, OpenEXR's and numpy's
+        raise DamagedError(path, kind, f"cannot be decoded ({type(e).__name__}: {e})") from None
+
+
+def markdown() -> str:
+    """The per-view table of docs/output_contract.md (tests/test_code_map.py keeps the two equal)."""
+    rows = ["| file | holds | from | written |", "|---|---|---|---|"]
+    rows += [f"| `{o.kind}/<split>/<stem>.{o.ext}` | {o.holds} | {o.made_by} | "
+             f"{'with `' + o.option + '`' if o.option else 'always'} |" for o in VIEW_OUTPUTS]
+    return "\n".join(rows) + "\n"

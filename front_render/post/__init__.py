@@ -1,0 +1,1 @@
+"""From raw renders to a published dataset: conversion per view, splits, merge, ray-cast outputs, the volume, publishing one immutable version."""
