@@ -18,8 +18,8 @@ from pathlib import Path
 import torch
 import torchvision
 
-from front_render.dataset import FrontPanoptic3D
 from front_render.core.categories import THING_IDS
+from front_render.dataset import FrontPanoptic3D
 
 log = logging.getLogger("train_maskrcnn")
 
