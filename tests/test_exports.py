@@ -1,6 +1,7 @@
 """Consumer exports, 3D export and the Python API, checked in their consumers' conventions."""
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -289,6 +290,23 @@ def test_exports_never_describe_another_set_or_an_edited_model(fake_built, sampl
     assert ds.masks_root.is_dir() and ds.export3d_root.is_dir()
     assert main(["post", str(out), "--min-visible-px", "40"]) == 0  # another set
     assert not ds.masks_root.exists() and not ds.export3d_root.exists(), "exports of the old set survived"
+
+
+def test_a_model_exported_twice_is_the_same_bytes(tmp_path):
+    """voxel.mat holds no time (scipy writes one into its header): two builds of one model are one file, and
+    it still reads as Mesh R-CNN reads it."""
+    from front_render.export.consumer_exports import write_model
+
+    raw = tmp_path / "raw_model.obj"
+    box = trimesh.creation.box((1.0, 0.5, 0.25))
+    raw.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in box.vertices)
+                   + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in box.faces))
+    write_model(raw, tmp_path / "a", voxels=16)
+    os.utime(raw, ns=(raw.stat().st_atime_ns, raw.stat().st_mtime_ns + 10**9))  # a later second: made again
+    write_model(raw, tmp_path / "b", voxels=16)
+    a, b = ((tmp_path / d / "voxel.mat").read_bytes() for d in "ab")
+    assert a == b and b"Created on" not in a
+    assert sio.loadmat(tmp_path / "a" / "voxel.mat")["voxel"].sum() > 0
 
 
 def test_a_model_edited_in_place_is_read_again_by_the_same_process(tmp_path):

@@ -26,6 +26,7 @@ def normalisation(vertices: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(2 * np.linalg.norm(vertices - c, axis=1).max())
 
 
+MAT_HEADER = b"MATLAB 5.0 MAT-file, written by front-render".ljust(116, b"\0")  # the header's text field
 VOXELS = 128  # Pix3D's own voxel.mat resolution (at 64 the voxel targets already sit less well: 0.968)
 
 
@@ -51,6 +52,8 @@ def write_model(raw: Path, folder: Path, voxels: int = VOXELS) -> None:
     grid = voxelize(vn, t, voxels)
     with atomic_path(folder / "voxel.mat") as tmp:
         sio.savemat(tmp, {"voxel": np.rot90(grid, k=1, axes=(1, 2))})
+        with open(tmp, "r+b") as f:  # scipy writes the time into the header text: the same model, other bytes
+            f.write(MAT_HEADER)
     write_json(folder / "source.json", source)
 
 
