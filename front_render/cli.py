@@ -29,7 +29,7 @@ from .core.config import (
 from .core.errors import FrontRenderError, InputError, UsageError
 from .core.paths import Layout
 from .core.presets import PRESETS
-from .core.volume_settings import GRIDS, UNSEEN
+from .core.volume_settings import VolumeSettings
 from .export.exporters import EXPORTERS
 
 log = logging.getLogger("front_render")
@@ -139,18 +139,10 @@ def _post_args(p: argparse.ArgumentParser) -> None:
                    help="the same for things with less than F of their amodal mask visible (default 0)")
     p.add_argument("--volume", action="store_true", help="per view, PAN3D's frustum grid: truncated distance to "
                    "the nearest surface, its class and thing (volume/<split>/<stem>.npz)")
-    p.add_argument("--volume-size", type=_int_at_least(8), help="voxels per grid side (default 256)")
-    p.add_argument("--volume-voxel", type=_number(0.001), help="voxel size in m (default 0.03)")
+    _settings_args(p, VolumeSettings, given_only=True)
+    v = VolumeSettings
     p.add_argument("--volume-depth", type=_height_range, metavar="MIN,MAX",
-                   help="the frustum's depth range in m (default 0.4,6.0)")
-    p.add_argument("--volume-truncation", type=_number(1),
-                   help="distances stored up to this many voxels (default 12, PAN3D's on disk)")
-    p.add_argument("--volume-grid", choices=GRIDS, help="fit: per view, the voxel (at least "
-                   "--volume-voxel) whose grid holds the whole frustum; pan3d: --volume-voxel always, a wider "
-                   "frustum loses its sides (default fit)")
-    p.add_argument("--volume-unseen", choices=UNSEEN, help="things in the frustum no pixel sees: instance, each "
-                   "its own 3D instance (default); drop, left out of the grid, so 3D instances are the 2D ones "
-                   "(PAN3D's loader drops frames where they differ)")
+                   help=f"the frustum's depth range in m (default {v.depth_min},{v.depth_max})")
 
 
 def _preset_arg(p: argparse.ArgumentParser) -> None:
@@ -165,18 +157,27 @@ def _preset_arg(p: argparse.ArgumentParser) -> None:
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
-    """One option per RenderConfig field, typed and bounded from the field itself."""
-    for f in dataclasses.fields(RenderConfig):
+    _settings_args(p, RenderConfig)
+
+
+def _settings_args(p: argparse.ArgumentParser, cls: type, given_only: bool = False) -> None:
+    """One option per `setting` field of cls, typed and bounded from the field itself. `given_only`: the
+    option's value is None unless given (dest: the option's name), so that a caller sees what was asked;
+    its help still shows the field's default. Fields that share an option (--resolution WxH, --volume-depth
+    MIN,MAX) are offered by hand."""
+    fields = dataclasses.fields(cls)
+    for f in fields:
         m, name = f.metadata, option_name(f)
-        if name == "resolution":
+        if sum(option_name(g) == name for g in fields) > 1:
             continue
+        dest = name.replace("-", "_") if given_only else f.name
         if m.get("flag"):
-            p.add_argument(f"--{name}", dest=f.name, action=argparse.BooleanOptionalAction, default=None,
+            p.add_argument(f"--{name}", dest=dest, action=argparse.BooleanOptionalAction, default=None,
                            help=m["help"])
             continue
         if isinstance(f.default, bool):
             flag = f"--no-{name}" if f.default else f"--{name}"
-            p.add_argument(flag, dest=f.name, action="store_false" if f.default else "store_true",
+            p.add_argument(flag, dest=dest, action="store_false" if f.default else "store_true",
                            help=f"do not {m['help']}" if f.default else m["help"])
             continue
         kind: Any
@@ -188,9 +189,10 @@ def _config_args(p: argparse.ArgumentParser) -> None:
             kind = _int_at_least(lo) if whole else _number(lo, strict=m["above"] is not None)
         else:
             kind = type(f.default) if f.default is not None else int
-        default = "" if f.default is None else " (default %(default)s)"
-        p.add_argument(f"--{name}", dest=f.name, type=kind, choices=m["choices"], default=f.default,
-                       metavar=None if m["choices"] else name.split("-")[-1].upper(), help=m["help"] + default)
+        shown = "" if f.default is None else f" (default {f.default})" if given_only else " (default %(default)s)"
+        p.add_argument(f"--{name}", dest=dest, type=kind, choices=m["choices"],
+                       default=None if given_only else f.default,
+                       metavar=None if m["choices"] else name.split("-")[-1].upper(), help=m["help"] + shown)
 
 
 def _config(a) -> RenderConfig:
@@ -288,17 +290,14 @@ def _post_options(a):
     if a.min_visible_fraction > 1:
         raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
     volume = None
-    given = {k: v for k, v in (("size", a.volume_size), ("voxel_size", a.volume_voxel),
-                               ("truncation", a.volume_truncation), ("grid", a.volume_grid),
-                               ("unseen", a.volume_unseen)) if v is not None}
+    given = {f.name: v for f in dataclasses.fields(VolumeSettings) if option_name(f) != "volume-depth"
+             and (v := getattr(a, option_name(f).replace("-", "_"))) is not None}
     if a.volume_depth is not None:
         given |= {"depth_min": a.volume_depth[0], "depth_max": a.volume_depth[1]}
     if given and not a.volume:
         raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation / --volume-grid / "
                          "--volume-unseen: only with --volume")
     if a.volume:
-        from .core.volume_grid import VolumeSettings
-
         volume = VolumeSettings(**given)
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
                         a.min_visible_px, a.min_visible_fraction, a.allow_empty_split, volume,

@@ -223,32 +223,80 @@ def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exis
                                          "python -c 'from front_render import outputs; print(outputs.markdown(), end=\"\")'")
     fields = {f.name for f in dataclasses.fields(records.ImageEntry)}
     assert all(o.record_field in fields for o in outputs.VIEW_OUTPUTS if o.record_field)
-    assert all(o.record_field or o.producer for o in outputs.VIEW_OUTPUTS if o.option), "an optional file no record names"
+    assert all(o.record_field or o.option for o in outputs.VIEW_OUTPUTS if o.option), "an optional file no record names"
 
 
-def test_registry_hooks_resolve_and_keep_to_their_layers():
-    """Producers, checks and tiles are imported by name when used (outputs.hook): each must exist and live
-    in the layer that may run it (a producer and its ids in post, a check and a tile in consume)."""
+def test_every_optional_output_has_its_producer_and_its_check_and_nothing_else_does():
+    """The tables post and consume run (post.producers, consume.plugins, consume.preview.TILES) name exactly
+    the optional outputs: one entry missing, and convert would never make its file or validate never check
+    it."""
+    from front_render.consume.plugins import OUTPUT_CHECKS
+    from front_render.consume.preview import TILES
     from front_render.core import outputs
+    from front_render.post.producers import GLOBAL_IDS, PRODUCERS
 
-    for o in outputs.VIEW_OUTPUTS:
-        assert bool(o.option) == bool(o.producer), f"{o.kind}: an optional output has a producer, no other has"
-        for spec, layer in ((o.producer, "post"), (o.global_ids, "post"), (o.check, "consume"), (o.tile, "consume")):
-            if spec:
-                assert callable(outputs.hook(spec)), spec
-                assert _layer(spec.split(":")[0]) == layer, spec
+    assert set(PRODUCERS) == set(OUTPUT_CHECKS) == set(outputs.OPTIONAL)
+    assert set(GLOBAL_IDS) <= set(PRODUCERS) and set(TILES) <= set(outputs.OPTIONAL)
+    assert all(map(callable, [*PRODUCERS.values(), *GLOBAL_IDS.values(), *OUTPUT_CHECKS.values(), *TILES.values()]))
 
 
 def test_every_exporter_resolves_and_what_it_writes_goes_with_its_set():
     """An export's folder is derived (removed when post publishes another set) or it lies in annotations/
     (the set's own folder); models/ and occupancy/ alone are kept, made again from the raw model they record."""
-    from front_render.core.outputs import hook
     from front_render.core.paths import Layout
     from front_render.export.exporters import EXPORTERS
 
     ds = Layout(Path("/OUT"))
     for e in EXPORTERS:
-        assert callable(hook(e.run)), e.run
+        assert callable(e.run), e.name
         for part in e.writes.split(", "):
             kept = part in ("models/", "occupancy/")
             assert part.startswith("annotations/") or kept or ds.root / part.rstrip("/") in ds.derived(), part
+
+
+def test_the_volume_settings_are_offered_from_their_fields_alone():
+    """Every VolumeSettings field is an option of post (and build) whose help shows the field's default, a
+    value given reaches the settings, and none given is the dataclass's defaults: no default written twice."""
+    import dataclasses
+    import io
+    from contextlib import redirect_stdout
+
+    from front_render.cli import _post_options, build_parser
+    from front_render.core.config import option_name
+    from front_render.core.volume_settings import VolumeSettings
+
+    parser = build_parser()
+    text = io.StringIO()
+    with redirect_stdout(text), pytest.raises(SystemExit):
+        parser.parse_args(["post", "--help"])
+    flat = " ".join(text.getvalue().split())
+    for f in dataclasses.fields(VolumeSettings):
+        assert f"--{option_name(f)}" in flat, f.name
+        assert f"default {f.default}" in flat or f.name.startswith("depth"), f.name
+    d = VolumeSettings()
+    assert f"default {d.depth_min},{d.depth_max}" in flat
+    a = parser.parse_args(["post", "OUT", "--volume"])
+    assert _post_options(a).volume == VolumeSettings()
+    a = parser.parse_args(["post", "OUT", "--volume", "--volume-size", "64", "--volume-grid", "pan3d",
+                           "--volume-depth", "0.5,4"])
+    assert _post_options(a).volume == VolumeSettings(size=64, grid="pan3d", depth_min=0.5, depth_max=4.0)
+
+
+def test_one_thing_geometry_from_the_shard_to_the_annotations():
+    """A thing's 3D fields are defined once (records.Geometry3D, in both annotation records); merge copies
+    them by name from the shard's Thing, which must hold each with the same type (valid_3d, merge's own
+    judgement, aside), and the worker's InstanceSpec shares the identity fields with it."""
+    import typing
+
+    from front_render.core import records, shard
+    from front_render.core.raw_contract import InstanceSpec
+
+    hints = {c: typing.get_type_hints(c) for c in (records.Geometry3D, shard.Thing, InstanceSpec,
+                                                   records.ThingAnnotation, records.AmodalAnnotation)}
+    geometry = set(hints[records.Geometry3D]) - {"valid_3d"}
+    assert all(hints[shard.Thing].get(k) == hints[records.Geometry3D][k] for k in geometry), \
+        sorted(k for k in geometry if hints[shard.Thing].get(k) != hints[records.Geometry3D][k])
+    for ann in (records.ThingAnnotation, records.AmodalAnnotation):
+        assert all(hints[ann][k] == hints[records.Geometry3D][k] for k in hints[records.Geometry3D]), ann
+    for k in ("pass_index", "instance_key", "jid", "category_id", "model"):
+        assert hints[InstanceSpec][k] == hints[shard.Thing][k], k

@@ -4,8 +4,10 @@ yes/no check and the walker that says why must agree on every record, good or br
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import random
+from typing import Literal, get_args
 
 import pytest
 
@@ -71,3 +73,23 @@ def test_lenient_records_accept_newer_files_and_strict_contracts_do_not(fake_bui
     job["views"][0]["added"] = 1
     with pytest.raises(ContractError, match=r"job\.views\[0\]\.added: unknown field"):
         Job.from_dict(job)
+
+
+@dataclasses.dataclass
+class Rec:
+    mode: Literal["camera", "natural"]
+
+
+def test_a_literal_field_takes_only_its_values():
+    """A lighting mode, status or stage is a Literal: the walker names the allowed values, the compiled check
+    agrees, and the render settings' options are exactly the Literal's."""
+    from front_render.core.config import LIGHTING, MODES, Lighting, RenderConfig
+
+    for value, ok in (("camera", True), ("natural", True), ("sunny", False), (1, False), (True, False)):
+        why = typed_json.problems(Rec, {"mode": value}, strict=True)
+        assert (not why) == ok == typed_json._fits(Rec, {"mode": value}, True), (value, why)
+        if not ok:
+            assert '"camera", "natural"' in why[0], why
+    assert set(MODES) == set(LIGHTING) == set(get_args(Lighting))
+    choices = next(f for f in dataclasses.fields(RenderConfig) if f.name == "lighting").metadata["choices"]
+    assert tuple(choices) == LIGHTING

@@ -5,15 +5,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..core import outputs
+from ..core.config import Exposure, Lighting
 
 CHECKS = ("files", "structure", "json_fields", "categories", "id_links", "rle", "panoptic", "thing_segments",
           "modal_in_amodal", "image_sizes", "depth", "layout_vs_depth", "splits", "orphans", "pose_reprojection",
           "manifest", "shard_3d",
-          *(o.kind for o in outputs.VIEW_OUTPUTS if o.check))  # + one per optional output with a check
+          *outputs.OPTIONAL)  # + one per optional output (plugins.OUTPUT_CHECKS)
 
 
 
@@ -35,8 +37,8 @@ class Report:
     checks: dict[str, Check] = field(default_factory=lambda: {c: Check() for c in CHECKS})
     classes: str = "seed"  # the dataset's class set (dataset_info.json's config)
     unseen_ids: list[int] = field(default_factory=list)  # ids merge gave things no pixel sees (global_ids)
-    lighting: str = "camera"
-    exposure: str = "fixed"  # datasets from before per-view exposure in camera mode have no setting
+    lighting: Lighting = "camera"
+    exposure: Exposure = "fixed"  # datasets from before per-view exposure in camera mode have no setting
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
     sliver: tuple[int, float] = (0, 0.0)  # the build's --min-visible-px and --min-visible-fraction
     asked: frozenset[str] | None = None  # the optional outputs the build asked for (None: dataset_info unusable)
@@ -45,7 +47,7 @@ class Report:
     def ok(self) -> bool:
         return not any(c.failures for c in self.checks.values())
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         return {k: {"checked": c.checked, "failed": len(c.failures), "examples": c.failures[:5]}
                 for k, c in self.checks.items()}
 
@@ -60,7 +62,7 @@ SEAM_FRACTION = 1e-4
 SEAM_MIN = 2
 
 
-def seams_only(bad: np.ndarray, pixels: int) -> bool:
+def seams_only(bad: np.ndarray[Any, Any], pixels: int) -> bool:
     """The disagreeing pixels `bad` are what seams of real meshes may cause: few and isolated."""
     n = int(bad.sum())
     if n == 0:

@@ -22,6 +22,7 @@ from ..core.volume_grid import SparseVolume, first_surface, settings_of
 from . import coco_stream
 from .dataset_report import ensure_report
 from .image_context import ImageContext
+from .plugins import Tile
 
 # A perceptually ordered ramp (dark blue -> teal -> yellow), sampled at 6 stops.
 _RAMP = np.array([[0.05, 0.03, 0.25], [0.15, 0.25, 0.55], [0.1, 0.5, 0.6], [0.3, 0.7, 0.45], [0.75, 0.85, 0.25],
@@ -69,8 +70,8 @@ def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_ann
     tiles = [rgb, colorize_depth(depth, dmax), colorize_depth(layout, dmax), pan, outl]
     titles = ["RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic", "amodal (colour) / visible (white)"]
     for o in outputs.VIEW_OUTPUTS:
-        if o.option and (o.tile or o.decoder) and outputs.written(image, o.kind):
-            title, tile = outputs.hook(o.tile)(ctx, dmax) if o.tile else _decoded_tile(ctx, o.kind, dmax)
+        if o.option and (o.kind in TILES or o.decoder) and outputs.written(image, o.kind):
+            title, tile = TILES[o.kind](ctx, dmax) if o.kind in TILES else _decoded_tile(ctx, o.kind, dmax)
             tiles.append(tile)
             titles.append(title)
     sheet = Image.new("RGB", (w * len(tiles), h + 16), "black")
@@ -146,3 +147,7 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
             + "\n".join(rows) + "</body>")
     write_bytes(folder / "index.html", page.encode())
     return folder / "index.html"
+
+
+# An optional output's own tile; without one, its decoded image as it is (uint8) or in depth colours
+TILES: dict[str, Tile] = {"normals": normals_tile, "volume": volume_tile}

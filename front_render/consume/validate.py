@@ -24,6 +24,7 @@ from ..core.pools import spawn_pool
 from . import coco_stream, version_check
 from .checks import Check, Report, seams_only
 from .image_context import ImageContext
+from .plugins import OUTPUT_CHECKS
 
 
 def _stuff_png_values(classes: str) -> set[int]:
@@ -286,10 +287,9 @@ def _optional_outputs(ctx: ImageContext, rep: Report) -> None:
         if not has:
             continue
         got, want = outputs.named(ctx.image, o.kind), ctx.ds.rel(o.kind, ctx.split, ctx.stem)
-        if c(got == want, lambda o=o, got=got, want=want: f"{where}: its {o.kind} file is {got!r}, not {want!r}") \
-                and o.check:
+        if c(got == want, lambda o=o, got=got, want=want: f"{where}: its {o.kind} file is {got!r}, not {want!r}"):
             try:
-                outputs.hook(o.check)(ctx, rep.checks[o.kind])
+                OUTPUT_CHECKS[o.kind](ctx, rep.checks[o.kind])
             except InputError as e:  # a damaged file (outputs.decode, SparseVolume.load): this image's finding
                 rep.checks[o.kind](False, str(e))
 

@@ -6,12 +6,16 @@ import dataclasses
 import functools
 import os
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 from .categories import CLASS_SETS
 from .errors import UsageError
 
 MIN_SIDE, MAX_SIDE = 8, 8192
-EXPOSURES = ("auto", "fixed")
+Lighting = Literal["camera", "natural", "mixed"]  # MODES describes each
+Exposure = Literal["auto", "fixed"]
+Device = Literal["cpu", "gpu"]
+EXPOSURES: tuple[Exposure, ...] = get_args(Exposure)
 CAMERA_SAMPLES, NATURAL_SAMPLES = 12, 16
 # Settings that change how a run is executed but not one pixel or annotation of its output.
 NOT_IN_FINGERPRINT = frozenset({"threads", "timeout_s", "device", "allow_missing_models"})
@@ -45,7 +49,7 @@ class LightingMode:
     record (with the house's light, every image entry records the view's sun and sky; an exposed view its
     exposure). The worker, jobspec, post and validate ask the mode, never its name."""
 
-    name: str
+    name: Lighting
     camera_light: str | None  # the setting that powers the point light on the camera; None: no camera light
     house_light: bool  # sun and sky through the openings, drawn per view, and the house's lamps emitting
     samples: int  # the default --samples: noisier light needs more
@@ -71,7 +75,8 @@ MODES = {m.name: m for m in (
                  "sun and sky varied per view"),
     LightingMode("mixed", "fill_energy", True, NATURAL_SAMPLES, "natural plus a weak camera fill"),
 )}
-LIGHTING = tuple(MODES)
+LIGHTING: tuple[Lighting, ...] = get_args(Lighting)
+assert set(MODES) == set(LIGHTING), "a lighting mode without its entry (or an entry without its name)"
 
 
 def _perturbed(value):
@@ -164,8 +169,8 @@ class RenderConfig:
     filter_width: float = setting(1.5, "RGB pixel filter width in px (ground truth is always sampled at the "
                                   "pixel centres)", above=0)
     threads: int = setting(0, "threads per worker (0: cores / workers)", minimum=0)
-    device: str = setting("cpu", "cpu, or gpu (OptiX/CUDA/HIP when present, else the CPU with a warning)",
-                          choices=("cpu", "gpu"))
+    device: Device = setting("cpu", "cpu, or gpu (OptiX/CUDA/HIP when present, else the CPU with a warning)",
+                             choices=get_args(Device))
     seed: int = setting(0, "seed of every random choice (cameras, textures)")
     # W, point light mounted on the camera. Picked over the sample houses' 21 official views with the fixed
     # tone curve (image_files.tonemap): 180 W gives mean sRGB brightness 117.5 (per image
@@ -175,10 +180,10 @@ class RenderConfig:
     ambient: float = setting(0.15, "world ambient strength (a weak grey term; 0 = black)", minimum=0)
     # bench/exposure.py: on the sample houses' views at 320x240 the fixed curve gave means 104-166 and up
     # to 4.1 % clipped pixels (a wardrobe close to the light); auto gives 103-113 and none.
-    exposure: str = setting("auto", "camera lighting: auto exposes each view to middle grey with a highlight "
+    exposure: Exposure = setting("auto", "camera lighting: auto exposes each view to middle grey with a highlight "
                             "roll-off, as natural lighting always does (recorded per image); fixed keeps the "
                             "seed's one tone curve for every view", choices=EXPOSURES)
-    lighting: str = setting("camera", "; ".join(f"{m.name}: {m.help}" for m in MODES.values()), choices=LIGHTING)
+    lighting: Lighting = setting("camera", "; ".join(f"{m.name}: {m.help}" for m in MODES.values()), choices=LIGHTING)
     # natural/mixed: only relative strengths matter (post exposes each view to middle grey). On the sample
     # houses' 21 views, sky 1 / sun 4 left the sky through a window at 0.6-1.3x the image's mean brightness
     # (the lamps outshone the day); sky 6 / sun 24 gives 1.2-2.0x, sunlit patches, and lamps stay brightest.

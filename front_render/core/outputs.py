@@ -7,20 +7,22 @@ layout table of docs/output_contract.md are made from this table.
 An optional output is asked for by its `option`. One that needs a Blender pass (`render_pass`) is a
 render setting (asking for it re-renders); any other is made in post from the raw renders and the job,
 so asking for it never re-renders: its flag appears on `post` and `build` (by hand in the CLI when it
-has settings of its own: `settings`). Convert calls its `producer` per view, merge names it in the image
-entry (`record_field`, else `files`), validate calls its `check` and preview its `tile`. A new ground
-truth is an entry here and the module with its producer and its check.
+has settings of its own: `settings`). Convert calls its producer per view (post.producers, which holds
+merge's global ids for a record that names things too), merge names it in the image entry (`record_field`,
+else `files`), validate calls its check (consume.plugins) and preview its tile (consume.preview.TILES,
+else the decoded image). A new ground truth is an entry here, the modules with its producer and its check,
+and a line in each of those two tables.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import InputError
+from .volume_settings import VolumeSettings
 
 if TYPE_CHECKING:  # the decoders import numpy, PIL and OpenEXR when used: paths (and the CLI) need none
     import numpy as np
@@ -42,18 +44,11 @@ class ViewOutput:
     made_by: str  # the pass or stage that makes it
     option: str | None = None  # the build option that asks for it; None: every view has it
     render_pass: str | None = None  # the id-pass pass Blender must write for it (`option` is a RenderConfig field)
-    settings: str | None = None  # "module:Class" of its settings (SplitOptions.<kind>, dataset_info post.<kind>)
+    settings: type | None = None  # its settings' dataclass (SplitOptions.<kind>, dataset_info post.<kind>)
     record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its
     # record); an optional output without one is named in the entry's `files`
     decoder: str | None = None  # how readers decode it (DECODERS)
     sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
-    producer: str | None = None  # "module:function" (post layer), per view: (convert.ViewContext) -> its record
-    # when it has one (a dict for `record_field`), else None
-    global_ids: str | None = None  # "module:function" (post): (record, {pass index: annotation id}, next free
-    # id) -> (record, next free id): merge's global ids in a record that names things
-    check: str | None = None  # "module:function" (consume) validate calls per image: (ImageContext, Check)
-    tile: str | None = None  # "module:function" (consume): (ImageContext, dmax) -> (title, (H, W, 3) uint8), its
-    # preview tile; None: the decoded image as it is (uint8) or in depth colours (metres, nearest first)
 
     @property
     def dest(self) -> str:
@@ -75,20 +70,15 @@ VIEW_OUTPUTS = (
                "(--classes extended), 255 = void", "the id pass", decoder="gray"),
     ViewOutput("normals", "exr", "float32 X, Y, Z unit normals, OpenCV camera frame, 0 = no surface", "the id pass",
                option="--normals", render_pass="Normal", record_field="normal_file", decoder="vectors",
-               sample_key="normals.npy", producer="front_render.post.pass_outputs:normals",
-               check="front_render.consume.pass_output_checks:normals", tile="front_render.consume.preview:normals_tile"),
+               sample_key="normals.npy"),
     ViewOutput("albedo", "png", "sRGB diffuse colour", "the id pass", option="--albedo", render_pass="Diffuse Color",
-               record_field="albedo_file", decoder="rgb", sample_key="albedo.png",
-               producer="front_render.post.pass_outputs:albedo", check="front_render.consume.pass_output_checks:albedo"),
+               record_field="albedo_file", decoder="rgb", sample_key="albedo.png"),
     ViewOutput("volume", "npz", "the frustum grid (see \"Volume\" below)", "computed in post", option="--volume",
-               settings="front_render.core.volume_grid:VolumeSettings", record_field="volume",
-               producer="front_render.post.volume:produce", global_ids="front_render.post.volume:global_ids",
-               check="front_render.consume.volume_check:check", tile="front_render.consume.preview:volume_tile"),
+               settings=VolumeSettings, record_field="volume"),
     ViewOutput("amodal_depth", "npz", "per thing, in annotation order, the planar depth in metres of its own surface "
                "over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], `boxes` (N, 4) x, y, w, "
                "h and `values`, the boxes' float32 crops one after another", "ray cast in post",
-               option="--amodal-depth", decoder="amodal_depth", sample_key="amodal_depth.npy",
-               producer="front_render.post.amodal_depth:produce", check="front_render.consume.amodal_depth_check:check"),
+               option="--amodal-depth", decoder="amodal_depth", sample_key="amodal_depth.npy"),
 )
 BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
 ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
@@ -98,46 +88,39 @@ POST = tuple(o for o in VIEW_OUTPUTS if o.option and not o.render_pass)  # made 
 FLAGS = tuple(o for o in POST if not o.settings)  # ... by a flag of their own (the others: their settings)
 
 
-def hook(spec: str) -> Callable:
-    """A producer's or a check's function, imported when first needed (a post module must not load with
-    the reader, nor a validate check with post)."""
-    module, _, name = spec.partition(":")
-    return getattr(importlib.import_module(module), name)
-
-
-def _rgb(p: Path) -> np.ndarray:
+def _rgb(p: Path) -> np.ndarray[Any, Any]:
     import numpy as np
     from PIL import Image
 
     return np.asarray(Image.open(p).convert("RGB"))
 
 
-def _gray(p: Path) -> np.ndarray:
+def _gray(p: Path) -> np.ndarray[Any, Any]:
     import numpy as np
     from PIL import Image
 
     return np.asarray(Image.open(p))
 
 
-def _panoptic(p: Path) -> np.ndarray:
+def _panoptic(p: Path) -> np.ndarray[Any, Any]:
     from .image_files import rgb_to_id
 
     return rgb_to_id(_rgb(p))
 
 
-def _vectors(p: Path) -> np.ndarray:
+def _vectors(p: Path) -> np.ndarray[Any, Any]:
     from .exrio import read_vectors
 
     return read_vectors(p)
 
 
-def _depth(p: Path) -> np.ndarray:
+def _depth(p: Path) -> np.ndarray[Any, Any]:
     from .exrio import read_depth
 
     return _finite_depth(p, "Z", read_depth(p))
 
 
-def _finite_depth(p: Path, field: str, d: np.ndarray) -> np.ndarray:
+def _finite_depth(p: Path, field: str, d: np.ndarray[Any, Any]) -> np.ndarray[Any, Any]:
     import numpy as np
 
     if not np.isfinite(d).all() or (d < 0).any():
@@ -149,7 +132,7 @@ def _finite_depth(p: Path, field: str, d: np.ndarray) -> np.ndarray:
 MAX_PIXELS = 1 << 26  # a per-view file's image size: a damaged header must not ask for terabytes
 
 
-def npz_arrays(p: Path, want: dict[str, tuple[str, int]]) -> dict[str, np.ndarray]:
+def npz_arrays(p: Path, want: dict[str, tuple[str, int]]) -> dict[str, np.ndarray[Any, Any]]:
     """The arrays of an npz, each of the dtype kind (numpy's `i`, `u`, `f`) and number of dimensions `want`
     says: a damaged file is a DamagedError naming it and the array."""
     import zipfile
@@ -172,7 +155,7 @@ def npz_arrays(p: Path, want: dict[str, tuple[str, int]]) -> dict[str, np.ndarra
     return arrays
 
 
-def _amodal_depth(p: Path) -> np.ndarray:
+def _amodal_depth(p: Path) -> np.ndarray[Any, Any]:
     """(N, H, W) float32: the k-th thing's depth over its amodal mask."""
     import numpy as np
 
@@ -199,7 +182,7 @@ DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panop
                                               "vectors": _vectors, "amodal_depth": _amodal_depth}
 
 
-def written(image: dict, kind: str) -> bool:
+def written(image: dict[str, Any], kind: str) -> bool:
     """Whether the build wrote this per-view file for the image entry (`image`: its JSON record)."""
     o = BY_KIND[kind]
     if o.option is None:
@@ -207,14 +190,14 @@ def written(image: dict, kind: str) -> bool:
     return bool(image.get(o.record_field)) if o.record_field else kind in (image.get("files") or {})
 
 
-def named(image: dict, kind: str) -> object:
+def named(image: dict[str, Any], kind: str) -> object:
     """The path (relative to OUT) the image entry gives its file of this kind, or None."""
     o = BY_KIND[kind]
     value = image.get(o.record_field) if o.record_field else (image.get("files") or {}).get(kind)
     return value.get("file") if isinstance(value, dict) else value
 
 
-def asked(config: dict, post: dict) -> frozenset[str]:
+def asked(config: dict[str, Any], post: dict[str, Any]) -> frozenset[str]:
     """The optional outputs a build asked for, from dataset_info's `config` and `post` (merge writes them)."""
     flags = post.get("outputs") or []
     return frozenset(o.kind for o in RENDERED if config.get(o.dest)) | frozenset(

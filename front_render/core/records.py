@@ -13,14 +13,17 @@ import dataclasses
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, TypeVar
 
 from . import typed_json
 from .conventions import CONVENTIONS
 from .errors import InputError
 
+T = TypeVar("T")
 
-def doc(text: str, default: Any = dataclasses.MISSING):
+
+def doc(text: str, default: Any = dataclasses.MISSING) -> Any:
     """A field with its documentation (the doc tables are made from it)."""
     if default is dataclasses.MISSING:
         return field(metadata={"doc": text})
@@ -123,7 +126,7 @@ def is_sliver(area: int, amodal_area: int, min_visible_px: int, min_visible_frac
     return area < min_visible_px or area < min_visible_fraction * amodal_area
 
 
-def usable_for_shape(ann: dict) -> bool:
+def usable_for_shape(ann: dict[str, Any]) -> bool:
     """The seed's rule for the 3D losses and metrics: a model of this split (valid_3d), not cut by the
     image border, and not an ignored sliver."""
     return bool(ann["valid_3d"] and not ann["boundary"] and not ann.get("iscrowd", 0))
@@ -134,17 +137,17 @@ RECORDS = {"image entries": ImageEntry, "thing annotations (instances)": ThingAn
            "panoptic segments": Segment}
 
 
-def to_json(record) -> dict:
+def to_json(record: object) -> dict[str, Any]:
     """The record as written: keys in field order, optional Nones left out."""
     return typed_json.to_json(record)
 
 
-def from_json(cls, d: dict):
+def from_json(cls: type[T], d: dict[str, Any]) -> T:
     """The record of a written dict (unknown keys are ignored: readers accept newer files)."""
     return typed_json.build(cls, d)
 
 
-def problems(cls, d) -> list[str]:
+def problems(cls: type, d: object) -> list[str]:
     """What makes `d` not a `cls` record: missing fields and fields of the wrong JSON type (in the
     records a list field holds, too)."""
     return typed_json.problems(cls, d)
@@ -153,7 +156,7 @@ def problems(cls, d) -> list[str]:
 ANNOTATION_RECORDS = {"instances": ThingAnnotation, "amodal": AmodalAnnotation, "panoptic": PanopticEntry}
 
 
-def check_document(path, doc: dict, kind: str) -> dict:
+def check_document(path: Path, doc: dict[str, Any], kind: str) -> dict[str, Any]:
     """An annotation file (instances | amodal | panoptic) as readers need it: `images`, `annotations` and
     `categories` lists whose records have every field with its JSON type. InputError names the file,
     the record and the field; readers then never meet a KeyError."""
@@ -168,23 +171,23 @@ def check_document(path, doc: dict, kind: str) -> dict:
     return doc
 
 
-def _optional(f: dataclasses.Field) -> bool:
+def _optional(f: dataclasses.Field[Any]) -> bool:
     return f.default is None
 
 
-def _list_item(tp):
+def _list_item(tp: Any) -> Any:
     tp = _strip_none(tp)
     return typing.get_args(tp)[0] if typing.get_origin(tp) is list else None
 
 
-def _strip_none(tp):
+def _strip_none(tp: Any) -> Any:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return args[0] if len(args) == 1 else tp
     return tp
 
 
-def _type_name(tp) -> str:
+def _type_name(tp: Any) -> str:
     tp = _strip_none(tp)
     origin = typing.get_origin(tp) or tp
     item = _list_item(tp)

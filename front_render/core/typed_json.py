@@ -16,14 +16,16 @@ import json
 import types
 import typing
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 
 class RecordError(ValueError):
     """A record's own constructor refused its values (a setting out of bounds), with where it was."""
 
 
-def problems(cls, d, where: str = "", strict: bool = False) -> list[str]:
+def problems(cls: type, d: object, where: str = "", strict: bool = False) -> list[str]:
     """What makes `d` not a `cls` record, each naming the field (`where.field[i]...`); [] when it is one."""
     if _check(cls, strict)(d):  # the compiled yes/no first: a reader checks millions of good records
         return []
@@ -32,10 +34,10 @@ def problems(cls, d, where: str = "", strict: bool = False) -> list[str]:
     return out
 
 
-def build(cls, d: dict, where: str = ""):
+def build(cls: type[T], d: dict[str, Any], where: str = "") -> T:
     """The record of a dict that has no problems (nested records built too)."""
-    kw = {}
-    for name, optional, _tp, conv in _plan(cls):
+    kw: dict[str, Any] = {}
+    for name, optional, _tp, conv in _plan(typing.cast(Any, cls)):  # (mypy: a type[T] is not Hashable)
         if name in d:
             v = d[name]
             kw[name] = conv(v, _at(where, name)) if conv is not None and v is not None else v
@@ -53,7 +55,7 @@ def _at(where: str, name: str) -> str:
     return f"{where}.{name}" if where else name
 
 
-def to_json(record) -> dict:
+def to_json(record: Any) -> dict[str, Any]:
     """The record as written: keys in field order, optional Nones left out, nested records as dicts."""
     out: dict[str, Any] = {}
     for f in dataclasses.fields(record):
@@ -90,6 +92,9 @@ def _value(tp, v, where: str, strict: bool, out: list[str]) -> None:
             _value(a, v, where, strict, out)
             return
         _value(options[-1], v, where, strict, out)
+    elif origin is typing.Literal:
+        if not any(v == a and type(v) is type(a) for a in args):
+            out.append(f"{where}: expected one of {', '.join(map(json.dumps, args))}, got {json.dumps(v)[:40]}")
     elif dataclasses.is_dataclass(tp):
         _record(tp, v, where, strict, out)
     elif origin in (list, dict):
@@ -124,6 +129,8 @@ def _check(tp, strict: bool) -> Callable[[Any], bool]:
         nullable = type(None) in args
         options = [_check(a, strict) for a in args if a is not type(None)]
         return lambda v: (nullable and v is None) or any(ok(v) for ok in options)
+    if origin is typing.Literal:
+        return lambda v: any(v == a and type(v) is type(a) for a in args)
     if dataclasses.is_dataclass(tp):
         return _record_check(tp, strict)
     if origin in (list, dict):
@@ -180,7 +187,7 @@ def _builder(tp) -> Callable | None:
             return convs[0][1]
         return lambda v, where: next((c(v, where) for a, c in convs if c is not None and _fits(a, v, False)), v)
     if dataclasses.is_dataclass(tp):
-        return lambda v, where: build(tp, v, where)
+        return lambda v, where: build(typing.cast(type, tp), v, where)
     if origin in (list, dict) and args and (item := _builder(args[-1])) is not None:
         return _each(item, origin is list)
     return None

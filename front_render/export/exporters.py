@@ -1,14 +1,17 @@
 """The `front-render export --format` formats, one entry each: what it is for, where its files go (a
 derived folder of Layout.derived(), removed when post publishes another set, or the set's own
-annotations/ folder, which goes with it), and the function that writes them, imported when used.
-A new exporter is an entry here and its module."""
+annotations/ folder, which goes with it), and the function that writes them. The CLI's parser reads this
+table, so an exporter's module (numpy and the rest) is imported only when it runs: `run` is a small
+function here that imports it (mypy checks the call). A new exporter is its module and an entry here."""
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..core import outputs
+Run = Callable[[Path, argparse.Namespace], list[Path]]  # OUT, the parsed options -> the files written
 
 
 @dataclass(frozen=True)
@@ -16,27 +19,57 @@ class Exporter:
     name: str
     help: str
     writes: str  # where, relative to OUT
-    run: str  # "module:function" (out: Path, args: argparse.Namespace) -> list[Path]
+    run: Run
+
+
+def _meshrcnn(out: Path, args: argparse.Namespace) -> list[Path]:
+    from .consumer_exports import run_meshrcnn
+
+    return run_meshrcnn(out, args)
+
+
+def _cocoa(out: Path, args: argparse.Namespace) -> list[Path]:
+    from .consumer_exports import run_cocoa
+
+    return run_cocoa(out, args)
+
+
+def _webdataset(out: Path, args: argparse.Namespace) -> list[Path]:
+    from .webdataset_export import run
+
+    return run(out, args)
+
+
+def _pan3d(out: Path, args: argparse.Namespace) -> list[Path]:
+    from .pan3d_export import run
+
+    return run(out, args)
+
+
+def _instpifu(out: Path, args: argparse.Namespace) -> list[Path]:
+    from .instpifu_export import run
+
+    return run(out, args)
 
 
 EXPORTERS = (
     Exporter("meshrcnn", "Pix3D-style JSON for Mesh R-CNN", "annotations/meshrcnn_*.json, masks/, models/",
-             "front_render.export.consumer_exports:run_meshrcnn"),
+             _meshrcnn),
     Exporter("cocoa", "the de-occlusion code's COCOA file", "annotations/cocoa_*.json",
-             "front_render.export.consumer_exports:run_cocoa"),
-    Exporter("webdataset", "tar shards for streamed training", "webdataset/", "front_render.export.webdataset_export:run"),
+             _cocoa),
+    Exporter("webdataset", "tar shards for streamed training", "webdataset/", _webdataset),
     Exporter("panoptic-reconstruction", "PAN3D's files, from a --volume build", "panoptic_reconstruction/",
-             "front_render.export.pan3d_export:run"),
+             _pan3d),
     Exporter("instpifu", "InstPIFu / Total3D's per-image boxes, masks and per-model occupancy",
-             "instpifu/, occupancy/", "front_render.export.instpifu_export:run"),
+             "instpifu/, occupancy/", _instpifu),
 )
 BY_NAME = {e.name: e for e in EXPORTERS}
 
 
-def export(name: str, out: Path, args) -> list[Path]:
+def export(name: str, out: Path, args: argparse.Namespace) -> list[Path]:
     """Under OUT's lock (waiting for a post that holds it): what an export reads is one version, and two
     exports never write one folder at once."""
     from ..core.lock import OutLock  # not at import: the CLI's parser reads this table
 
     with OutLock(out, export=True):
-        return outputs.hook(BY_NAME[name].run)(out, args)
+        return BY_NAME[name].run(out, args)

@@ -19,7 +19,7 @@ from ..core.raycast import depth_image
 from .house_rays import model_bvh
 
 if TYPE_CHECKING:
-    from .convert import ViewContext
+    from .view_context import ViewContext
 
 
 def produce(ctx: ViewContext) -> None:

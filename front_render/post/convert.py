@@ -1,13 +1,11 @@
 """Raw renders -> one house's dataset files and shard: per view the RGB (tone-mapped or exposed), depth,
 layout depth, panoptic PNGs, each visible thing's masks and 3D annotation (local ids; merge.py gives the
-global ones), and the optional outputs the build asked for (their producers, outputs.py). A shard is
+global ones), and the optional outputs the build asked for (their producers, producers.py). A shard is
 reused while its DONE, its split, the outputs asked for and every file it wrote (by size) are unchanged."""
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +21,8 @@ from ..core.paths import Layout, stem
 from ..core.raw_contract import InstanceSpec, Job, RenderedHouse, ViewSpec, file_record
 from .house_rays import HouseRays
 from .instance3d import instance_3d
+from .producers import PRODUCERS
+from .view_context import ViewContext
 
 
 def _depth(z: np.ndarray, far: float) -> np.ndarray:
@@ -99,38 +99,11 @@ def _scale(o2w: np.ndarray) -> list[float]:
     return np.linalg.norm(o2w[:3, :3], axis=0).round(6).tolist()
 
 
-@dataclass
-class ViewContext:
-    """What an optional output's producer (outputs.py) gets for one view: the shard's image entry (`image`:
-    `stem`, `instances` in annotation order with their masks), the view's decoded id pass, the house's
-    rays against the triangles Blender rendered, and the output's settings (outputs.ViewOutput.settings)."""
-
-    ds: Layout
-    meta: RenderedHouse
-    job: Job
-    view: ViewSpec
-    split: str
-    image: shard.View
-    rays: HouseRays
-    passes: dict[str, np.ndarray]
-    settings: dict[str, Any] | None = None
-    _house: dict[str, Any] = field(default_factory=dict, repr=False)  # shared by the house's views
-
-    def path(self, kind: str) -> Path:
-        return self.ds.path(kind, self.split, self.image.stem)
-
-    def per_house(self, key: str, make: Callable[[], Any]) -> Any:
-        """`make()` once per house (its labelled triangles, say), shared by the house's views."""
-        if key not in self._house:
-            self._house[key] = make()
-        return self._house[key]
-
-
 def wanted(meta: RenderedHouse, post_outputs: dict[str, dict | None]) -> list[outputs.ViewOutput]:
     """The optional outputs this house gets: those its render config asked for (their passes were rendered)
     and those post was asked for."""
-    return [o for o in outputs.VIEW_OUTPUTS if o.producer and (getattr(meta.config, o.dest) if o.render_pass
-                                                                 else o.kind in post_outputs)]
+    return [o for o in outputs.VIEW_OUTPUTS if o.kind in PRODUCERS and (getattr(meta.config, o.dest)
+                                                                        if o.render_pass else o.kind in post_outputs)]
 
 
 def _shard_ok(ds: Layout, house: str, split: str, done: dict, post_outputs: dict[str, dict | None]) -> bool:
@@ -176,7 +149,7 @@ def process_house(ds: Layout, house: str, split: str, future_root: str,
         im, passes = process_view(ds, meta, v, split, rays)
         for o in extra:
             ctx = ViewContext(ds, meta, job, v, split, im, rays, passes, post_outputs.get(o.kind), per_house)
-            if (record := outputs.hook(o.producer or "")(ctx)) is not None:
+            if (record := PRODUCERS[o.kind](ctx)) is not None:
                 im.records = {**(im.records or {}), o.kind: record}
             im.optional.append(o.kind)
         im.files = {kind: file_record(ds.path(kind, split, im.stem)) for kind in ds.VIEW_KINDS + tuple(im.optional)}

@@ -16,6 +16,7 @@ from ..core import categories, outputs, records, shard
 from ..core.atomic import atomic_path, write_json
 from ..core.conventions import CONVENTIONS
 from ..core.paths import SPLITS, Layout
+from .producers import GLOBAL_IDS
 from .publish import publish
 from .splits import SplitOptions
 
@@ -32,7 +33,7 @@ def _image_entries(ds: Layout, sp: str, im: shard.View, kept: list[Kept], img_id
                    first_ann_id: int) -> tuple[dict[str, list | dict], int]:
     """One kept image in all three files (records.py), and the ids it took; annotation ids count up from
     `first_ann_id`, one id per instance shared by instances, amodal and the panoptic segment's instance_id
-    (then one per thing of a record that names things no pixel sees: outputs.ViewOutput.global_ids)."""
+    (then one per thing of a record that names things no pixel sees: producers.GLOBAL_IDS)."""
     named, next_id = _optional_outputs(ds, sp, im, first_ann_id)
     image = records.ImageEntry(
         id=img_id, file_name=f"{im.stem}.jpg", width=im.width, height=im.height, house_uid=im.house_uid,
@@ -66,8 +67,8 @@ def _optional_outputs(ds: Layout, sp: str, im: shard.View, first_ann_id: int) ->
     next_id, fields, files = first_ann_id + len(im.instances), {}, {}
     for kind in im.optional:
         o, record = outputs.BY_KIND[kind], (im.records or {}).get(kind)
-        if record is not None and o.global_ids:
-            record, next_id = outputs.hook(o.global_ids)(record, ann_of, next_id)
+        if record is not None and o.kind in GLOBAL_IDS:
+            record, next_id = GLOBAL_IDS[o.kind](record, ann_of, next_id)
         value: str | dict = ds.rel(kind, sp, im.stem) if record is None else record
         if o.record_field:
             fields[o.record_field] = value

@@ -12,7 +12,7 @@ from ..core.exrio import write_vectors
 from ..core.image_files import linear_to_srgb, save_png_rgb
 
 if TYPE_CHECKING:
-    from .convert import ViewContext
+    from .view_context import ViewContext
 
 
 def normals(ctx: ViewContext) -> None:

@@ -39,7 +39,7 @@ from ..core.volume_grid import (
 )
 
 if TYPE_CHECKING:
-    from .convert import ViewContext
+    from .view_context import ViewContext
 
 SPACING = 0.8  # lattice spacing along a triangle's longest edge, in voxels
 LATTICE_BOUND = SPACING / math.sqrt(3)  # voxels: no surface point farther from a sample (0.462)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..core.atomic import write_json
 from ..core.paths import Layout
+from .workers import STATUSES
 
 STAGES = ("build", "beauty", "id_pass")  # the worker's timing_s keys (raw_contract.Timing)
 
@@ -24,7 +25,7 @@ def write_run_report(out: Path, results, render_s: float, post_summary: dict | N
     stages = stage_seconds(ok) | {"post": post_s}
     report = {
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "houses": {s: sum(r.status == s for r in results) for s in ("ok", "failed", "skipped", "not_a_house")},
+        "houses": {s: sum(r.status == s for r in results) for s in STATUSES},
         "views_rendered": views,
         "wall_s": round(render_s + post_s, 3),
         "render_wall_s": round(render_s, 3),

@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
+from typing import Literal, get_args
 
 from ..core.paths import Layout
 from ..core.raw_contract import PROGRESS_MARKER, RenderedHouse
@@ -25,16 +26,23 @@ WORKER = Path(str(files("front_render._blender_scripts") / "render_house.py"))
 SERVE_HOUSES = 25  # a served process is replaced after this many houses (memory hygiene)
 
 
+# ok | failed | skipped (complete from an earlier run) | not_a_house (a JSON of --front, ignored)
+Status = Literal["ok", "failed", "skipped", "not_a_house"]
+# where a failure happened: load | render | certify (it did not decode) | earlier (a failure a rerun keeps)
+Stage = Literal["load", "render", "certify", "earlier"]
+STATUSES: tuple[Status, ...] = get_args(Status)
+
+
 @dataclass
 class HouseResult:
     house: str
-    status: str  # ok | failed | skipped (complete from an earlier run) | not_a_house (a JSON of --front, ignored)
+    status: Status
     views: int = 0
     seconds: float = 0.0
     peak_rss_mb: float = 0.0  # of the worker process: a served one reports its peak over its houses so far
     reason: str = ""
     timing: dict = field(default_factory=dict)
-    stage: str = "render"  # where a failure happened: load | render | certify (it did not decode) | earlier
+    stage: Stage = "render"
     warnings: list[str] = field(default_factory=list)  # the worker's: models skipped, textures refused
     sampler: dict = field(default_factory=dict)  # camera sampling of this house: seconds, views per room
     loader_warnings: dict = field(default_factory=dict)  # the loader's counted ones (missing models, ...)
