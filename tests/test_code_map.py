@@ -16,7 +16,8 @@ ROOT = {"__init__", "cli", "entry"}  # the package and the commands, on top of e
 # same (test_the_architecture_doc_is_the_tree)
 ALLOWED = {"core": set(), "sample": {"core"}, "load": {"core"}, "render": {"core", "load"},
            "post": {"core", "load"}, "consume": {"core"}, "export": {"core", "consume"},
-           "evaluate": {"core", "consume", "export"}, "train": {"core", "consume", "export", "evaluate"}}
+           "evaluate": {"core", "consume", "export"}, "train": {"core", "consume", "export", "evaluate"},
+           "plugins": {"core", "load", "post", "consume"}}  # one module per output, found by its folder (no imports)
 
 
 def _modules() -> dict[str, Path]:
@@ -71,6 +72,9 @@ def test_every_module_lies_in_a_layer_folder_and_imports_only_what_its_layer_may
         for d in deps:
             assert d == "front_render" or _layer(d) in {layer} | ALLOWED[layer], \
                 f"{name} ({layer}) imports {d} ({_layer(d) or 'the root'})"
+    importers = sorted(n for n, p in _modules().items() if _layer(n) != "plugins"
+                       and any(_layer(d) == "plugins" for d in _imports(n, p)))
+    assert not importers, f"plug-ins are found by their folder (core.outputs.discovered), not imported: {importers}"
     for alias, target in aliases.items():
         import importlib
 
@@ -165,7 +169,8 @@ def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert not [m for m in loaded if not m.startswith("front_render.")], loaded
     modules = [m for m in loaded if m.count(".") == 2 or m == "front_render.cli"]  # not the packages
-    assert len(modules) <= 13, modules  # small, stdlib-only modules (of 87)
+    plugins = [m for m in modules if m.startswith("front_render.plugins.")]  # their entries, read at start
+    assert len(modules) - len(plugins) <= 13, modules  # small, stdlib-only modules (of 90)
 
 
 def test_light_settings_are_read_only_through_the_scene_lights():

@@ -8,6 +8,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..core import outputs
 from . import amodal_depth_check, pass_output_checks, volume_check
 from .checks import Check
 from .image_context import ImageContext
@@ -32,3 +33,4 @@ OUTPUT_CHECKS: dict[str, OutputCheck] = {
     "volume": volume_check.check,
     "amodal_depth": amodal_depth_check.check,
 }
+OUTPUT_CHECKS |= {p.output.kind: p.check for p in outputs.discovered()}  # front_render/plugins/

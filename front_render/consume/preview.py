@@ -150,4 +150,5 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
 
 
 # An optional output's own tile; without one, its decoded image as it is (uint8) or in depth colours
-TILES: dict[str, Tile] = {"normals": normals_tile, "volume": volume_tile}
+TILES: dict[str, Tile] = {"normals": normals_tile, "volume": volume_tile,
+                          **{p.output.kind: p.tile for p in outputs.discovered() if p.tile}}

@@ -16,6 +16,7 @@ and a line in each of those two tables.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +48,7 @@ class ViewOutput:
     settings: type | None = None  # its settings' dataclass (SplitOptions.<kind>, dataset_info post.<kind>)
     record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its
     # record); an optional output without one is named in the entry's `files`
-    decoder: str | None = None  # how readers decode it (DECODERS)
+    decoder: str | None = None  # how readers decode it (DECODERS; "plugin": its plug-in's `decode`)
     sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
 
     @property
@@ -80,6 +81,30 @@ VIEW_OUTPUTS = (
                "h and `values`, the boxes' float32 crops one after another", "ray cast in post",
                option="--amodal-depth", decoder="amodal_depth", sample_key="amodal_depth.npy"),
 )
+
+
+def discovered() -> tuple[Any, ...]:
+    """The plug-in outputs: every module of front_render/plugins/, its `PLUGIN` (plugins.Plugin), in name
+    order. Found by the folder, imported once; a module there without a PLUGIN is an error, not skipped."""
+    return _discovered()
+
+
+@functools.cache
+def _discovered() -> tuple[Any, ...]:
+    import importlib
+    import pkgutil
+
+    package = importlib.import_module(f"{__package__.rpartition('.')[0]}.plugins")
+    found = []
+    for m in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"{package.__name__}.{m.name}")
+        if not hasattr(module, "PLUGIN"):
+            raise TypeError(f"{module.__file__}: a plug-in module without PLUGIN = plugins.Plugin(...)")
+        found.append(module.PLUGIN)
+    return tuple(found)
+
+
+VIEW_OUTPUTS = VIEW_OUTPUTS + tuple(p.output for p in discovered())
 BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
 ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
 OPTIONAL = tuple(o.kind for o in VIEW_OUTPUTS if o.option is not None)
@@ -210,6 +235,8 @@ def decode(kind: str, path: Path) -> Any:
     if name is None:
         raise ValueError(f"{kind}: no decoder (its records say how to read it)")
     try:
+        if name == "plugin":
+            return next(p.decode for p in discovered() if p.output.kind == kind)(path)
         return DECODERS[name](path)
     except DamagedError:
         raise

@@ -4,6 +4,7 @@ protocols, which mypy checks here)."""
 
 from __future__ import annotations
 
+from ..core import outputs
 from . import amodal_depth, pass_outputs, volume
 from .view_context import GlobalIds, Producer
 
@@ -13,4 +14,5 @@ PRODUCERS: dict[str, Producer] = {
     "volume": volume.produce,
     "amodal_depth": amodal_depth.produce,
 }
+PRODUCERS |= {p.output.kind: p.produce for p in outputs.discovered()}  # front_render/plugins/
 GLOBAL_IDS: dict[str, GlobalIds] = {"volume": volume.global_ids}
