@@ -1,0 +1,146 @@
+"""`--amodal-normals` (post): per thing, the unit normal of its own surface over its whole amodal mask, the
+part another object hides too, in the OpenCV camera frame and facing the camera.
+
+Rays through the pixel centres of the thing's amodal mask meet its model alone (placed by its pose, the
+BVH the mask came from, starting at the near plane as --amodal-depth's do); a pixel takes the normal of the
+face its ray hits. A mask pixel on the very edge that the exact ray misses (the mask's rays are the same,
+so only where the model's faces meet edge-on) takes the normal of the nearest pixel that was hit.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..core.outputs import ViewOutput
+from . import Plugin
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ..consume.checks import Check
+    from ..consume.image_context import ImageContext
+    from ..post.view_context import ViewContext
+
+UNIT_TOLERANCE = 1e-3
+
+OUTPUT = ViewOutput(
+    "amodal_normals", "npz", "per thing, in annotation order, the unit normal (OpenCV camera frame, facing the "
+    "camera) of its own surface over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], "
+    "`boxes` (N, 4) x, y, w, h and `values`, the boxes' float32 (h·w, 3) crops one after another",
+    "ray cast in post", option="--amodal-normals", decoder="plugin", sample_key="amodal_normals.npy")
+
+
+def _normals(ctx: ViewContext, thing: Any, full: np.ndarray) -> np.ndarray:
+    """(H, W, 3): the thing's camera-frame face normals over `full`, facing the camera."""
+    import numpy as np
+    from scipy import ndimage
+
+    from ..core.objio import read_mesh
+    from ..core.raycast import pixel_rays
+    from ..post.house_rays import model_bvh
+
+    v, W, H = ctx.view, ctx.meta.config.width, ctx.meta.config.height
+    inst = next(i for i in ctx.meta.instances if i.pass_index == thing.pass_index)
+    path = ctx.rays.model_path(inst)
+    scene, _ = model_bvh(str(path))
+    verts, tris = read_mesh(path)
+    o2c = np.array(v.world_to_camera) @ np.array(inst.object_to_world)
+    origins, dirs = pixel_rays(np.array(v.K), o2c, W, H)  # model frame; a hit at t lies at planar depth t
+    sel = full.ravel()
+    t, prim = scene.first_hits(origins[sel] + v.near * dirs[sel], dirs[sel])
+    hit = np.isfinite(t) & (v.near + t < v.far)
+    e = verts[tris[prim[hit]]]
+    n_model = np.cross(e[:, 1] - e[:, 0], e[:, 2] - e[:, 0])
+    n = n_model @ np.linalg.inv(o2c[:3, :3])  # normals go by the inverse transpose
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    ray_cam = (dirs[sel][hit] @ o2c[:3, :3].T)
+    n *= -np.sign(np.einsum("ij,ij->i", n, ray_cam))[:, None]  # towards the camera
+    out = np.zeros((H * W, 3), np.float32)
+    out[np.flatnonzero(sel)[hit]] = n
+    out = out.reshape(H, W, 3)
+    missed = full & ~np.abs(out).any(-1)
+    if missed.any() and hit.any():
+        idx = ndimage.distance_transform_edt(missed | ~full, return_distances=False, return_indices=True)
+        out[missed] = out[idx[0][missed], idx[1][missed]]
+    return out
+
+
+def produce(ctx: ViewContext) -> None:
+    import numpy as np
+
+    from ..core import masks
+    from ..core.atomic import atomic_path
+
+    W, H = ctx.meta.config.width, ctx.meta.config.height
+    boxes, crops = [], []
+    for thing in ctx.image.instances:
+        full = masks.decode(thing.amodal_segmentation).astype(bool)
+        ys, xs = np.nonzero(full)
+        x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+        boxes.append((x0, y0, x1 - x0, y1 - y0))
+        crops.append(_normals(ctx, thing, full)[y0:y1, x0:x1].reshape(-1, 3))
+    with atomic_path(ctx.path(OUTPUT.kind)) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, size=np.array([H, W], np.int32), boxes=np.array(boxes, np.int32).reshape(-1, 4),
+                            values=np.concatenate(crops).astype(np.float32) if crops else np.zeros((0, 3), np.float32))
+
+
+def decode(p: Path) -> np.ndarray:
+    """(N, H, W, 3) float32: the k-th thing's normals over its amodal mask."""
+    import numpy as np
+
+    from ..core.outputs import DamagedError, npz_arrays
+
+    z = npz_arrays(p, {"size": ("iu", 1), "boxes": ("iu", 2), "values": ("f", 2)})
+    size, boxes, values = z["size"].tolist(), z["boxes"].astype(np.int64), z["values"]
+    if len(size) != 2 or boxes.shape[1:] != (4,) or (boxes < 0).any():
+        raise DamagedError(p, "boxes", f"size {size} and boxes {boxes.shape}: not an image and (N, 4) boxes")
+    h, w = size
+    if values.shape[1:] != (3,) or len(values) != int((boxes[:, 2] * boxes[:, 3]).sum()):
+        raise DamagedError(p, "values", f"{values.shape} is not one (3,) normal per pixel of the boxes")
+    out = np.zeros((len(boxes), h, w, 3), np.float32)
+    start = 0
+    for k, (x, y, bw, bh) in enumerate(boxes.tolist()):
+        out[k, y:y + bh, x:x + bw] = values[start:start + bw * bh].reshape(bh, bw, 3)
+        start += bw * bh
+    return out
+
+
+def check(ctx: ImageContext, c: Check) -> None:
+    """One per annotation; nonzero exactly on its amodal mask, of unit length, facing the camera."""
+    import numpy as np
+
+    from ..core import masks
+    from ..core.raycast import pixel_rays
+
+    amodal, where = ctx.got["amodal"], f"{ctx.split} image {ctx.image['id']}"
+    arr = ctx.read(OUTPUT.kind)
+    h, w = ctx.image["height"], ctx.image["width"]
+    if not c(arr.shape == (len(amodal), h, w, 3), lambda: f"{where}: amodal normals have shape {arr.shape}, not "
+             f"{(len(amodal), h, w, 3)} (one per annotation)"):
+        return
+    rays = pixel_rays(np.array(ctx.image["K"]), np.eye(4), w, h)[1].reshape(h, w, 3)
+    for n, a in zip(arr, amodal, strict=True):
+        full, on = masks.decode(a["segmentation"]).astype(bool), np.abs(n).any(-1)
+        c(np.array_equal(on, full), lambda a=a, on=on, full=full: f"annotation {a['id']}: amodal normals cover "
+          f"{int((on & ~full).sum())} pixels outside its amodal mask and miss {int((full & ~on).sum())}")
+        bad = on & (np.abs(np.linalg.norm(n, axis=-1) - 1) > UNIT_TOLERANCE)
+        c(not bad.any(), lambda a=a, bad=bad: f"annotation {a['id']}: {int(bad.sum())} normals are not unit")
+        away = on & (np.einsum("hwc,hwc->hw", n, rays) > 1e-6)
+        c(not away.any(), lambda a=a, away=away: f"annotation {a['id']}: {int(away.sum())} normals face away")
+
+
+def tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
+    """Each pixel the normal of the first thing (annotation order) whose amodal mask holds it, coloured as
+    the normals tile: x right -> red, y down -> green, towards the camera -> blue."""
+    import numpy as np
+
+    arr = ctx.read(OUTPUT.kind)
+    out = np.zeros((*arr.shape[1:3], 3))
+    for n in arr[::-1]:
+        on = np.abs(n).any(-1)
+        out[on] = (n[on] * [0.5, 0.5, -0.5] + 0.5) * 255
+    return "amodal normals (camera frame)", out.astype(np.uint8)
+
+
+PLUGIN = Plugin(OUTPUT, produce, check, tile, decode)
