@@ -11,7 +11,7 @@ has settings of its own: `settings`). Convert calls its producer per view (post.
 merge's global ids for a record that names things too), merge names it in the image entry (`record_field`,
 else `files`), validate calls its check (consume.plugins) and preview its tile (consume.preview.TILES,
 else the decoded image). A new ground truth is an entry here, the modules with its producer and its check,
-and a line in each of those two tables.
+and a line in each of those two tables; or one module of front_render/plugins/ (`discovered`).
 """
 
 from __future__ import annotations
@@ -83,14 +83,11 @@ VIEW_OUTPUTS = (
 )
 
 
+@functools.cache
 def discovered() -> tuple[Any, ...]:
     """The plug-in outputs: every module of front_render/plugins/, its `PLUGIN` (plugins.Plugin), in name
-    order. Found by the folder, imported once; a module there without a PLUGIN is an error, not skipped."""
-    return _discovered()
-
-
-@functools.cache
-def _discovered() -> tuple[Any, ...]:
+    order, imported once (a plug-in imports ViewOutput from here, defined above by then). A module there
+    without a PLUGIN is an error, not skipped."""
     import importlib
     import pkgutil
 
