@@ -177,27 +177,59 @@ def npz_arrays(p: Path, want: dict[str, tuple[str, int]]) -> dict[str, np.ndarra
     return arrays
 
 
-def _amodal_depth(p: Path) -> np.ndarray[Any, Any]:
-    """(N, H, W) float32: the k-th thing's depth over its amodal mask."""
+def box_crops(p: Path, channels: int = 0, check: Callable[[np.ndarray[Any, Any]], np.ndarray[Any, Any]] | None = None
+              ) -> np.ndarray[Any, Any]:
+    """(N, H, W) or, with `channels`, (N, H, W, channels) float32 from an npz of per-thing box crops (`size`
+    [H, W], `boxes` (N, 4) x, y, w, h, `values` the crops one after another: write_box_crops). `check`
+    vets the values before the stack is made; a damaged file is a DamagedError naming the array."""
     import numpy as np
 
-    z = npz_arrays(p, {"size": ("iu", 1), "boxes": ("iu", 2), "values": ("f", 1)})
-    size, boxes = z["size"].tolist(), z["boxes"].astype(np.int64)
+    z = npz_arrays(p, {"size": ("iu", 1), "boxes": ("iu", 2), "values": ("f", 2 if channels else 1)})
+    size, boxes, values = z["size"].tolist(), z["boxes"].astype(np.int64), z["values"]
     if len(size) != 2 or not 0 < size[0] * size[1] <= MAX_PIXELS:
         raise DamagedError(p, "size", f"{size} is no image size")
     h, w = size
     if boxes.shape[1:] != (4,) or (boxes < 0).any() or (boxes[:, 0] + boxes[:, 2] > w).any() \
             or (boxes[:, 1] + boxes[:, 3] > h).any():
         raise DamagedError(p, "boxes", f"not (N, 4) boxes x, y, w, h inside the {w}x{h} image")
-    if len(z["values"]) != (covered := int((boxes[:, 2] * boxes[:, 3]).sum())):
-        raise DamagedError(p, "values", f"{len(z['values'])} values, the boxes cover {covered}")
-    values = _finite_depth(p, "values", z["values"])  # the crops, before the (N, H, W) stack is made
-    out = np.zeros((len(boxes), h, w), np.float32)
+    if len(values) != (covered := int((boxes[:, 2] * boxes[:, 3]).sum())):
+        raise DamagedError(p, "values", f"{len(values)} values, the boxes cover {covered}")
+    if channels and values.shape[1] != channels:
+        raise DamagedError(p, "values", f"{values.shape[1]} channels, not {channels}")
+    values = check(values) if check else values  # the crops, before the (N, H, W) stack is made
+    pixel = (channels,) if channels else ()
+    out = np.zeros((len(boxes), h, w, *pixel), np.float32)
     start = 0
     for k, (x, y, bw, bh) in enumerate(boxes.tolist()):
-        out[k, y:y + bh, x:x + bw] = values[start:start + bw * bh].reshape(bh, bw)
+        out[k, y:y + bh, x:x + bw] = values[start:start + bw * bh].reshape(bh, bw, *pixel)
         start += bw * bh
     return out
+
+
+def write_box_crops(path: Path, height: int, width: int, crops: list[tuple[np.ndarray[Any, Any], np.ndarray[Any, Any]]],
+                    channels: int = 0) -> None:
+    """The npz box_crops reads: per thing, (its mask (H, W) bool, its image (H, W), or (H, W, channels)),
+    cropped to the mask's box (0 outside the mask)."""
+    import numpy as np
+
+    from .atomic import atomic_path
+
+    boxes, values = [], []
+    for mask, image in crops:
+        ys, xs = np.nonzero(mask)
+        x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
+        boxes.append((x0, y0, x1 - x0, y1 - y0))
+        inside = mask if image.ndim == 2 else mask[..., None]
+        values.append(np.where(inside, image, 0)[y0:y1, x0:x1].reshape(-1, *image.shape[2:]))
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, size=np.array([height, width], np.int32), boxes=np.array(boxes, np.int32).reshape(-1, 4),
+                            values=np.concatenate(values).astype(np.float32) if values else
+                            np.zeros((0, channels) if channels else 0, np.float32))
+
+
+def _amodal_depth(p: Path) -> np.ndarray[Any, Any]:
+    """(N, H, W) float32: the k-th thing's depth over its amodal mask."""
+    return box_crops(p, check=lambda values: _finite_depth(p, "values", values))
 
 
 DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,

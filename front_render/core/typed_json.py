@@ -93,7 +93,7 @@ def _value(tp, v, where: str, strict: bool, out: list[str]) -> None:
             return
         _value(options[-1], v, where, strict, out)
     elif origin is typing.Literal:
-        if not any(v == a and type(v) is type(a) for a in args):
+        if not _check(tp, strict)(v):
             out.append(f"{where}: expected one of {', '.join(map(json.dumps, args))}, got {json.dumps(v)[:40]}")
     elif dataclasses.is_dataclass(tp):
         _record(tp, v, where, strict, out)

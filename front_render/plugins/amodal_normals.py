@@ -67,43 +67,21 @@ def _normals(ctx: ViewContext, thing: Any, full: np.ndarray) -> np.ndarray:
 
 
 def produce(ctx: ViewContext) -> None:
-    import numpy as np
-
     from ..core import masks
-    from ..core.atomic import atomic_path
+    from ..core.outputs import write_box_crops
 
-    W, H = ctx.meta.config.width, ctx.meta.config.height
-    boxes, crops = [], []
+    crops = []
     for thing in ctx.image.instances:
         full = masks.decode(thing.amodal_segmentation).astype(bool)
-        ys, xs = np.nonzero(full)
-        x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
-        boxes.append((x0, y0, x1 - x0, y1 - y0))
-        crops.append(_normals(ctx, thing, full)[y0:y1, x0:x1].reshape(-1, 3))
-    with atomic_path(ctx.path(OUTPUT.kind)) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, size=np.array([H, W], np.int32), boxes=np.array(boxes, np.int32).reshape(-1, 4),
-                            values=np.concatenate(crops).astype(np.float32) if crops else np.zeros((0, 3), np.float32))
+        crops.append((full, _normals(ctx, thing, full)))
+    write_box_crops(ctx.path(OUTPUT.kind), ctx.meta.config.height, ctx.meta.config.width, crops, channels=3)
 
 
 def decode(p: Path) -> np.ndarray:
     """(N, H, W, 3) float32: the k-th thing's normals over its amodal mask."""
-    import numpy as np
+    from ..core.outputs import box_crops
 
-    from ..core.outputs import DamagedError, npz_arrays
-
-    z = npz_arrays(p, {"size": ("iu", 1), "boxes": ("iu", 2), "values": ("f", 2)})
-    size, boxes, values = z["size"].tolist(), z["boxes"].astype(np.int64), z["values"]
-    if len(size) != 2 or boxes.shape[1:] != (4,) or (boxes < 0).any():
-        raise DamagedError(p, "boxes", f"size {size} and boxes {boxes.shape}: not an image and (N, 4) boxes")
-    h, w = size
-    if values.shape[1:] != (3,) or len(values) != int((boxes[:, 2] * boxes[:, 3]).sum()):
-        raise DamagedError(p, "values", f"{values.shape} is not one (3,) normal per pixel of the boxes")
-    out = np.zeros((len(boxes), h, w, 3), np.float32)
-    start = 0
-    for k, (x, y, bw, bh) in enumerate(boxes.tolist()):
-        out[k, y:y + bh, x:x + bw] = values[start:start + bw * bh].reshape(bh, bw, 3)
-        start += bw * bh
-    return out
+    return box_crops(p, channels=3)
 
 
 def check(ctx: ImageContext, c: Check) -> None:

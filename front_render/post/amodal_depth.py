@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core import masks
-from ..core.atomic import atomic_path
 from ..core.exrio import read_depth
+from ..core.outputs import write_box_crops
 from ..core.raycast import depth_image
 from .house_rays import model_bvh
 
@@ -26,18 +26,12 @@ def produce(ctx: ViewContext) -> None:
     v, W, H = ctx.view, ctx.meta.config.width, ctx.meta.config.height
     depth = read_depth(ctx.path("depth"))
     by_pass = {i.pass_index: i for i in ctx.meta.instances if i.thing}
-    boxes, crops = [], []
+    crops = []
     for thing in ctx.image.instances:
         full, modal = masks.decode(thing.amodal_segmentation), masks.decode(thing.segmentation)
         inst = by_pass[thing.pass_index]
         scene, _ = model_bvh(str(ctx.rays.model_path(inst)))
         o2c = np.array(v.world_to_camera) @ np.array(inst.object_to_world)
         d = depth_image(scene, np.array(v.K), o2c, W, H, v.near, v.far, only=full)
-        d = np.where(modal & (d == 0), depth, d)
-        ys, xs = np.nonzero(full)
-        x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
-        boxes.append((x0, y0, x1 - x0, y1 - y0))
-        crops.append(np.where(full, d, 0)[y0:y1, x0:x1].ravel())
-    with atomic_path(ctx.path("amodal_depth")) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, size=np.array([H, W], np.int32), boxes=np.array(boxes, np.int32).reshape(-1, 4),
-                            values=np.concatenate(crops).astype(np.float32) if crops else np.zeros(0, np.float32))
+        crops.append((full.astype(bool), np.where(modal & (d == 0), depth, d)))
+    write_box_crops(ctx.path("amodal_depth"), H, W, crops)
