@@ -305,3 +305,15 @@ def test_one_thing_geometry_from_the_shard_to_the_annotations():
         assert all(hints[ann][k] == hints[records.Geometry3D][k] for k in hints[records.Geometry3D]), ann
     for k in ("pass_index", "instance_key", "jid", "category_id", "model"):
         assert hints[InstanceSpec][k] == hints[shard.Thing][k], k
+
+
+def test_the_wheel_ships_every_package_folder():
+    """pyproject's `packages` is a list kept by hand (setuptools needs it for the package-dir mapping of
+    blender_scripts/ and textures/): a layer folder missing there is missing from every non-editable install."""
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {".".join(p.parent.relative_to(REPO).parts) for p in PKG.rglob("__init__.py")}
+    mapped = {"front_render._blender_scripts", "front_render._textures"} | {
+        f"front_render._textures.{d.name}" for d in (REPO / "textures").iterdir() if d.is_dir()}
+    assert listed == folders | mapped
