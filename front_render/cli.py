@@ -12,72 +12,24 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 from .core import outputs
 from .core.config import (
     IOU_MIN,
     MAX_SIDE,
     SAMPLES_PER_SHARD,
-    VIEWS_PER_ROOM,
     RenderConfig,
     SamplerConfig,
     default_workers,
-    option_name,
     parse_resolution,
 )
 from .core.errors import FrontRenderError, InputError, UsageError
 from .core.paths import Layout
 from .core.presets import PRESETS
-from .core.volume_settings import VolumeSettings
+from .core.setting_options import add_options, given, int_at_least, number, options_of
 from .export.exporters import EXPORTERS
 
 log = logging.getLogger("front_render")
-
-
-def _int_at_least(lo: int, hi: int = 2**31 - 1):
-    """A count: beyond `hi` is a typo (`1e20`), never a value anything can loop or allocate over."""
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"must be between {lo} and {hi}, got {text[:40]}")
-        return v
-    return parse
-
-
-def _number(lo: float, strict: bool = False):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (v > lo if strict else v >= lo) or v != v or v == float("inf"):
-            raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {lo} and finite, got {text}")
-        return v
-    return parse
-
-
-def _height_range(text: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO,HI in metres (e.g. 1.1,1.6), got {text!r}") from None
-    if not 0 < lo <= hi < 100:
-        raise argparse.ArgumentTypeError(f"need 0 < LO <= HI (metres), got {text}")
-    return lo, hi
-
-
-def _pitch_range(text: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO,HI in degrees (e.g. -22,-6), got {text!r}") from None
-    if not -90 < lo <= hi < 90:
-        raise argparse.ArgumentTypeError(f"need -90 < LO <= HI < 90 (degrees), got {text}")
-    return lo, hi
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -99,7 +51,7 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resolution", type=_resolution, metavar="WxH",
                    help=f"WxH, at most {MAX_SIDE} a side (default {d.width}x{d.height})")
     _config_args(p)
-    p.add_argument("--workers", type=_int_at_least(1), default=default_workers(),
+    p.add_argument("--workers", type=int_at_least(1), default=default_workers(),
                    help="parallel Blender processes (default: cores / 4, here %(default)s)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local process pool, or one Ray task per house (OUT on a shared filesystem)")
@@ -113,18 +65,12 @@ def _render_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--textures", type=Path, help="stuff texture library DIR/{wall,floor,ceiling}/*.png|jpg "
                    "(default: the bundled one)")
     p.add_argument("--no-textures", action="store_true", help="plain per-class colours for stuff")
-    p.add_argument("--views-per-room", type=_int_at_least(1), help="sample N cameras per room (default without --cameras: "
-                   f"{VIEWS_PER_ROOM}); the chosen views go to OUT/camera_data.json")
-    p.add_argument("--camera-height", type=_height_range, metavar="LO,HI",
-                   help="sampler height range in m (default {},{})".format(*SamplerConfig.height))
-    p.add_argument("--camera-pitch", type=_pitch_range, metavar="LO,HI",
-                   help="sampler pitch range in degrees, negative looks down "
-                   "(default {},{})".format(*SamplerConfig.pitch_deg))
+    add_options(p, SamplerConfig, given_only=True)
 
 
 def _post_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--train-houses", type=_int_at_least(0), help="the first N houses (uid order) are train")
-    p.add_argument("--test-houses", type=_int_at_least(0), help="the last M houses are test")
+    p.add_argument("--train-houses", type=int_at_least(0), help="the first N houses (uid order) are train")
+    p.add_argument("--test-houses", type=int_at_least(0), help="the last M houses are test")
     p.add_argument("--splits", type=Path, help="JSON {train: [uids], test: [uids]}; every house of OUT must be "
                    "listed, and only those")
     p.add_argument("--splits-subset", action="store_true",
@@ -132,17 +78,15 @@ def _post_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keep-empty", action="store_true", help="keep images without a usable thing")
     p.add_argument("--allow-empty-split", action="store_true",
                    help="a split whose houses give no image is published without an error (default: exit 1)")
-    p.add_argument("--min-visible-px", type=_int_at_least(0), default=0, metavar="N",
+    p.add_argument("--min-visible-px", type=int_at_least(0), default=0, metavar="N",
                    help="things with fewer visible pixels are marked iscrowd 1 (ignored) and not usable for shape "
                    "(default 0: none)")
-    p.add_argument("--min-visible-fraction", type=_number(0), default=0.0, metavar="F",
+    p.add_argument("--min-visible-fraction", type=number(0), default=0.0, metavar="F",
                    help="the same for things with less than F of their amodal mask visible (default 0)")
-    p.add_argument("--volume", action="store_true", help="per view, PAN3D's frustum grid: truncated distance to "
-                   "the nearest surface, its class and thing (volume/<split>/<stem>.npz)")
-    _settings_args(p, VolumeSettings, given_only=True)
-    v = VolumeSettings
-    p.add_argument("--volume-depth", type=_height_range, metavar="MIN,MAX",
-                   help=f"the frustum's depth range in m (default {v.depth_min},{v.depth_max})")
+    for o in outputs.POST:
+        if o.settings and o.option:
+            p.add_argument(o.option, action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
+            add_options(p, o.settings, given_only=True)
 
 
 def _preset_arg(p: argparse.ArgumentParser) -> None:
@@ -152,47 +96,12 @@ def _preset_arg(p: argparse.ArgumentParser) -> None:
                    "given only with its values")
     for o in outputs.FLAGS:
         p.add_argument(o.option or f"--{o.kind}", action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
-    p.add_argument("--post-workers", type=_int_at_least(1), default=os.cpu_count() or 1,
+    p.add_argument("--post-workers", type=int_at_least(1), default=os.cpu_count() or 1,
                    help="post processes, one house each (default: the cores, here %(default)s)")
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
-    _settings_args(p, RenderConfig)
-
-
-def _settings_args(p: argparse.ArgumentParser, cls: type, given_only: bool = False) -> None:
-    """One option per `setting` field of cls, typed and bounded from the field itself. `given_only`: the
-    option's value is None unless given (dest: the option's name), so that a caller sees what was asked;
-    its help still shows the field's default. Fields that share an option (--resolution WxH, --volume-depth
-    MIN,MAX) are offered by hand."""
-    fields = dataclasses.fields(cls)
-    for f in fields:
-        m, name = f.metadata, option_name(f)
-        if sum(option_name(g) == name for g in fields) > 1:
-            continue
-        dest = name.replace("-", "_") if given_only else f.name
-        if m.get("flag"):
-            p.add_argument(f"--{name}", dest=dest, action=argparse.BooleanOptionalAction, default=None,
-                           help=m["help"])
-            continue
-        if isinstance(f.default, bool):
-            flag = f"--no-{name}" if f.default else f"--{name}"
-            p.add_argument(flag, dest=dest, action="store_false" if f.default else "store_true",
-                           help=f"do not {m['help']}" if f.default else m["help"])
-            continue
-        kind: Any
-        if m["choices"]:
-            kind = None
-        elif m["minimum"] is not None or m["above"] is not None:
-            lo = m["minimum"] if m["minimum"] is not None else m["above"]
-            whole = isinstance(lo, int) and not isinstance(f.default, float)
-            kind = _int_at_least(lo) if whole else _number(lo, strict=m["above"] is not None)
-        else:
-            kind = type(f.default) if f.default is not None else int
-        shown = "" if f.default is None else f" (default {f.default})" if given_only else " (default %(default)s)"
-        p.add_argument(f"--{name}", dest=dest, type=kind, choices=m["choices"],
-                       default=None if given_only else f.default,
-                       metavar=None if m["choices"] else name.split("-")[-1].upper(), help=m["help"] + shown)
+    add_options(p, RenderConfig, by_hand=frozenset({"resolution"}))
 
 
 def _config(a) -> RenderConfig:
@@ -251,16 +160,20 @@ def _render(a):
         raise InputError(a.textures, "--textures", "not a directory")
     cfg = _config(a)
     lib = None if a.no_textures else TextureLibrary(a.textures or BUNDLED, cfg.max_texture_pixels)
-    given = {"height": a.camera_height, "pitch_deg": a.camera_pitch, "fov_y": cfg.fov}
-    sc = SamplerConfig(views_per_room=a.views_per_room or VIEWS_PER_ROOM, seed=a.seed,
-                       **{k: v for k, v in given.items() if v is not None})
     # without --cameras every house is sampled; with it, only when --views-per-room asks for it
-    sampling = CameraSampling(sc, force=True) if a.cameras is None or a.views_per_room is not None else None
+    sampling = CameraSampling(_sampler(a, cfg), force=True) if a.cameras is None or a.views_per_room is not None \
+        else None
     t = time.monotonic()
     results = render_houses(a.front, a.future, a.out, cfg, houses=houses, cameras=a.cameras, texture_lib=lib,
                             sampling=sampling, resume=Resume(a.retry_failed, a.rerender_changed, a.forget_missing),
                             execution=Execution(a.workers, a.executor, a.ray_address))
     return results, time.monotonic() - t, (lib.warnings if lib else [])
+
+
+def _sampler(a, cfg: RenderConfig) -> SamplerConfig:
+    """The sampler's settings: its own options, and the render settings' --seed and --fov."""
+    fov = {"fov_y": cfg.fov} if cfg.fov is not None else {}
+    return SamplerConfig(seed=cfg.seed, **fov | given(a, SamplerConfig))
 
 
 def _print_render_summary(results, seconds, run_warnings=()) -> None:
@@ -289,18 +202,17 @@ def _post_options(a):
         raise UsageError("--splits-subset: only with --splits")
     if a.min_visible_fraction > 1:
         raise UsageError(f"--min-visible-fraction: must be in [0, 1], got {a.min_visible_fraction}")
-    volume = None
-    given = {f.name: v for f in dataclasses.fields(VolumeSettings) if option_name(f) != "volume-depth"
-             and (v := getattr(a, option_name(f).replace("-", "_"))) is not None}
-    if a.volume_depth is not None:
-        given |= {"depth_min": a.volume_depth[0], "depth_max": a.volume_depth[1]}
-    if given and not a.volume:
-        raise UsageError("--volume-size / --volume-voxel / --volume-depth / --volume-truncation / --volume-grid / "
-                         "--volume-unseen: only with --volume")
-    if a.volume:
-        volume = VolumeSettings(**given)
+    settings = {}
+    for o in outputs.POST:
+        if (cls := o.settings) is None:
+            continue
+        values = given(a, cls)
+        if values and not getattr(a, o.dest):
+            raise UsageError(f"{' / '.join(options_of(cls))}: only with {o.option}")
+        if getattr(a, o.dest):
+            settings[o.kind] = cls(**values)
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
-                        a.min_visible_px, a.min_visible_fraction, a.allow_empty_split, volume,
+                        a.min_visible_px, a.min_visible_fraction, a.allow_empty_split, settings,
                         frozenset(o.kind for o in outputs.FLAGS if getattr(a, o.dest)))
 
 
@@ -469,12 +381,12 @@ def _experiment_command(sub) -> None:
     p.add_argument("--schedule", default="cpu", choices=("cpu", "cuda"),
                    help="cpu: 200 steps of 2 images, ResNet-18, minutes; cuda: Mesh R-CNN's Pix3D schedule "
                    "(11k steps of 16 images, ResNet-50) (default %(default)s)")
-    p.add_argument("--iterations", type=_int_at_least(1), help="steps (default: the schedule's)")
-    p.add_argument("--batch", type=_int_at_least(1), help="images per step (default: the schedule's)")
-    p.add_argument("--lr", type=_number(0), help="base learning rate (default: the schedule's)")
+    p.add_argument("--iterations", type=int_at_least(1), help="steps (default: the schedule's)")
+    p.add_argument("--batch", type=int_at_least(1), help="images per step (default: the schedule's)")
+    p.add_argument("--lr", type=number(0), help="base learning rate (default: the schedule's)")
     p.add_argument("--device", help="torch device (default: the schedule's)")
-    p.add_argument("--seed", type=_int_at_least(0), default=1, help="one seed for every model (default 1)")
-    p.add_argument("--mesh-score", type=_number(0), help="write predicted meshes for detections scoring at least "
+    p.add_argument("--seed", type=int_at_least(0), default=1, help="one seed for every model (default 1)")
+    p.add_argument("--mesh-score", type=number(0), help="write predicted meshes for detections scoring at least "
                    "this (default 0.3)")
     p.add_argument("--work", type=Path, default=Path("output/experiment"),
                    help="checkpoints, predictions and meshes (default %(default)s)")
@@ -516,9 +428,9 @@ def _reader_commands(sub) -> None:
     p = sub.add_parser("validate", help="check every file of a dataset against the contract")
     p.add_argument("out", type=Path)
     p.add_argument("--future", type=Path, help="3D-FUTURE root for the pose check (default: from dataset_info)")
-    p.add_argument("--iou", type=_number(0), default=IOU_MIN,
+    p.add_argument("--iou", type=number(0), default=IOU_MIN,
                    help="minimum pose re-projection IoU at the pixel centres (default %(default)s)")
-    p.add_argument("--workers", type=_int_at_least(1), default=1, help="processes for the pose check")
+    p.add_argument("--workers", type=int_at_least(1), default=1, help="processes for the pose check")
     p.set_defaults(fn=cmd_validate)
     _evaluate_command(sub)
     p = sub.add_parser("stats", help="dataset statistics per split")
@@ -539,7 +451,7 @@ def _reader_commands(sub) -> None:
     p.add_argument("--pan3d-files", choices=("released", "first"), default="released",
                    help="panoptic-reconstruction: the npz files of their released data and current loader "
                    "(default), or the sparse binary files of their first loader")
-    p.add_argument("--samples-per-shard", type=_int_at_least(1), default=SAMPLES_PER_SHARD,
+    p.add_argument("--samples-per-shard", type=int_at_least(1), default=SAMPLES_PER_SHARD,
                    help="webdataset: images per tar shard (default %(default)s)")
     p.add_argument("--masks", choices=("amodal", "modal"), default="amodal",
                    help="meshrcnn: boxes and masks the heads train on (default %(default)s: shape targets "
@@ -557,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", type=Path)
     p.add_argument("--houses", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--model-faces", type=_int_at_least(12), help="dense models of about N triangles with 1024² "
+    p.add_argument("--model-faces", type=int_at_least(12), help="dense models of about N triangles with 1024² "
                    "textures, for benchmarks that need real-sized houses (real 3D-FUTURE: 5k-100k)")
     p.set_defaults(fn=cmd_sample)
     p = sub.add_parser("inspect", help="print what the loader made of a house")

@@ -19,16 +19,19 @@ from front_render.render import workers
 from .conftest import FAKE_WORKER
 
 
-@pytest.fixture(scope="module")
-def built(sample_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("amodal_normals") / "out"
+def _build(sample_data, out, *extra: str):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(workers, "WORKER", FAKE_WORKER)
         rc = main(["build", "--front", str(sample_data / "3D-FRONT"), "--future", str(sample_data / "3D-FUTURE-model"),
                    "--cameras", str(sample_data / "camera_data.json"), "--out", str(out), "--resolution", "80x60",
-                   "--views-per-house", "3", "--amodal-normals"])
+                   "--views-per-house", "3", *extra])
     assert rc == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def built(sample_data, tmp_path_factory):
+    return _build(sample_data, tmp_path_factory.mktemp("amodal_normals") / "out", "--amodal-normals")
 
 
 def test_the_build_validates_and_names_the_file(built):
@@ -82,3 +85,33 @@ def test_preview_and_webdataset_show_it(built, tmp_path):
     tars = sorted((built / "webdataset").glob("**/*.tar"))
     with tarfile.open(tars[0]) as t:
         assert any(n.endswith(".amodal_normals.npy") for n in t.getnames())
+
+
+def test_the_object_frame_setting_gives_the_model_axes_the_camera_file_turned_back(built, sample_data, tmp_path):
+    """`--amodal-normals-frame object`, the plug-in's one setting: recorded in dataset_info, validated, and
+    each normal is the camera build's normal taken back by the pose (both unit, the same pixels)."""
+    obj = _build(sample_data, tmp_path / "obj", "--amodal-normals", "--amodal-normals-frame", "object")
+    assert main(["validate", str(obj)]) == 0
+    post = lambda out: json.loads(Layout.pinned(out).dataset_info.read_text())["post"]  # noqa: E731
+    assert post(obj)["amodal_normals"] == {"frame": "object"} and post(built)["amodal_normals"] == {"frame": "camera"}
+    compared = 0
+    for cam, mod in zip(FrontPanoptic3D(built, "train"), FrontPanoptic3D(obj, "train"), strict=True):
+        for n_cam, n_obj, inst in zip(cam.read("amodal_normals"), mod.read("amodal_normals"), cam.instances,
+                                      strict=True):
+            on = np.abs(n_cam).any(-1)
+            assert np.array_equal(on, np.abs(n_obj).any(-1))
+            assert np.abs(n_obj[on]).max(axis=1).min() > 0.999  # the box models' own axes, no pose applied
+            back = n_obj[on] @ np.linalg.inv(inst.object_to_camera[:3, :3])
+            back /= np.linalg.norm(back, axis=1, keepdims=True)
+            assert np.abs(back - n_cam[on]).max() < 1e-4
+            compared += int(on.sum())
+    assert compared > 0
+
+
+def test_a_plug_in_setting_without_its_output_is_refused_and_an_unasked_plug_in_is_not_recorded(sample_data, tmp_path,
+                                                                                                  caplog):
+    assert main(["post", str(tmp_path), "--amodal-normals-frame", "object"]) == 2
+    assert "--amodal-normals-frame: only with --amodal-normals" in caplog.text
+    plain = _build(sample_data, tmp_path / "plain", "--views-per-house", "1")
+    post = json.loads(Layout.pinned(plain).dataset_info.read_text())["post"]
+    assert "amodal_normals" not in post and post["volume"] is None  # a built-in output says it was not asked

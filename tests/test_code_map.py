@@ -170,7 +170,7 @@ def test_the_cli_starts_without_the_renderer_the_sampler_or_the_validator():
     assert not [m for m in loaded if not m.startswith("front_render.")], loaded
     modules = [m for m in loaded if m.count(".") == 2 or m == "front_render.cli"]  # not the packages
     plugins = [m for m in modules if m.startswith("front_render.plugins.")]  # their entries, read at start
-    assert len(modules) - len(plugins) <= 13, modules  # small, stdlib-only modules (of 90)
+    assert len(modules) - len(plugins) <= 14, modules  # small, stdlib-only modules (of 91)
 
 
 def test_light_settings_are_read_only_through_the_scene_lights():
@@ -225,7 +225,7 @@ def test_the_output_contract_doc_holds_the_per_view_files_and_their_records_exis
     text = (REPO / "docs" / "output_contract.md").read_text()
     table = text.split("<!-- outputs:begin -->\n", 1)[1].split("<!-- outputs:end -->", 1)[0]
     assert table == outputs.markdown(), ("docs/output_contract.md is out of date; paste the output of "
-                                         "python -c 'from front_render import outputs; print(outputs.markdown(), end=\"\")'")
+                                         "python -c 'from front_render.core import outputs; print(outputs.markdown(), end=\"\")'")
     fields = {f.name for f in dataclasses.fields(records.ImageEntry)}
     assert all(o.record_field in fields for o in outputs.VIEW_OUTPUTS if o.record_field)
     assert all(o.record_field or o.option for o in outputs.VIEW_OUTPUTS if o.option), "an optional file no record names"
@@ -259,32 +259,51 @@ def test_every_exporter_resolves_and_what_it_writes_goes_with_its_set():
             assert part.startswith("annotations/") or kept or ds.root / part.rstrip("/") in ds.derived(), part
 
 
-def test_the_volume_settings_are_offered_from_their_fields_alone():
-    """Every VolumeSettings field is an option of post (and build) whose help shows the field's default, a
-    value given reaches the settings, and none given is the dataclass's defaults: no default written twice."""
-    import dataclasses
+def _help(parser, command: str) -> str:
     import io
     from contextlib import redirect_stdout
 
-    from front_render.cli import _post_options, build_parser
-    from front_render.core.config import option_name
+    text = io.StringIO()
+    with redirect_stdout(text), pytest.raises(SystemExit):
+        parser.parse_args([command, "--help"])
+    return " ".join(text.getvalue().split())
+
+
+def test_every_settings_class_is_offered_from_its_fields_alone():
+    """The output settings (--volume's, the plug-in's) on post and the sampler's on build: each offered field
+    is an option whose help shows the field's default, a value given reaches the settings, and none given is
+    the dataclass's defaults: no default written twice."""
+    from front_render.cli import _config, _post_options, _sampler, build_parser
+    from front_render.core import outputs
+    from front_render.core.config import SamplerConfig, option_name
     from front_render.core.volume_settings import VolumeSettings
 
     parser = build_parser()
-    text = io.StringIO()
-    with redirect_stdout(text), pytest.raises(SystemExit):
-        parser.parse_args(["post", "--help"])
-    flat = " ".join(text.getvalue().split())
-    for f in dataclasses.fields(VolumeSettings):
-        assert f"--{option_name(f)}" in flat, f.name
-        assert f"default {f.default}" in flat or f.name.startswith("depth"), f.name
+    post, build = _help(parser, "post"), _help(parser, "build")
+    with_settings = [o for o in outputs.POST if o.settings]
+    assert {o.kind for o in with_settings} >= {"volume", "amodal_normals"}
+    for cls, flat in [(o.settings, post) for o in with_settings] + [(SamplerConfig, build)]:
+        for f in dataclasses.fields(cls):
+            if not f.metadata.get("offered", True):
+                continue
+            default = ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+            assert f"--{option_name(f)}" in flat, f.name
+            assert f"default {default}" in flat or f.name.startswith("depth"), f.name
     d = VolumeSettings()
-    assert f"default {d.depth_min},{d.depth_max}" in flat
-    a = parser.parse_args(["post", "OUT", "--volume"])
-    assert _post_options(a).volume == VolumeSettings()
+    assert f"default {d.depth_min},{d.depth_max}" in post
+    assert _post_options(parser.parse_args(["post", "OUT"])).settings == {}
+    a = parser.parse_args(["post", "OUT", "--volume", "--amodal-normals"])
+    assert _post_options(a).settings == {o.kind: o.settings() for o in with_settings}
     a = parser.parse_args(["post", "OUT", "--volume", "--volume-size", "64", "--volume-grid", "pan3d",
                            "--volume-depth", "0.5,4"])
-    assert _post_options(a).volume == VolumeSettings(size=64, grid="pan3d", depth_min=0.5, depth_max=4.0)
+    assert _post_options(a).settings["volume"] == VolumeSettings(size=64, grid="pan3d", depth_min=0.5, depth_max=4.0)
+    base = ["build", "--front", "F", "--future", "M", "--out", "O"]
+    a = parser.parse_args(base)
+    assert _sampler(a, _config(a)) == SamplerConfig()
+    a = parser.parse_args([*base, "--camera-height", "0.75,0.75", "--views-per-room", "5", "--fov", "58.5",
+                           "--seed", "3", "--camera-min-coverage", "0.05"])
+    assert _sampler(a, _config(a)) == SamplerConfig(height=(0.75, 0.75), views_per_room=5, fov_y=58.5, seed=3,
+                                                    min_coverage=0.05)
 
 
 def test_one_thing_geometry_from_the_shard_to_the_annotations():

@@ -42,6 +42,7 @@ class Report:
     notes: list[str] = field(default_factory=list)  # what a rule allowed (seam pixels), for the curious
     sliver: tuple[int, float] = (0, 0.0)  # the build's --min-visible-px and --min-visible-fraction
     asked: frozenset[str] | None = None  # the optional outputs the build asked for (None: dataset_info unusable)
+    settings: dict[str, Any] = field(default_factory=dict)  # the asked outputs' settings (outputs.recorded_settings)
 
     @property
     def ok(self) -> bool:

@@ -23,6 +23,7 @@ class ImageContext:
     got: dict[str, list[dict]]  # instances, amodal, panoptic
     things: list[dict] = field(default_factory=list)  # validate: the instances records that passed its checks
     report: Report | None = None  # validate's: the build's class set, what is compared across images
+    settings: dict[str, Any] = field(default_factory=dict)  # the build's (outputs.recorded_settings)
     _decoded: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
@@ -31,6 +32,12 @@ class ImageContext:
 
     def path(self, kind: str) -> Path:
         return self.ds.path(kind, self.split, self.stem)
+
+    def settings_of(self, kind: str) -> Any:
+        """The settings the build made this output with (a dataset from before they existed: the defaults)."""
+        cls = outputs.BY_KIND[kind].settings
+        assert cls is not None, kind
+        return self.settings.get(kind) or cls()
 
     def read(self, kind: str):
         """outputs.decode of the image's file of that kind (its errors propagate, and are not cached)."""

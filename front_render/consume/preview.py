@@ -17,6 +17,7 @@ from PIL import Image, ImageDraw
 from ..core import categories, masks, outputs
 from ..core.atomic import write_bytes
 from ..core.image_files import save_pil
+from ..core.jsonio import read_json
 from ..core.paths import SPLITS, Layout
 from ..core.volume_grid import SparseVolume, first_surface, settings_of
 from . import coco_stream
@@ -47,8 +48,10 @@ def _outline(m: np.ndarray) -> np.ndarray:
     return m & ~inner
 
 
-def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict]) -> Image.Image:
-    ctx = ImageContext(ds, split, image, {"amodal": amodal_anns, "panoptic": [pan_ann]})
+def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict],
+                  settings: dict | None = None) -> Image.Image:
+    """`settings`: the build's per-output settings (outputs.recorded_settings)."""
+    ctx = ImageContext(ds, split, image, {"amodal": amodal_anns, "panoptic": [pan_ann]}, settings=settings or {})
     rgb, depth, layout, ids = (ctx.read(kind) for kind in ("images", "depth", "layout_depth", "panoptic"))
     dmax = float(max(depth.max(), layout.max()))
     pan = np.zeros_like(rgb)
@@ -131,10 +134,10 @@ def _light_caption(image: dict) -> str:
 def write_preview(out: Path, max_images: int | None = None) -> Path:
     ds = Layout.pinned(out)
     folder = ds.root / "preview"
-    rows = []
+    rows, settings = [], outputs.recorded_settings(read_json(ds.dataset_info).get("post") or {})
     for split in SPLITS:
         for image, got in itertools.islice(coco_stream.split_groups(ds, split), max_images):  # streamed
-            sheet = contact_sheet(ds, split, image, got["panoptic"][0], got["amodal"])
+            sheet = contact_sheet(ds, split, image, got["panoptic"][0], got["amodal"], settings)
             rel = f"{split}/{Path(image['file_name']).stem}.png"
             save_pil(sheet, folder / rel)
             n = len(got["amodal"])

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ..core import categories, masks, objio, outputs, raycast, records
+from ..core import categories, masks, objio, outputs, raycast, records, typed_json
 from ..core.atomic import is_temporary
 from ..core.config import EXPOSURES, IOU_MIN, LIGHTING, MODES
 from ..core.errors import InputError
@@ -168,6 +168,10 @@ def _read_settings(info, rep: Report) -> None:
     if rep.checks["structure"](isinstance(flags, list) and set(flags) <= {o.kind for o in outputs.FLAGS},
                                lambda: f"dataset_info.json: post.outputs {flags!r} are not post outputs (outputs.py)"):
         rep.asked = outputs.asked(config, post) if isinstance(info, dict) else None
+    try:
+        rep.settings = outputs.recorded_settings(post)
+    except typed_json.RecordError as e:
+        rep.checks["structure"](False, f"dataset_info.json: {e}")
 
 
 def _check_categories(split, cats: dict[str, list], c: Check, classes: str) -> None:
@@ -246,7 +250,7 @@ def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
 
 
 def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses: _Poses) -> None:
-    c, ctx = rep.checks, ImageContext(ds, split, im, got, report=rep)
+    c, ctx = rep.checks, ImageContext(ds, split, im, got, report=rep, settings=rep.settings)
     acc.houses.add(im["house_uid"])
     for kind in outputs.BY_KIND:
         if outputs.written(im, kind):

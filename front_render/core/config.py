@@ -113,13 +113,33 @@ def unused_by_mode() -> dict[str, frozenset[str]]:
     return {mode: frozenset(light - moved) for mode, moved in moves.items()}
 
 
-def setting(default, help: str, *, minimum=None, above=None, choices=None, option: str | None = None,
-            flag: bool = False):
-    """A RenderConfig field with what the CLI needs to offer it (`front-render build --help` lists every
-    one) and the bounds __post_init__ checks. `flag`: an on/off setting whose default (None) depends
-    on others, offered as --name / --no-name."""
-    return field(default=default, metadata={"help": help, "minimum": minimum, "above": above, "choices": choices,
-                                            "option": option, "flag": flag})
+def setting(default, help: str, *, minimum=None, above=None, below=None, choices=None, option: str | None = None,
+            flag: bool = False, offered: bool = True):
+    """A settings field with what the CLI needs to offer it (core/setting_options.py: `front-render build
+    --help` lists every one) and the bounds `check_bounds` checks (of each item, for a tuple). `flag`: an
+    on/off setting whose default (None) depends on others, offered as --name / --no-name. `offered=False`:
+    set from another option (the sampler's fov is --fov's), not an option of its own."""
+    return field(default=default, metadata={"help": help, "minimum": minimum, "above": above, "below": below,
+                                            "choices": choices, "option": option, "flag": flag, "offered": offered})
+
+
+def check_bounds(obj, skip: tuple[str, ...] = ()) -> None:
+    """UsageError naming the option of the first field of a settings dataclass outside its bounds."""
+    for f in dataclasses.fields(obj):
+        v, m = getattr(obj, f.name), f.metadata
+        if v is None or f.name in skip or "help" not in m:
+            continue
+        for x in v if isinstance(v, tuple) else (v,):
+            if m["minimum"] is not None and not x >= m["minimum"]:
+                raise UsageError(f"--{option_name(f)}: must be >= {m['minimum']}, got {v}")
+            if m["above"] is not None and not x > m["above"]:
+                raise UsageError(f"--{option_name(f)}: must be > {m['above']}, got {v}")
+            if m["below"] is not None and not x < m["below"]:
+                raise UsageError(f"--{option_name(f)}: must be < {m['below']}, got {v}")
+            if m["choices"] and x not in m["choices"]:
+                raise UsageError(f"--{option_name(f)}: must be one of {', '.join(m['choices'])}, not {v!r}")
+        if isinstance(v, tuple) and m["offered"] and not v[0] <= v[-1]:  # an offered pair is a range
+            raise UsageError(f"--{option_name(f)}: need LO <= HI, got {','.join(map(str, v))}")
 
 
 def option_name(f: dataclasses.Field) -> str:
@@ -214,16 +234,7 @@ class RenderConfig:
     def __post_init__(self):
         if not (MIN_SIDE <= self.width <= MAX_SIDE and MIN_SIDE <= self.height <= MAX_SIDE):
             raise UsageError(f"--resolution: {self.width}x{self.height} is outside {MIN_SIDE}..{MAX_SIDE} per side")
-        for f in dataclasses.fields(self):
-            v, m = getattr(self, f.name), f.metadata
-            if v is None or f.name in ("width", "height"):
-                continue
-            if m.get("minimum") is not None and not v >= m["minimum"]:
-                raise UsageError(f"--{option_name(f)}: must be >= {m['minimum']}, got {v}")
-            if m.get("above") is not None and not v > m["above"]:
-                raise UsageError(f"--{option_name(f)}: must be > {m['above']}, got {v}")
-            if m.get("choices") and v not in m["choices"]:
-                raise UsageError(f"--{option_name(f)}: must be one of {', '.join(m['choices'])}, not {v!r}")
+        check_bounds(self, skip=("width", "height"))
         if self.fov is not None and not self.fov < 180:
             raise UsageError(f"--fov: a vertical field of view below 180 degrees, got {self.fov}")
         if self.samples is None:  # the mode's defaults, once it is known to be one
@@ -256,7 +267,6 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 # Defaults the CLI shows in its help, kept here so that building the parser imports no renderer,
 # sampler or validator (numpy, Embree, pycocotools): `front-render --help` and every reader start fast.
-VIEWS_PER_ROOM = 2  # camera_sampler.SamplerConfig
 # validate: the amodal masks are the same rays against the same triangles; only Cycles' id rays at the
 # very edge (0.005 px off the centres) can add a pixel. Sample build at 320x240: min IoU 0.99986 over 123.
 IOU_MIN = 0.98
@@ -271,18 +281,33 @@ def default_workers() -> int:
 
 @dataclass
 class SamplerConfig:
-    """The camera sampler's settings (camera_sampler.py), numbers only: the CLI offers them without numpy."""
+    """The camera sampler's settings (camera_sampler.py), offered on render and build as the render settings
+    are (numbers only: the CLI offers them without numpy). Without --cameras every house is sampled; with
+    it, only when --views-per-room is given."""
 
-    views_per_room: int = VIEWS_PER_ROOM
-    height: tuple[float, float] = (1.1, 1.6)
-    pitch_deg: tuple[float, float] = (-22.0, -6.0)
-    fov_y: float = 60.0
-    yaw_jitter_deg: float = 35.0  # around the direction of a random piece of furniture of the room
-    tries_per_view: int = 150  # candidates per asked view (cheap with Embree: about 0.3 ms each)
-    min_things_in_room: int = 2
-    min_things_seen: int = 2
-    min_coverage: float = 0.12  # fraction of rays that hit furniture
-    min_clearance: float = 0.35  # m around the camera
-    min_view_distance: float = 0.8  # m, no ray of the view grid may hit closer
-    grid: tuple[int, int] = (20, 15)
-    seed: int = 0
+    views_per_room: int = setting(2, "sample N cameras per room; the chosen views go to "
+                                  "OUT/camera_data.json", minimum=1)
+    height: tuple[float, float] = setting((1.1, 1.6), "camera height range above the floor in m", above=0,
+                                          below=100, option="camera-height")
+    pitch_deg: tuple[float, float] = setting((-22.0, -6.0), "camera pitch range in degrees, negative looks "
+                                             "down", above=-90, below=90, option="camera-pitch")
+    fov_y: float = setting(60.0, "the vertical field of view (--fov)", above=0, below=180, offered=False)
+    yaw_jitter_deg: float = setting(35.0, "camera yaw in degrees, at most this far from the direction of a "
+                                    "random piece of the room's furniture", minimum=0, option="camera-yaw-jitter")
+    tries_per_view: int = setting(150, "candidate cameras per asked view (about 0.3 ms each)", minimum=1,
+                                  option="camera-tries")
+    min_things_in_room: int = setting(2, "rooms with fewer than N things get no camera", minimum=0,
+                                      option="camera-min-room-things")
+    min_things_seen: int = setting(2, "a camera must see at least N things", minimum=0,
+                                   option="camera-min-things")
+    min_coverage: float = setting(0.12, "fraction of a camera's rays that must hit furniture", minimum=0,
+                                  option="camera-min-coverage")
+    min_clearance: float = setting(0.35, "free space around the camera in m", minimum=0,
+                                   option="camera-min-clearance")
+    min_view_distance: float = setting(0.8, "no ray of a camera's test grid may hit closer, m", minimum=0,
+                                       option="camera-min-distance")
+    grid: tuple[int, int] = setting((20, 15), "the test grid of rays per candidate", offered=False)
+    seed: int = setting(0, "the seed (--seed)", offered=False)
+
+    def __post_init__(self):
+        check_bounds(self)

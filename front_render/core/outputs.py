@@ -6,8 +6,8 @@ layout table of docs/output_contract.md are made from this table.
 
 An optional output is asked for by its `option`. One that needs a Blender pass (`render_pass`) is a
 render setting (asking for it re-renders); any other is made in post from the raw renders and the job,
-so asking for it never re-renders: its flag appears on `post` and `build` (by hand in the CLI when it
-has settings of its own: `settings`). Convert calls its producer per view (post.producers, which holds
+so asking for it never re-renders: its flag appears on `post` and `build`, and with settings of its own
+(`settings`, a dataclass of config.setting fields) their options too, made from the fields. Convert calls its producer per view (post.producers, which holds
 merge's global ids for a record that names things too), merge names it in the image entry (`record_field`,
 else `files`), validate calls its check (consume.plugins) and preview its tile (consume.preview.TILES,
 else the decoded image). A new ground truth is an entry here, the modules with its producer and its check,
@@ -45,7 +45,7 @@ class ViewOutput:
     made_by: str  # the pass or stage that makes it
     option: str | None = None  # the build option that asks for it; None: every view has it
     render_pass: str | None = None  # the id-pass pass Blender must write for it (`option` is a RenderConfig field)
-    settings: type | None = None  # its settings' dataclass (SplitOptions.<kind>, dataset_info post.<kind>)
+    settings: type | None = None  # its settings' dataclass (SplitOptions.settings, dataset_info post.<kind>)
     record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its
     # record); an optional output without one is named in the entry's `files`
     decoder: str | None = None  # how readers decode it (DECODERS; "plugin": its plug-in's `decode`)
@@ -74,7 +74,8 @@ VIEW_OUTPUTS = (
                sample_key="normals.npy"),
     ViewOutput("albedo", "png", "sRGB diffuse colour", "the id pass", option="--albedo", render_pass="Diffuse Color",
                record_field="albedo_file", decoder="rgb", sample_key="albedo.png"),
-    ViewOutput("volume", "npz", "the frustum grid (see \"Volume\" below)", "computed in post", option="--volume",
+    ViewOutput("volume", "npz", "PAN3D's frustum grid: truncated distance to the nearest surface, its class and "
+               "thing (see \"Volume\" below)", "computed in post", option="--volume",
                settings=VolumeSettings, record_field="volume"),
     ViewOutput("amodal_depth", "npz", "per thing, in annotation order, the planar depth in metres of its own surface "
                "over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], `boxes` (N, 4) x, y, w, "
@@ -102,6 +103,7 @@ def discovered() -> tuple[Any, ...]:
 
 
 VIEW_OUTPUTS = VIEW_OUTPUTS + tuple(p.output for p in discovered())
+PLUG_INS = frozenset(p.output.kind for p in discovered())
 BY_KIND = {o.kind: o for o in VIEW_OUTPUTS}
 ALWAYS = tuple(o.kind for o in VIEW_OUTPUTS if o.option is None)
 OPTIONAL = tuple(o.kind for o in VIEW_OUTPUTS if o.option is not None)
@@ -256,6 +258,20 @@ def asked(config: dict[str, Any], post: dict[str, Any]) -> frozenset[str]:
     flags = post.get("outputs") or []
     return frozenset(o.kind for o in RENDERED if config.get(o.dest)) | frozenset(
         o.kind for o in POST if (post.get(o.kind) if o.settings else o.kind in flags))
+
+
+def recorded_settings(post: dict[str, Any]) -> dict[str, Any]:
+    """The settings dataset_info's `post` records for the outputs with settings that were asked for, each
+    its `settings` dataclass; typed_json.RecordError (naming the field) for a record that is not one."""
+    from . import typed_json
+
+    out: dict[str, Any] = {}
+    for o in POST:
+        if o.settings and isinstance(rec := post.get(o.kind), dict):
+            if bad := typed_json.problems(o.settings, rec, f"post.{o.kind}"):
+                raise typed_json.RecordError(bad[0])
+            out[o.kind] = typed_json.build(o.settings, rec, f"post.{o.kind}")
+    return out
 
 
 def decode(kind: str, path: Path) -> Any:

@@ -1,5 +1,7 @@
 """`--amodal-normals` (post): per thing, the unit normal of its own surface over its whole amodal mask, the
-part another object hides too, in the OpenCV camera frame and facing the camera.
+part another object hides too, facing the camera: in the OpenCV camera frame, or with
+`--amodal-normals-frame object` in the raw model's own frame (its OBJ axes, the same for every view of a
+model, as shape-learning code wants them).
 
 Rays through the pixel centres of the thing's amodal mask meet its model alone (placed by its pose, the
 BVH the mask came from, starting at the near plane as --amodal-depth's do); a pixel takes the normal of the
@@ -9,9 +11,11 @@ so only where the model's faces meet edge-on) takes the normal of the nearest pi
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
+from ..core.config import setting
 from ..core.outputs import ViewOutput
 from . import Plugin
 
@@ -23,16 +27,26 @@ if TYPE_CHECKING:
     from ..post.view_context import ViewContext
 
 UNIT_TOLERANCE = 1e-3
+Frame = Literal["camera", "object"]
+
+
+@dataclass(frozen=True)
+class AmodalNormalsSettings:
+    frame: Frame = setting("camera", "the normals' frame: camera, OpenCV's (x right, y down, z forward); object, "
+                           "the raw model's (object_to_camera's linear part, inverse transposed, takes them to "
+                           "the camera)", choices=get_args(Frame), option="amodal-normals-frame")
+
 
 OUTPUT = ViewOutput(
-    "amodal_normals", "npz", "per thing, in annotation order, the unit normal (OpenCV camera frame, facing the "
-    "camera) of its own surface over its whole amodal mask, the occluded part too (0 elsewhere): `size` [H, W], "
-    "`boxes` (N, 4) x, y, w, h and `values`, the boxes' float32 (h·w, 3) crops one after another",
-    "ray cast in post", option="--amodal-normals", decoder="plugin", sample_key="amodal_normals.npy")
+    "amodal_normals", "npz", "per thing, in annotation order, the unit normal (facing the camera; OpenCV camera "
+    "frame, or the model's with `--amodal-normals-frame object`) of its own surface over its whole amodal mask, "
+    "the occluded part too (0 elsewhere): `size` [H, W], `boxes` (N, 4) x, y, w, h and `values`, the boxes' "
+    "float32 (h·w, 3) crops one after another", "ray cast in post", option="--amodal-normals",
+    settings=AmodalNormalsSettings, decoder="plugin", sample_key="amodal_normals.npy")
 
 
-def _normals(ctx: ViewContext, thing: Any, full: np.ndarray) -> np.ndarray:
-    """(H, W, 3): the thing's camera-frame face normals over `full`, facing the camera."""
+def _normals(ctx: ViewContext, thing: Any, full: np.ndarray, frame: Frame) -> np.ndarray:
+    """(H, W, 3): the thing's face normals over `full`, facing the camera, in `frame`."""
     import numpy as np
     from scipy import ndimage
 
@@ -52,10 +66,10 @@ def _normals(ctx: ViewContext, thing: Any, full: np.ndarray) -> np.ndarray:
     hit = np.isfinite(t) & (v.near + t < v.far)
     e = verts[tris[prim[hit]]]
     n_model = np.cross(e[:, 1] - e[:, 0], e[:, 2] - e[:, 0])
-    n = n_model @ np.linalg.inv(o2c[:3, :3])  # normals go by the inverse transpose
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    ray_cam = (dirs[sel][hit] @ o2c[:3, :3].T)
-    n *= -np.sign(np.einsum("ij,ij->i", n, ray_cam))[:, None]  # towards the camera
+    n_cam = n_model @ np.linalg.inv(o2c[:3, :3])  # normals go by the inverse transpose
+    towards = -np.sign(np.einsum("ij,ij->i", n_cam, dirs[sel][hit] @ o2c[:3, :3].T))[:, None]
+    n = n_cam if frame == "camera" else n_model
+    n = n / np.linalg.norm(n, axis=1, keepdims=True) * towards  # edge-on (towards 0): left for the fill below
     out = np.zeros((H * W, 3), np.float32)
     out[np.flatnonzero(sel)[hit]] = n
     out = out.reshape(H, W, 3)
@@ -70,10 +84,11 @@ def produce(ctx: ViewContext) -> None:
     from ..core import masks
     from ..core.outputs import write_box_crops
 
+    frame = AmodalNormalsSettings(**(ctx.settings or {})).frame
     crops = []
     for thing in ctx.image.instances:
         full = masks.decode(thing.amodal_segmentation).astype(bool)
-        crops.append((full, _normals(ctx, thing, full)))
+        crops.append((full, _normals(ctx, thing, full, frame)))
     write_box_crops(ctx.path(OUTPUT.kind), ctx.meta.config.height, ctx.meta.config.width, crops, channels=3)
 
 
@@ -85,7 +100,8 @@ def decode(p: Path) -> np.ndarray:
 
 
 def check(ctx: ImageContext, c: Check) -> None:
-    """One per annotation; nonzero exactly on its amodal mask, of unit length, facing the camera."""
+    """One per annotation; nonzero exactly on its amodal mask, of unit length, facing the camera (taken to the
+    camera frame by the annotation's pose when they are the model's)."""
     import numpy as np
 
     from ..core import masks
@@ -98,19 +114,22 @@ def check(ctx: ImageContext, c: Check) -> None:
              f"{(len(amodal), h, w, 3)} (one per annotation)"):
         return
     rays = pixel_rays(np.array(ctx.image["K"]), np.eye(4), w, h)[1].reshape(h, w, 3)
+    in_object = ctx.settings_of(OUTPUT.kind).frame == "object"
     for n, a in zip(arr, amodal, strict=True):
         full, on = masks.decode(a["segmentation"]).astype(bool), np.abs(n).any(-1)
         c(np.array_equal(on, full), lambda a=a, on=on, full=full: f"annotation {a['id']}: amodal normals cover "
           f"{int((on & ~full).sum())} pixels outside its amodal mask and miss {int((full & ~on).sum())}")
         bad = on & (np.abs(np.linalg.norm(n, axis=-1) - 1) > UNIT_TOLERANCE)
         c(not bad.any(), lambda a=a, bad=bad: f"annotation {a['id']}: {int(bad.sum())} normals are not unit")
-        away = on & (np.einsum("hwc,hwc->hw", n, rays) > 1e-6)
+        n_cam = n @ np.linalg.inv(np.array(a["object_to_camera"])[:3, :3]) if in_object else n
+        away = on & (np.einsum("hwc,hwc->hw", n_cam, rays) > 1e-6)
         c(not away.any(), lambda a=a, away=away: f"annotation {a['id']}: {int(away.sum())} normals face away")
 
 
 def tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
     """Each pixel the normal of the first thing (annotation order) whose amodal mask holds it, coloured as
-    the normals tile: x right -> red, y down -> green, towards the camera -> blue."""
+    the normals tile: x (right) -> red, y (down) -> green, -z (towards the camera) -> blue; in the model's
+    axes with `--amodal-normals-frame object`."""
     import numpy as np
 
     arr = ctx.read(OUTPUT.kind)
@@ -118,7 +137,7 @@ def tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
     for n in arr[::-1]:
         on = np.abs(n).any(-1)
         out[on] = (n[on] * [0.5, 0.5, -0.5] + 0.5) * 255
-    return "amodal normals (camera frame)", out.astype(np.uint8)
+    return f"amodal normals ({ctx.settings_of(OUTPUT.kind).frame} frame)", out.astype(np.uint8)
 
 
 PLUGIN = Plugin(OUTPUT, produce, check, tile, decode)

@@ -225,10 +225,14 @@ def _write(ds: Layout, streams: dict[str, _Streams], houses, shared, counts, opt
 
 def _post_outputs_info(opt: SplitOptions) -> dict:
     """dataset_info's `post` says which post outputs were asked for (outputs.asked reads it): one with
-    settings under its kind (None when not asked for), the others in `outputs` (when any)."""
+    settings under its kind, the others in `outputs` (when any). A built-in output with settings is named
+    when not asked for too (None), as every dataset since it came has; a plug-in only when asked for, so
+    that adding one changes no other dataset's bytes."""
     asked = opt.post_outputs()
     flags = sorted(o.kind for o in outputs.FLAGS if o.kind in asked)
-    return {**{o.kind: asked.get(o.kind) for o in outputs.POST if o.settings}, **({"outputs": flags} if flags else {})}
+    return {**{o.kind: asked.get(o.kind) for o in outputs.POST
+               if o.settings and (o.kind in asked or o.kind not in outputs.PLUG_INS)},
+            **({"outputs": flags} if flags else {})}
 
 
 def _class_notes(classes: str) -> dict:

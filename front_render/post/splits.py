@@ -3,14 +3,15 @@ every house of OUT (or, with --splits-subset, leaves the others out)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..core import outputs
 from ..core.errors import InputError, UsageError
 from ..core.jsonio import read_json
 from ..core.paths import SPLITS
-from ..core.volume_grid import VolumeSettings
 
 
 @dataclass
@@ -26,16 +27,16 @@ class SplitOptions:
     min_visible_px: int = 0
     min_visible_fraction: float = 0.0
     allow_empty_split: bool = False  # a split given houses that ends with no image is a failure unless asked
-    volume: VolumeSettings | None = None  # --volume: the frustum grid per view (volume.py)
+    # the post outputs with settings asked for (outputs.ViewOutput.settings): kind -> its settings
+    settings: dict[str, Any] = field(default_factory=dict)
     outputs: frozenset[str] = frozenset()  # the post outputs asked for by their flags (outputs.FLAGS)
 
     def post_outputs(self) -> dict[str, dict | None]:
-        """Every post output asked for (outputs.POST), with its settings: those with settings are asked for
-        by the field named after them."""
+        """Every post output asked for (outputs.POST), with its settings (None: one without settings)."""
         out: dict[str, dict | None] = {}
         for o in outputs.POST:
-            if o.settings and (given := getattr(self, o.kind)) is not None:
-                out[o.kind] = given.as_dict()
+            if o.kind in self.settings:
+                out[o.kind] = dataclasses.asdict(self.settings[o.kind])
             elif o.kind in self.outputs:
                 out[o.kind] = None
         return out

@@ -168,7 +168,7 @@ def sample_views(scene: Scene, cfg: SamplerConfig, aspect: float, report: list |
         floor = _floor_points(scene, room.instance_id)
         entry = {"room": room.instance_id, "things": len(in_room), "asked": cfg.views_per_room, "found": 0}
         if len(in_room) < cfg.min_things_in_room or floor is None or floor[1] is None:
-            entry["why"] = "fewer than 2 things" if len(in_room) < cfg.min_things_in_room else "no floor"
+            entry["why"] = f"fewer than {cfg.min_things_in_room} things" if len(in_room) < cfg.min_things_in_room else "no floor"
             if report is not None:
                 report.append(entry)
             continue
