@@ -115,3 +115,36 @@ def test_a_plug_in_setting_without_its_output_is_refused_and_an_unasked_plug_in_
     plain = _build(sample_data, tmp_path / "plain", "--views-per-house", "1")
     post = json.loads(Layout.pinned(plain).dataset_info.read_text())["post"]
     assert "amodal_normals" not in post and post["volume"] is None  # a built-in output says it was not asked
+
+
+def test_validate_parses_each_record_once_and_checks_see_records(built, monkeypatch):
+    """The per-image checks (a plug-in's among them) get the image's typed records, and validate builds each
+    record of the annotation files exactly once."""
+    from front_render.consume import plugins
+    from front_render.consume.validate import validate
+    from front_render.core import records, shard
+
+    seen, built_of = [], {}
+    monkeypatch.setitem(plugins.OUTPUT_CHECKS, "amodal_normals", lambda ctx, c: seen.append(ctx))
+    real = records.from_json
+
+    def counting(cls, d):
+        built_of[cls] = built_of.get(cls, 0) + 1
+        return real(cls, d)
+
+    monkeypatch.setattr(records, "from_json", counting)
+    assert validate(built).ok
+    ds = Layout.pinned(built)
+    files = {k: [json.loads(ds.annotations(k, s).read_text()) for s in ("train", "test")]
+             for k in ("instances", "amodal", "panoptic")}
+    built_of.pop(shard.Shard)  # the shards post derived the annotations from, read to compare with (one a house)
+    assert built_of == {records.ImageEntry: sum(len(d["images"]) for d in files["instances"]),
+                        records.ThingAnnotation: sum(len(d["annotations"]) for d in files["instances"]),
+                        records.AmodalAnnotation: sum(len(d["annotations"]) for d in files["amodal"]),
+                        records.PanopticEntry: sum(len(d["annotations"]) for d in files["panoptic"])}
+    assert len(seen) == built_of[records.ImageEntry]
+    for ctx in seen:
+        assert isinstance(ctx.image, records.ImageEntry)
+        assert all(isinstance(a, records.AmodalAnnotation) for a in ctx.got["amodal"])
+        assert all(isinstance(a, records.ThingAnnotation) for a in ctx.got["instances"] + ctx.things)
+        assert all(isinstance(p, records.PanopticEntry) for p in ctx.got["panoptic"])

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import ijson
 
@@ -25,6 +25,7 @@ from ..core.jsonio import reading
 # ijson's event for the start of each JSON type
 _TYPES = {"start_map": "object", "start_array": "list", "string": "str", "number": "number", "boolean": "bool",
           "null": "null"}
+Image = TypeVar("Image")  # a join's image: a dict, or a record
 KEPT = ("categories",)  # the small top-level values an outline holds
 
 
@@ -104,17 +105,18 @@ class _Lookahead:
         return out
 
 
-def join(images: Iterable[dict], streams: Mapping[str, Iterable[Any]],
-         stray: Callable[[str, int, Any], None]) -> Iterator[tuple[dict, dict[str, list[dict]]]]:
+def join(images: Iterable[Image], streams: Mapping[str, Iterable[Any]], stray: Callable[[str, int, Any], None],
+         image_id: Callable[[Any], int] = lambda im: im["id"]) -> Iterator[tuple[Image, dict[str, list[dict]]]]:
     """(image, {stream name: its records}) per image; `stray(name, index, record)` for a record that names
-    an unknown image or comes out of the images' order. `images` must have increasing ids."""
+    an unknown image or comes out of the images' order. `images` (dicts, or records with `image_id`) must
+    have increasing ids."""
     heads = {name: _Lookahead(it) for name, it in streams.items()}
 
     def stray_of(name: str) -> Callable[[int, Any], None]:
         return lambda i, r: stray(name, i, r)
 
     for im in images:
-        yield im, {name: h.take(im["id"], stray_of(name)) for name, h in heads.items()}
+        yield im, {name: h.take(image_id(im), stray_of(name)) for name, h in heads.items()}
     for name, h in heads.items():
         h.take(None, stray_of(name))
 

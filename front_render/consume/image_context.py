@@ -1,6 +1,6 @@
-"""One image of a written dataset as a per-image check or preview tile sees it (outputs.py's `check`
-and `tile` hooks): its entry, its records in the three annotation files, and its per-view files, each
-decoded once however many hooks read it."""
+"""One image of a written dataset as a per-image check or preview tile sees it (consume.plugins' checks,
+preview's tiles): its entry and its records in the three annotation files, typed (records.py, parsed
+once), and its per-view files, each decoded once however many hooks read it."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..core import outputs
+from ..core import outputs, records
 from ..core.paths import Layout
 
 if TYPE_CHECKING:
@@ -19,16 +19,16 @@ if TYPE_CHECKING:
 class ImageContext:
     ds: Layout
     split: str
-    image: dict
-    got: dict[str, list[dict]]  # instances, amodal, panoptic
-    things: list[dict] = field(default_factory=list)  # validate: the instances records that passed its checks
+    image: records.ImageEntry
+    got: dict[str, list[Any]]  # instances, amodal, panoptic: their records (records.ANNOTATION_RECORDS)
+    things: list[records.ThingAnnotation] = field(default_factory=list)  # validate: those that passed its checks
     report: Report | None = None  # validate's: the build's class set, what is compared across images
     settings: dict[str, Any] = field(default_factory=dict)  # the build's (outputs.recorded_settings)
     _decoded: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
     def stem(self) -> str:
-        return Path(self.image["file_name"]).stem
+        return Path(self.image.file_name).stem
 
     def path(self, kind: str) -> Path:
         return self.ds.path(kind, self.split, self.stem)
@@ -39,7 +39,7 @@ class ImageContext:
         assert cls is not None, kind
         return self.settings.get(kind) or cls()
 
-    def read(self, kind: str):
+    def read(self, kind: str) -> Any:
         """outputs.decode of the image's file of that kind (its errors propagate, and are not cached)."""
         if kind not in self._decoded:
             self._decoded[kind] = outputs.decode(kind, self.path(kind))

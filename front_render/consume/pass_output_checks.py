@@ -13,7 +13,7 @@ if TYPE_CHECKING:
 
 
 def _read(ctx: ImageContext, kind: str, c: Check, channels: int) -> np.ndarray | None:
-    p, shape = ctx.path(kind), (ctx.image["height"], ctx.image["width"], channels)
+    p, shape = ctx.path(kind), (ctx.image.height, ctx.image.width, channels)
     try:
         arr = ctx.read(kind)
     except Exception as e:  # OpenEXR and PIL raise several types for missing / foreign files
@@ -43,7 +43,7 @@ def normals(ctx: ImageContext, c: Check) -> None:
         c(missing <= max(SEAM_MIN, SEAM_FRACTION * depth.size), lambda: f"{p}: {missing} pixels with a surface "
           "(depth > 0) have no normal")
     vs, us = np.nonzero(surf)
-    rays = np.column_stack([us, vs, np.ones(len(us))]) @ np.linalg.inv(np.array(ctx.image["K"], dtype=float)).T
+    rays = np.column_stack([us, vs, np.ones(len(us))]) @ np.linalg.inv(np.array(ctx.image.K, dtype=float)).T
     facing = float(np.mean(np.einsum("ij,ij->i", n[surf], rays) < 0)) if len(us) else 1.0
     c(facing >= 0.99, lambda: f"{p}: only {facing:.1%} of the normals face the camera")
 

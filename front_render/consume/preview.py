@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from ..core import categories, masks, outputs
+from ..core import categories, masks, outputs, records
 from ..core.atomic import write_bytes
 from ..core.image_files import save_pil
 from ..core.jsonio import read_json
@@ -48,32 +48,32 @@ def _outline(m: np.ndarray) -> np.ndarray:
     return m & ~inner
 
 
-def contact_sheet(ds: Layout, split: str, image: dict, pan_ann: dict, amodal_anns: list[dict],
-                  settings: dict | None = None) -> Image.Image:
+def contact_sheet(ds: Layout, split: str, image: records.ImageEntry, pan_ann: records.PanopticEntry,
+                  amodal_anns: list[records.AmodalAnnotation], settings: dict | None = None) -> Image.Image:
     """`settings`: the build's per-output settings (outputs.recorded_settings)."""
     ctx = ImageContext(ds, split, image, {"amodal": amodal_anns, "panoptic": [pan_ann]}, settings=settings or {})
     rgb, depth, layout, ids = (ctx.read(kind) for kind in ("images", "depth", "layout_depth", "panoptic"))
     dmax = float(max(depth.max(), layout.max()))
     pan = np.zeros_like(rgb)
     labels = []
-    for seg in pan_ann["segments_info"]:
-        m = ids == seg["id"]
-        cat = categories.BY_ID[seg["category_id"]]
+    for seg in pan_ann.segments_info:
+        m = ids == seg.id
+        cat = categories.BY_ID[seg.category_id]
         pan[m] = cat.color
         ys, xs = np.nonzero(m)
         if len(xs) > 30:
             labels.append((int(np.median(xs)), int(np.median(ys)), cat.name.split(" /")[0]))
     outl = (rgb * 0.6).astype(np.uint8)
     for a in amodal_anns:
-        full = masks.decode(a["segmentation"])
-        c = categories.BY_ID[a["category_id"]].color
+        full = masks.decode(a.segmentation)
+        c = categories.BY_ID[a.category_id].color
         outl[_outline(full)] = c
-        outl[_outline(masks.decode(a["visible_mask"]))] = 255
+        outl[_outline(masks.decode(a.visible_mask))] = 255
     h, w = rgb.shape[:2]
     tiles = [rgb, colorize_depth(depth, dmax), colorize_depth(layout, dmax), pan, outl]
     titles = ["RGB", f"depth 0-{dmax:.1f} m", "layout depth", "panoptic", "amodal (colour) / visible (white)"]
     for o in outputs.VIEW_OUTPUTS:
-        if o.option and (o.kind in TILES or o.decoder) and outputs.written(image, o.kind):
+        if o.option and (o.kind in TILES or o.decoder) and image.written(o.kind):
             title, tile = TILES[o.kind](ctx, dmax) if o.kind in TILES else _decoded_tile(ctx, o.kind, dmax)
             tiles.append(tile)
             titles.append(title)
@@ -109,11 +109,12 @@ def volume_tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
     """The frustum grid's first surface along every pixel's ray, in class colours: it lines up with the
     panoptic tile where the grid is right."""
     image = ctx.image
-    rec = image["volume"]
+    rec = image.volume
+    assert rec is not None  # the tile of a written volume
     s = settings_of(rec)
     grids = SparseVolume.load(ctx.ds.root / rec["file"], s.size).dense(s.size, s.truncation)
-    cls, _ = first_surface(grids["distance"], grids["semantic"], np.asarray(rec["grid_to_camera"]), image["K"],
-                           image["width"], image["height"], s)
+    cls, _ = first_surface(grids["distance"], grids["semantic"], np.asarray(rec["grid_to_camera"]), image.K,
+                           image.width, image.height, s)
     out = np.zeros(cls.shape + (3,), np.uint8)
     for c in np.unique(cls):
         if c:
@@ -121,9 +122,9 @@ def volume_tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
     return "volume seen from the camera", out
 
 
-def _light_caption(image: dict) -> str:
+def _light_caption(image: records.ImageEntry) -> str:
     """The sun, the sky (natural, mixed) and the exposure of this view, so odd ones stand out."""
-    light = image.get("lighting")
+    light = image.lighting
     if not light:
         return ""
     sun = (f", sun {light['sun_elevation_deg']:.0f}° up, {light['sun_azimuth_deg']:.0f}° azimuth, turbidity "
@@ -136,12 +137,15 @@ def write_preview(out: Path, max_images: int | None = None) -> Path:
     folder = ds.root / "preview"
     rows, settings = [], outputs.recorded_settings(read_json(ds.dataset_info).get("post") or {})
     for split in SPLITS:
-        for image, got in itertools.islice(coco_stream.split_groups(ds, split), max_images):  # streamed
-            sheet = contact_sheet(ds, split, image, got["panoptic"][0], got["amodal"], settings)
-            rel = f"{split}/{Path(image['file_name']).stem}.png"
+        for raw, got in itertools.islice(coco_stream.split_groups(ds, split), max_images):  # streamed
+            image = records.from_json(records.ImageEntry, raw)
+            amodal = [records.from_json(records.AmodalAnnotation, a) for a in got["amodal"]]
+            pan = records.from_json(records.PanopticEntry, got["panoptic"][0])
+            sheet = contact_sheet(ds, split, image, pan, amodal, settings)
+            rel = f"{split}/{Path(image.file_name).stem}.png"
             save_pil(sheet, folder / rel)
-            n = len(got["amodal"])
-            rows.append(f"<h3>{html.escape(split)} · image {image['id']} · {html.escape(image['file_name'])} · "
+            n = len(amodal)
+            rows.append(f"<h3>{html.escape(split)} · image {image.id} · {html.escape(image.file_name)} · "
                         f"{n} things{_light_caption(image)}</h3><img src='{html.escape(rel)}' style='max-width:100%'>")
     report = ensure_report(ds.root)  # the plots of the whole dataset, made again if the dataset changed
     page = ("<!doctype html><meta charset='utf-8'><title>front-render preview</title><body style='background:#222;"

@@ -7,8 +7,10 @@ a user asks validate exactly when something looks wrong.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeAlias, TypeVar
 
 import numpy as np
 from PIL import Image
@@ -26,15 +28,27 @@ from .checks import Check, Report, seams_only
 from .image_context import ImageContext
 from .plugins import OUTPUT_CHECKS
 
+T = TypeVar("T")
+Thing: TypeAlias = records.ThingAnnotation
+Amodal: TypeAlias = records.AmodalAnnotation
+
 
 def _stuff_png_values(classes: str) -> set[int]:
     return {0, 255} | {categories.stuff_index(c) for c in categories.stuff_ids(classes)}
 
 
-def _types(obj, cls, where: str, chk: Check) -> bool:
-    """`obj` is a `cls` record (records.py): every field there, each of its JSON type."""
-    found = records.problems(cls, obj)
-    return chk(not found, lambda: f"{where}: {'; '.join(found[:3])}")
+def _parse(cls: type[T], raw: object, where: str, chk: Check) -> T | None:
+    """The `cls` record (records.py) `raw` is, when it has every field, each of its JSON type; else None and
+    a finding. Every check after this one reads the typed record, never the dict."""
+    found = records.problems(cls, raw)
+    if not chk(not found, lambda: f"{where}: {'; '.join(found[:3])}"):
+        return None
+    assert isinstance(raw, dict)
+    return records.from_json(cls, raw)
+
+
+def _id(raw: object, key: str = "id") -> object:
+    return raw.get(key) if isinstance(raw, dict) else None
 
 
 def _load(path: Path, c: Check):
@@ -213,14 +227,14 @@ def _split(ds, split, rep, seen: _Seen, future, poses: _Poses) -> _SplitSeen | N
             c["id_links"](False, f"{kind}_{split} annotation {rec.get('id')}: image_id {rec.get('image_id')!r} is no "
                           "image of the split, or comes out of the images' order")
 
-    for im, got in coco_stream.join(_images(paths, split, rep, seen), streams, stray):
+    for im, got in coco_stream.join(_images(paths, split, rep, seen), streams, stray, lambda e: e.id):
         _image(ds, split, im, got, rep, seen, acc, future, poses)
     return acc
 
 
-def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
-    """The instances file's image entries that are well-formed and in increasing id order; the amodal and
-    panoptic files must hold the same list."""
+def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen) -> Iterator[records.ImageEntry]:
+    """The instances file's image entries that are well-formed and in increasing id order, as records; the
+    amodal and panoptic files must hold the same list."""
     c = rep.checks
     differ, last = [], None
     trios = itertools.zip_longest(*(coco_stream.items(paths[k], "images") for k in coco_stream.KINDS))
@@ -230,67 +244,74 @@ def _images(paths: dict[str, Path], split: str, rep: Report, seen: _Seen):
         if not c["structure"](isinstance(im, dict) or (im is None and i > 0), lambda i=i, im=im: f"instances_"
                               f"{split}.json: $.images[{i}] is {type(im).__name__}, not an object") or im is None:
             continue
-        if not _types(im, records.ImageEntry, f"instances_{split} image {im.get('id')}", c["json_fields"]):
+        if (e := _parse(records.ImageEntry, im, f"instances_{split} image {_id(im)}", c["json_fields"])) is None:
             continue
         if MODES[rep.lighting].exposed(rep.exposure):
-            c["json_fields"](isinstance(im.get("lighting"), dict) and im["lighting"].get("mode") == rep.lighting
-                             and isinstance(im["lighting"].get("exposure"), (int, float)),
-                             lambda im=im: f"instances_{split} image {im['id']}: no lighting record (mode, exposure) "
+            c["json_fields"](e.lighting is not None and e.lighting.get("mode") == rep.lighting
+                             and isinstance(e.lighting.get("exposure"), (int, float)),
+                             lambda e=e: f"instances_{split} image {e.id}: no lighting record (mode, exposure) "
                              f"of the {rep.lighting} lighting the dataset was built with")
-        c["id_links"](im["id"] >= 1 and im["id"] not in seen.images, lambda im=im: f"image id {im['id']} < 1 or "
-                      "duplicated")
-        if not c["id_links"](last is None or im["id"] > last, lambda im=im, last=last: f"instances_{split} image "
-                             f"{im['id']} after {last}: images are not in increasing id order"):
+        c["id_links"](e.id >= 1 and e.id not in seen.images, lambda e=e: f"image id {e.id} < 1 or duplicated")
+        if not c["id_links"](last is None or e.id > last, lambda e=e, last=last: f"instances_{split} image "
+                             f"{e.id} after {last}: images are not in increasing id order"):
             continue
-        seen.images.add(im["id"])
-        last = im["id"]
-        yield im
+        seen.images.add(e.id)
+        last = e.id
+        yield e
     c["id_links"](not differ, lambda: f"{split}: image lists differ between files ({len(differ)} entries, the "
                   f"first at $.images[{differ[0] if differ else 0}])")
 
 
-def _image(ds, split, im, got, rep, seen: _Seen, acc: _SplitSeen, future, poses: _Poses) -> None:
-    c, ctx = rep.checks, ImageContext(ds, split, im, got, report=rep, settings=rep.settings)
-    acc.houses.add(im["house_uid"])
+def _image(ds, split, im: records.ImageEntry, got: dict[str, list], rep: Report, seen: _Seen, acc: _SplitSeen,
+           future, poses: _Poses) -> None:
+    """One image: its records in the three files parsed once (`_parse`), then checked as records."""
+    c = rep.checks
+    amodal = [r for raw in got["amodal"]
+              if (r := _parse(Amodal, raw, f"amodal_{split} annotation {_id(raw)}", c["json_fields"]))]
+    things = [t for raw in got["instances"]
+              if (t := _parse(Thing, raw, f"instances_{split} annotation {_id(raw)}", c["json_fields"]))]
+    panoptic = [p for raw in got["panoptic"] if (p := _parse(records.PanopticEntry, raw, f"panoptic_{split} entry "
+                                                              f"{_id(raw, 'image_id')}", c["json_fields"]))]
+    ctx = ImageContext(ds, split, im, {"instances": things, "amodal": amodal, "panoptic": panoptic}, report=rep,
+                       settings=rep.settings)
+    acc.houses.add(im.house_uid)
     for kind in outputs.BY_KIND:
-        if outputs.written(im, kind):
+        if im.written(kind):
             acc.stems.setdefault(kind, set()).add(ctx.stem)
-    images = {im["id"]: im}
-    amodal_by_id = {a["id"]: a for a in got["amodal"]
-                    if _types(a, records.AmodalAnnotation, f"amodal_{split} annotation {a.get('id')}", c["json_fields"])}
+    amodal_by_id = {a.id: a for a in amodal}
     inst_by_id = {}
-    for a in got["instances"]:
+    for a in things:
         _model_split(a, split, seen.shared, acc, c["splits"])
-        if _annotation(a, split, images, amodal_by_id, seen.annotations, c, rep.sliver):
-            inst_by_id[a["id"]] = a
+        if _annotation(a, split, im, amodal_by_id, seen.annotations, c, rep.sliver):
+            inst_by_id[a.id] = a
     _image_files(ctx, rep)
     for a in inst_by_id.values():
-        _masks_and_pose(a, amodal_by_id.get(a["id"]), im, split, future, poses, c)
-    c["id_links"](len(got["panoptic"]) == 1, lambda: f"panoptic_{split}: image {im['id']} has {len(got['panoptic'])} "
+        _masks_and_pose(a, amodal_by_id.get(a.id), im, split, future, poses, c)
+    c["id_links"](len(got["panoptic"]) == 1, lambda: f"panoptic_{split}: image {im.id} has {len(got['panoptic'])} "
                   "entries, not 1")
-    for pa in got["panoptic"]:
-        _panoptic(ds, split, pa, images, inst_by_id, c, rep.classes)
+    for pa in panoptic:
+        _panoptic(ds, split, pa, im, inst_by_id, c, rep.classes)
     ctx.things = list(inst_by_id.values())
     _optional_outputs(ctx, rep)
-    version_check.compare(seen.shards.view(im["house_uid"], ctx.stem), got["instances"], f"instances_{split}",
-                          c["shard_3d"])
+    if len(things) == len(got["instances"]):  # else a record is not one: already a finding
+        version_check.compare(seen.shards.view(im.house_uid, ctx.stem), things, f"instances_{split}", c["shard_3d"])
 
 
 def _optional_outputs(ctx: ImageContext, rep: Report) -> None:
     """The image names exactly the optional outputs the build asked for, where the layout puts them, and
     each passes its check (outputs.py)."""
-    c, where = rep.checks["json_fields"], f"{ctx.split} image {ctx.image['id']}"
+    c, where = rep.checks["json_fields"], f"{ctx.split} image {ctx.image.id}"
     for o in outputs.VIEW_OUTPUTS:
         if o.option is None:
             continue
-        has = outputs.written(ctx.image, o.kind)
+        has = ctx.image.written(o.kind)
         if rep.asked is not None and not c(has == (o.kind in rep.asked), lambda o=o, has=has: f"{where}: "
                                            f"{'names' if has else 'does not name'} its {o.kind} file, but the build "
                                            f"{'did not ask' if has else 'asked'} for {o.option} (dataset_info.json)"):
             continue
         if not has:
             continue
-        got, want = outputs.named(ctx.image, o.kind), ctx.ds.rel(o.kind, ctx.split, ctx.stem)
+        got, want = ctx.image.named(o.kind), ctx.ds.rel(o.kind, ctx.split, ctx.stem)
         if c(got == want, lambda o=o, got=got, want=want: f"{where}: its {o.kind} file is {got!r}, not {want!r}"):
             try:
                 OUTPUT_CHECKS[o.kind](ctx, rep.checks[o.kind])
@@ -298,59 +319,59 @@ def _optional_outputs(ctx: ImageContext, rep: Report) -> None:
                 rep.checks[o.kind](False, str(e))
 
 
-def _model_split(a: dict, split: str, shared: set[str] | None, acc: _SplitSeen, c: Check) -> None:
+def _model_split(a: Thing, split: str, shared: set[str] | None, acc: _SplitSeen, c: Check) -> None:
     """valid_3d is what splits.json's shared models say (False for a train thing of a shared model)."""
-    acc.jids.add(a.get("jid"))
+    acc.jids.add(a.jid)
     if shared is None:
         return
-    want = not (split == "train" and a.get("jid") in shared)
-    c(a.get("valid_3d") is want, lambda: f"{split} annotation {a.get('id')}: valid_3d is {a.get('valid_3d')}, but "
-      f"splits.json says {want} for model {a.get('jid')}")
+    want = not (split == "train" and a.jid in shared)
+    c(a.valid_3d is want, lambda: f"{split} annotation {a.id}: valid_3d is {a.valid_3d}, but splits.json says "
+      f"{want} for model {a.jid}")
 
 
-def _annotation(a, split, images, amodal_by_id, ann_ids, c, sliver: tuple[int, float]) -> bool:
-    if not _types(a, records.ThingAnnotation, f"instances_{split} annotation {a.get('id')}", c["json_fields"]):
-        return False
-    c["id_links"](a["id"] >= 1 and a["id"] not in ann_ids, lambda: f"annotation id {a['id']} < 1 or duplicated")
-    ann_ids.add(a["id"])
-    c["categories"](a["category_id"] in categories.THING_IDS,
-                    lambda: f"annotation {a['id']}: category {a['category_id']} is not a thing")
-    c["json_fields"](a["model"] == f"{a['jid']}/raw_model.obj",
-                     lambda: f"annotation {a['id']}: model {a['model']!r} is not the model of jid {a['jid']!r}")
-    am = amodal_by_id.get(a["id"])
-    c["id_links"](am is not None, lambda: f"annotation {a['id']} missing from amodal_{split}")
+def _annotation(a: Thing, split: str, im: records.ImageEntry, amodal_by_id: dict[int, Amodal], ann_ids: set[int],
+                c, sliver: tuple[int, float]) -> bool:
+    c["id_links"](a.id >= 1 and a.id not in ann_ids, lambda: f"annotation {a.id} < 1 or duplicated")
+    ann_ids.add(a.id)
+    c["categories"](a.category_id in categories.THING_IDS,
+                    lambda: f"annotation {a.id}: category {a.category_id} is not a thing")
+    c["json_fields"](a.model == f"{a.jid}/raw_model.obj",
+                     lambda: f"annotation {a.id}: model {a.model!r} is not the model of jid {a.jid!r}")
+    am = amodal_by_id.get(a.id)
+    c["id_links"](am is not None, lambda: f"annotation {a.id} missing from amodal_{split}")
     if am is not None:
-        same = {k: (a[k], am[k]) for k in ("image_id", "category_id", "jid", "valid_3d", "boundary", "iscrowd")
-                if a[k] != am[k]}
-        c["id_links"](not same, lambda: f"annotation {a['id']}: instances and amodal disagree on {sorted(same)}")
-        want = int(records.is_sliver(a["area"], am["area"], *sliver))
-        c["json_fields"](a["iscrowd"] == want, lambda: f"annotation {a['id']}: iscrowd {a['iscrowd']}, but the build's "
+        same = {k: (getattr(a, k), getattr(am, k)) for k in ("image_id", "category_id", "jid", "valid_3d", "boundary",
+                                                             "iscrowd") if getattr(a, k) != getattr(am, k)}
+        c["id_links"](not same, lambda: f"annotation {a.id}: instances and amodal disagree on {sorted(same)}")
+        want = int(records.is_sliver(a.area, am.area, *sliver))
+        c["json_fields"](a.iscrowd == want, lambda: f"annotation {a.id}: iscrowd {a.iscrowd}, but the build's "
                          f"--min-visible-px / --min-visible-fraction {sliver} give {want}")
-    return c["id_links"](a["image_id"] in images, lambda: f"annotation {a['id']}: unknown image_id {a['image_id']}")
+    return c["id_links"](a.image_id == im.id, lambda: f"annotation {a.id}: unknown image_id {a.image_id}")
 
 
-def _masks_and_pose(a, am, im, split, future, poses: _Poses, c) -> None:
-    m = _rle(a["segmentation"], a, im, c["rle"], f"instances_{split} {a['id']}")
+def _masks_and_pose(a: Thing, am: Amodal | None, im: records.ImageEntry, split: str, future, poses: _Poses,
+                    c) -> None:
+    m = _rle(a.segmentation, a, im, c["rle"], f"instances_{split} {a.id}")
     if am is None or m is None:
         return
-    full = _rle(am["segmentation"], am, im, c["rle"], f"amodal_{split} {a['id']}")
-    vis = _rle(am["visible_mask"], None, im, c["rle"], f"amodal_{split} {a['id']} visible_mask")
-    inv = _rle(am["invisible_mask"], None, im, c["rle"], f"amodal_{split} {a['id']} invisible_mask")
+    full = _rle(am.segmentation, am, im, c["rle"], f"amodal_{split} {a.id}")
+    vis = _rle(am.visible_mask, None, im, c["rle"], f"amodal_{split} {a.id} visible_mask")
+    inv = _rle(am.invisible_mask, None, im, c["rle"], f"amodal_{split} {a.id} invisible_mask")
     if full is None or vis is None or inv is None:
         return
-    c["modal_in_amodal"](np.array_equal(vis, m), lambda: f"amodal {a['id']}: visible_mask != instance mask")
-    c["modal_in_amodal"](not (vis & ~full).any(), lambda: f"amodal {a['id']}: visible pixels outside amodal")
-    c["modal_in_amodal"](np.array_equal(inv, full & ~vis), lambda: f"amodal {a['id']}: invisible != amodal - visible")
+    c["modal_in_amodal"](np.array_equal(vis, m), lambda: f"amodal {a.id}: visible_mask != instance mask")
+    c["modal_in_amodal"](not (vis & ~full).any(), lambda: f"amodal {a.id}: visible pixels outside amodal")
+    c["modal_in_amodal"](np.array_equal(inv, full & ~vis), lambda: f"amodal {a.id}: invisible != amodal - visible")
     if future is None:
         return
     try:
-        o2c = np.array(a["object_to_camera"], dtype=float).reshape(4, 4)
-        K = np.array(im["K"], dtype=float).reshape(3, 3)
+        o2c = np.array(a.object_to_camera, dtype=float).reshape(4, 4)
+        K = np.array(im.K, dtype=float).reshape(3, 3)
     except (TypeError, ValueError):
-        c["json_fields"](False, lambda: f"annotation {a['id']}: object_to_camera or K is not a matrix")
+        c["json_fields"](False, lambda: f"annotation {a.id}: object_to_camera or K is not a matrix")
         return
-    poses.add((a["id"], str(Path(future) / a["model"]), o2c, K, im["width"], im["height"],
-               float(im.get("near", 0.1)), am["segmentation"], a["bbox3d"]))
+    poses.add((a.id, str(Path(future) / a.model), o2c, K, im.width, im.height, float(im.near), am.segmentation,
+               a.bbox3d))
 
 
 def _pose_iou(job) -> tuple[int, float | str, str]:
@@ -396,51 +417,48 @@ def _pose_checks(jobs: list, iou_min: float, pool, workers: int, c: Check) -> No
         c(not box, lambda ann_id=ann_id, box=box: f"annotation {ann_id}: {box}")
 
 
-def _panoptic(ds, split, pa, images, inst_by_id, c, classes: str) -> None:
-    if not _types(pa, records.PanopticEntry, f"panoptic_{split} entry {pa.get('image_id')}", c["json_fields"]):
+def _panoptic(ds, split, pa: records.PanopticEntry, im: records.ImageEntry, inst_by_id: dict[int, Thing], c,
+              classes: str) -> None:
+    if not c["id_links"](pa.image_id == im.id, lambda: f"panoptic_{split}: unknown image_id {pa.image_id}"):
         return
-    im = images.get(pa["image_id"])
-    if not c["id_links"](im is not None, lambda: f"panoptic_{split}: unknown image_id {pa['image_id']}"):
-        return
-    p = ds.folder("panoptic", split) / Path(pa["file_name"]).name
+    p = ds.folder("panoptic", split) / Path(pa.file_name).name
     try:
         ids = rgb_to_id(np.array(Image.open(p).convert("RGB")))
     except (OSError, ValueError) as e:
         c["files"](False, f"{p}: {e}")
         return
-    if not c["image_sizes"](ids.shape == (im["height"], im["width"]), lambda: f"{p}: {ids.shape[1]}x{ids.shape[0]} "
-                            f"!= image {im['width']}x{im['height']}"):
+    if not c["image_sizes"](ids.shape == (im.height, im.width), lambda: f"{p}: {ids.shape[1]}x{ids.shape[0]} "
+                            f"!= image {im.width}x{im.height}"):
         return
-    segs = {}
-    for s in pa["segments_info"]:
-        if _types(s, records.Segment, f"panoptic_{split} image {im['id']} segment {s.get('id')}", c["json_fields"]):
-            segs[s["id"]] = s
-    _stuff_matches_panoptic(ds, split, p, ids, pa["segments_info"], c["panoptic"], classes)
+    segs = {s.id: s for s in pa.segments_info}
+    _stuff_matches_panoptic(ds, split, p, ids, pa.segments_info, c["panoptic"], classes)
     present = set(np.unique(ids).tolist()) - {0}
-    c["panoptic"](present == set(segs), lambda: f"panoptic image {im['id']}: PNG ids {sorted(present - set(segs))} "
+    c["panoptic"](present == set(segs), lambda: f"panoptic image {im.id}: PNG ids {sorted(present - set(segs))} "
                   f"not in segments_info, segments {sorted(set(segs) - present)} not in PNG")
     for sid, s in segs.items():
         sm = ids == sid
-        c["panoptic"](int(sm.sum()) == s["area"], lambda s=s, sm=sm: f"panoptic image {im['id']} segment "
-                      f"{s['id']}: area {s['area']} != {int(sm.sum())} pixels")
-        is_thing = "instance_id" in s
-        c["categories"](s["category_id"] in (categories.THING_IDS if is_thing else categories.stuff_ids(classes)),
-                        lambda s=s, is_thing=is_thing: f"panoptic image {im['id']} segment {s['id']}: category "
-                        f"{s['category_id']} is not a {'thing' if is_thing else 'stuff'} class")
-        if is_thing:
-            a = inst_by_id.get(s["instance_id"])
-            if not c["id_links"](a is not None and a["image_id"] == im["id"] and a["category_id"] == s["category_id"],
-                            lambda s=s: f"segment {s['id']}: instance_id {s.get('instance_id')} is no instance of "
-                            "this image with this category"):
+        c["panoptic"](int(sm.sum()) == s.area, lambda s=s, sm=sm: f"panoptic image {im.id} segment "
+                      f"{s.id}: area {s.area} != {int(sm.sum())} pixels")
+        is_thing = s.instance_id is not None
+        c["categories"](s.category_id in (categories.THING_IDS if is_thing else categories.stuff_ids(classes)),
+                        lambda s=s, is_thing=is_thing: f"panoptic image {im.id} segment {s.id}: category "
+                        f"{s.category_id} is not a {'thing' if is_thing else 'stuff'} class")
+        if s.instance_id is not None:
+            a = inst_by_id.get(s.instance_id)
+            if not c["id_links"](a is not None and a.image_id == im.id and a.category_id == s.category_id,
+                                 lambda s=s: f"segment {s.id}: instance_id {s.instance_id} is no instance of "
+                                 "this image with this category"):
                 continue
-            m = _rle(a["segmentation"], None, im, c["rle"], f"annotation {a['id']}")
+            assert a is not None
+            m = _rle(a.segmentation, None, im, c["rle"], f"annotation {a.id}")
             c["thing_segments"](m is not None and np.array_equal(m, sm),
-                                lambda a=a: f"annotation {a['id']}: panoptic segment != instance mask")
-            c["thing_segments"](s.get("iscrowd") == a.get("iscrowd"), lambda a=a, s=s: f"annotation {a['id']}: "
-                                f"panoptic segment iscrowd {s.get('iscrowd')!r} != the instance's {a.get('iscrowd')!r}")
+                                lambda a=a: f"annotation {a.id}: panoptic segment != instance mask")
+            c["thing_segments"](s.iscrowd == a.iscrowd, lambda a=a, s=s: f"annotation {a.id}: "
+                                f"panoptic segment iscrowd {s.iscrowd!r} != the instance's {a.iscrowd!r}")
 
 
-def _stuff_matches_panoptic(ds, split, pan_png: Path, ids: np.ndarray, segments, c: Check, classes: str) -> None:
+def _stuff_matches_panoptic(ds, split, pan_png: Path, ids: np.ndarray, segments: list[records.Segment], c: Check,
+                            classes: str) -> None:
     """panoptic_stuff holds what the panoptic PNG says: each stuff segment's index, 0 on things, 255 on void."""
     p = ds.folder("panoptic_stuff", split) / pan_png.name
     try:
@@ -451,11 +469,9 @@ def _stuff_matches_panoptic(ds, split, pan_png: Path, ids: np.ndarray, segments,
         return
     want = np.full(ids.shape, 255, np.int64)
     for seg in segments:
-        if not isinstance(seg, dict) or seg.get("category_id") not in categories.BY_ID:
-            continue
-        thing = "instance_id" in seg
-        if thing or seg["category_id"] in categories.stuff_ids(classes):
-            want[ids == seg.get("id")] = 0 if thing else categories.stuff_index(seg["category_id"])
+        thing = seg.instance_id is not None
+        if seg.category_id in categories.BY_ID and (thing or seg.category_id in categories.stuff_ids(classes)):
+            want[ids == seg.id] = 0 if thing else categories.stuff_index(seg.category_id)
     off = int((st != want).sum())
     c(off == 0, lambda: f"{p}: {off} pixels disagree with {pan_png.name} (stuff index, 0 on things, 255 on void)")
 
@@ -474,12 +490,12 @@ def _open_image(p: Path, c: Check):
 def _image_files(ctx: ImageContext, rep: Report) -> None:
     """Every per-view file opens, has the image's size and sane content."""
     c, ds, split, im, stem = rep.checks, ctx.ds, ctx.split, ctx.image, ctx.stem
-    W, H = im["width"], im["height"]
+    W, H = im.width, im.height
     rgb = _open_image(ds.path("images", split, stem), c["files"])
-    if rgb is not None and c["image_sizes"](rgb.size == (W, H), lambda: f"{im['file_name']}: {rgb.size} != {(W, H)}"):
+    if rgb is not None and c["image_sizes"](rgb.size == (W, H), lambda: f"{im.file_name}: {rgb.size} != {(W, H)}"):
         arr = np.asarray(rgb.convert("RGB"))
         c["files"](int(arr.max()) > 8 and float(arr.std()) > 1.0,
-                   lambda: f"images/{split}/{im['file_name']}: image is black or uniform")
+                   lambda: f"images/{split}/{im.file_name}: image is black or uniform")
     depth = {kind: _depth_file(ctx, kind, W, H, c) for kind in ("depth", "layout_depth")}
     mm = _png(ds.path("depth_mm", split, stem), W, H, c)
     if mm is not None and depth["depth"] is not None:
@@ -496,11 +512,11 @@ def _image_files(ctx: ImageContext, rep: Report) -> None:
     if d is not None and lay is not None:
         both = (d > 0) & (lay > 0)
         bad = both & (lay < d - 0.01)
-        c["layout_vs_depth"](seams_only(bad, int(both.sum())), lambda: f"{im['layout_depth_file']}: "
+        c["layout_vs_depth"](seams_only(bad, int(both.sum())), lambda: f"{im.layout_depth_file}: "
                              f"{int(bad.sum())} pixels where layout depth is in front of the modal depth by more "
                              f"than 1 cm, not isolated seam pixels ({_worst(lay - d, bad)})")
         if bad.any():
-            rep.notes.append(f"{im['layout_depth_file']}: {int(bad.sum())} seam pixels allowed ({_worst(lay - d, bad)})")
+            rep.notes.append(f"{im.layout_depth_file}: {int(bad.sum())} seam pixels allowed ({_worst(lay - d, bad)})")
 
 
 def _depth_file(ctx: ImageContext, kind: str, W: int, H: int, c) -> np.ndarray | None:
@@ -529,15 +545,14 @@ def _png(p: Path, W: int, H: int, c) -> np.ndarray | None:
     return np.asarray(img)
 
 
-def _rle(rle, ann, im, chk, where):
+def _rle(rle: dict, ann: Thing | Amodal | None, im: records.ImageEntry, chk: Check, where: str) -> np.ndarray | None:
     """Decode a COCO RLE defensively (compressed, str counts, the image's size); None when it is bad."""
-    size = rle.get("size") if isinstance(rle, dict) else None
-    if not chk(isinstance(rle, dict) and isinstance(rle.get("counts"), str) and isinstance(size, list)
-               and len(size) == 2 and all(isinstance(v, int) for v in size),
+    size = rle.get("size")
+    if not chk(isinstance(rle.get("counts"), str) and isinstance(size, list) and len(size) == 2
+               and all(isinstance(v, int) for v in size),
                lambda: f"{where}: not a compressed RLE with str counts and an [h, w] size"):
         return None
-    if not chk(size == [im["height"], im["width"]], lambda: f"{where}: RLE size {size} != image "
-               f"{im['height']}x{im['width']}"):
+    if not chk(size == [im.height, im.width], lambda: f"{where}: RLE size {size} != image {im.height}x{im.width}"):
         return None
     try:
         m = masks.decode(rle)
@@ -545,9 +560,9 @@ def _rle(rle, ann, im, chk, where):
         chk(False, f"{where}: RLE does not decode: {e}")
         return None
     if ann is not None:
-        chk(int(m.sum()) == ann["area"], lambda: f"{where}: area {ann['area']} != {int(m.sum())} mask pixels")
-        ok_bbox = isinstance(ann["bbox"], list) and len(ann["bbox"]) == 4 and np.allclose(masks.bbox(m), ann["bbox"])
-        chk(ok_bbox, lambda: f"{where}: bbox {ann['bbox']} != mask bbox {masks.bbox(m)}")
+        chk(int(m.sum()) == ann.area, lambda: f"{where}: area {ann.area} != {int(m.sum())} mask pixels")
+        ok_bbox = len(ann.bbox) == 4 and np.allclose(masks.bbox(m), ann.bbox)
+        chk(ok_bbox, lambda: f"{where}: bbox {ann.bbox} != mask bbox {masks.bbox(m)}")
     return m
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import ijson
 
-from ..core import shard
+from ..core import records, shard
 from ..core.bounded_json import bounded_open
 from ..core.errors import InputError
 from ..core.paths import Layout
@@ -93,7 +93,7 @@ class Shards:
         return self.views.get(stem)
 
 
-def compare(view: shard.View | None, things: list[dict], where: str, c: Check) -> None:
+def compare(view: shard.View | None, things: list[records.ThingAnnotation], where: str, c: Check) -> None:
     """Each annotation equals, field by field, the shard's thing of the same position."""
     if view is None:
         return
@@ -101,6 +101,6 @@ def compare(view: shard.View | None, things: list[dict], where: str, c: Check) -
              f"from has {len(view.instances)}"):
         return
     for t, a in zip(view.instances, things, strict=True):
-        off = [k for k in SHARD_FIELDS if getattr(t, k) != a.get(k)]
-        c(not off, lambda a=a, off=off: f"{where} annotation {a.get('id')}: {', '.join(off)} differ from what post "
+        off = [k for k in SHARD_FIELDS if getattr(t, k) != getattr(a, k)]
+        c(not off, lambda a=a, off=off: f"{where} annotation {a.id}: {', '.join(off)} differ from what post "
           "derived (raw/ and shards/); edited by hand? `front-render post OUT` writes them again")

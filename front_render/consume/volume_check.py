@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..core import categories
+from ..core import categories, records
 from ..core.errors import InputError
 from ..core.volume_grid import SparseVolume, frustum_outside, in_frustum, settings_of
 
@@ -38,18 +38,19 @@ def check(ctx: ImageContext, c) -> None:
     except (OSError, ValueError):
         depth = ids = None
     for pa in ctx.got["panoptic"]:
-        check_volume(ctx.ds.root, ctx.image, ctx.things, depth, ids, pa.get("segments_info", []), c,
+        check_volume(ctx.ds.root, ctx.image, ctx.things, depth, ids, pa.segments_info, c,
                      ctx.report.classes, ctx.report.unseen_ids)
 
 
-def check_volume(root: Path, im: dict, anns: list[dict], depth: np.ndarray | None, pan_ids: np.ndarray | None,
-                 segments: list[dict], c, classes: str, unseen_ids: list[int]) -> None:
+def check_volume(root: Path, im: records.ImageEntry, anns: list[records.ThingAnnotation], depth: np.ndarray | None,
+                 pan_ids: np.ndarray | None, segments: list[records.Segment], c, classes: str,
+                 unseen_ids: list[int]) -> None:
     """`c(ok, message)` records one finding; `unseen_ids` collects the ids of things no pixel sees (merge
     gave them ids that must not be any annotation's: validate compares at the end)."""
-    rec = im.get("volume")
+    rec = im.volume
     if rec is None:
         return
-    where = f"image {im['id']} volume"
+    where = f"image {im.id} volume"
     if not c(isinstance(rec, dict) and all(k in rec for k in RECORD_KEYS), f"{where}: record lacks one of {RECORD_KEYS}"):
         return
     try:
@@ -72,18 +73,19 @@ def check_volume(root: Path, im: dict, anns: list[dict], depth: np.ndarray | Non
     stuff = set(categories.stuff_ids(classes))
     odd = set(np.unique(vol.semantic[vol.segment == 0]).tolist()) - stuff
     c(not odd, f"{rec['file']}: stuff voxels of classes {sorted(odd)} outside the class set")
-    _ids(rec, things, {a["id"]: a for a in anns}, where, c, unseen_ids)
+    _ids(rec, things, {a.id: a for a in anns}, where, c, unseen_ids)
     if depth is not None and pan_ids is not None:
         _pixels_on_surfaces(im, rec, vol, anns, depth, pan_ids, segments, things, c)
 
 
-def _ids(rec: dict, things: dict, by_id: dict, where: str, c, unseen_ids: list[int]) -> None:
+def _ids(rec: dict, things: dict, by_id: dict[int, records.ThingAnnotation], where: str, c,
+         unseen_ids: list[int]) -> None:
     for t in things.values():
         if not t["visible"]:
             unseen_ids.append(t["id"])
             continue
         a = by_id.get(t["id"])
-        c(a is not None and a["category_id"] == t["category_id"] and a["jid"] == t["jid"],
+        c(a is not None and a.category_id == t["category_id"] and a.jid == t["jid"],
           f"{where}: thing {t['id']} (segment {t['segment_id']}) is not an annotation of the image with its class "
           "and model")
     shown = {t["id"] for t in things.values() if t["visible"]}
@@ -92,18 +94,19 @@ def _ids(rec: dict, things: dict, by_id: dict, where: str, c, unseen_ids: list[i
       f"{where}: built with --volume-unseen drop, yet things no pixel sees have voxels")
 
 
-def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segments, things, c) -> None:
+def _pixels_on_surfaces(im: records.ImageEntry, rec: dict, vol: SparseVolume, anns: list[records.ThingAnnotation],
+                        depth, pan_ids, segments: list[records.Segment], things: dict, c) -> None:
     g2c, size, v = np.asarray(rec["grid_to_camera"], float), rec["size"], rec["voxel_size"]
-    window = {s["id"] for s in segments if s["category_id"] == categories.WINDOW}  # seen through: not its surface
+    window = {s.id for s in segments if s.category_id == categories.WINDOW}  # seen through: not its surface
     labelled = (depth > 0) & (pan_ids != 0) & ~np.isin(pan_ids, list(window))
     rows, cols = np.nonzero(labelled)
     z = depth[rows, cols].astype(np.float64)
-    pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(np.asarray(im["K"], float)).T
+    pts = np.column_stack([cols * z, rows * z, z]) @ np.linalg.inv(np.asarray(im.K, float)).T
     ijk = np.floor((pts - g2c[:3, 3]) / v + 0.5).astype(np.int64)
     lo, hi = rec["depth_range"]
     inside = np.all((ijk >= 0) & (ijk < size), 1) & (z >= lo) & (z <= hi)  # only geometry in the frustum counts
     # and the voxel's centre in the frustum: only those are stored
-    inside &= in_frustum(ijk * v + g2c[:3, 3], np.asarray(im["K"], float), im["width"], im["height"], settings_of(rec))
+    inside &= in_frustum(ijk * v + g2c[:3, 3], np.asarray(im.K, float), im.width, im.height, settings_of(rec))
     flat = np.ravel_multi_index(tuple(ijk[inside].T), (size,) * 3)
     stored = np.ravel_multi_index(tuple(vol.locations.T), (size,) * 3)  # ascending (C order)
     pos = np.clip(np.searchsorted(stored, flat), 0, max(len(stored) - 1, 0))
@@ -111,12 +114,12 @@ def _pixels_on_surfaces(im, rec, vol: SparseVolume, anns, depth, pan_ids, segmen
     far = int((~found | (vol.distance[pos] > ON_SURFACE)).sum()) if len(stored) else len(flat)
     c(far == 0, f"{rec['file']}: {far} of {len(flat)} labelled pixels inside the grid are not within {ON_SURFACE} "
       "voxels of a stored surface")
-    by_segment = {s["instance_id"]: s["id"] for s in segments if s.get("instance_id") is not None}
+    by_segment = {s.instance_id: s.id for s in segments if s.instance_id is not None}
     seen = {t["id"] for t in things.values() if t["visible"]}
     in_depth = (z >= lo + v) & (z <= hi - v)  # a voxel inside the limits: its centre is in the frustum too
     shown = set(np.unique(pan_ids[rows[in_depth], cols[in_depth]]).tolist())
-    missing = [a["id"] for a in anns if by_segment.get(a["id"]) in shown and a["id"] not in seen]
-    out = frustum_outside(im["K"], im["width"], im["height"], settings_of(rec))
+    missing = [a.id for a in anns if by_segment.get(a.id) in shown and a.id not in seen]
+    out = frustum_outside(im.K, im.width, im.height, settings_of(rec))
     c(not missing, f"{rec['file']}: visible things {missing[:5]} have pixels between the depth limits but no "
       f"voxels (the grid leaves {out:.0%} of the frustum out; --volume-grid fit holds it all)")
     c(abs(rec.get("frustum_outside", out) - out) < 1e-3,

@@ -58,6 +58,18 @@ class ImageEntry:
     files: dict[str, str] | None = doc("the post outputs the build asked for (`front_render/core/outputs.py`, the table "
                                        "above): kind → path relative to OUT", None)
 
+    def written(self, kind: str) -> bool:
+        """Whether the build wrote this image's file of that kind (outputs.written, on the record)."""
+        from . import outputs
+
+        return outputs.written(vars(self), kind)
+
+    def named(self, kind: str) -> object:
+        """The path (relative to OUT) the entry gives its file of that kind, or None."""
+        from . import outputs
+
+        return outputs.named(vars(self), kind)
+
 
 @dataclass
 class AnnotationBase:

@@ -8,13 +8,13 @@ import argparse
 import dataclasses
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from .config import option_name
 
 
-def int_at_least(lo: int, hi: int = 2**31 - 1):
+def int_at_least(lo: int, hi: int = 2**31 - 1) -> Callable[[str], int]:
     """A count: beyond `hi` is a typo (`1e20`), never a value anything can loop or allocate over."""
     def parse(text: str) -> int:
         try:
@@ -27,7 +27,7 @@ def int_at_least(lo: int, hi: int = 2**31 - 1):
     return parse
 
 
-def number(lo: float | None = None, strict: bool = False, below: float | None = None):
+def number(lo: float | None = None, strict: bool = False, below: float | None = None) -> Callable[[str], float]:
     """A finite number >= lo (> lo when strict) and < below."""
     def parse(text: str) -> float:
         try:
@@ -44,7 +44,7 @@ def number(lo: float | None = None, strict: bool = False, below: float | None = 
     return parse
 
 
-def value_range(m: Mapping[str, Any]):
+def value_range(m: Mapping[str, Any]) -> Callable[[str], tuple[float, float]]:
     """LO,HI with LO <= HI, each within the field's bounds (`m`: its setting metadata)."""
     one = _scalar(m, whole=False)
 
@@ -59,7 +59,7 @@ def value_range(m: Mapping[str, Any]):
     return parse
 
 
-def _scalar(m: Mapping[str, Any], whole: bool):
+def _scalar(m: Mapping[str, Any], whole: bool) -> Callable[[str], float]:
     lo = m["minimum"] if m["minimum"] is not None else m["above"]
     if whole and lo is not None and m["below"] is None:
         return int_at_least(lo)

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ..core.outputs import ViewOutput
 
@@ -24,4 +25,4 @@ class Plugin:
     produce: Producer
     check: OutputCheck
     tile: Tile | None = None  # None: the decoded image, as preview shows any other
-    decode: Callable | None = None  # the reader's decoder when no core decoder fits (ViewOutput.decoder "plugin")
+    decode: Callable[[Path], Any] | None = None  # the reader's decoder when no core decoder fits (ViewOutput.decoder "plugin")

@@ -45,7 +45,7 @@ OUTPUT = ViewOutput(
     settings=AmodalNormalsSettings, decoder="plugin", sample_key="amodal_normals.npy")
 
 
-def _normals(ctx: ViewContext, thing: Any, full: np.ndarray, frame: Frame) -> np.ndarray:
+def _normals(ctx: ViewContext, thing: Any, full: np.ndarray[Any, Any], frame: Frame) -> np.ndarray[Any, Any]:
     """(H, W, 3): the thing's face normals over `full`, facing the camera, in `frame`."""
     import numpy as np
     from scipy import ndimage
@@ -92,7 +92,7 @@ def produce(ctx: ViewContext) -> None:
     write_box_crops(ctx.path(OUTPUT.kind), ctx.meta.config.height, ctx.meta.config.width, crops, channels=3)
 
 
-def decode(p: Path) -> np.ndarray:
+def decode(p: Path) -> np.ndarray[Any, Any]:
     """(N, H, W, 3) float32: the k-th thing's normals over its amodal mask."""
     from ..core.outputs import box_crops
 
@@ -107,26 +107,26 @@ def check(ctx: ImageContext, c: Check) -> None:
     from ..core import masks
     from ..core.raycast import pixel_rays
 
-    amodal, where = ctx.got["amodal"], f"{ctx.split} image {ctx.image['id']}"
+    amodal, where = ctx.got["amodal"], f"{ctx.split} image {ctx.image.id}"
     arr = ctx.read(OUTPUT.kind)
-    h, w = ctx.image["height"], ctx.image["width"]
+    h, w = ctx.image.height, ctx.image.width
     if not c(arr.shape == (len(amodal), h, w, 3), lambda: f"{where}: amodal normals have shape {arr.shape}, not "
              f"{(len(amodal), h, w, 3)} (one per annotation)"):
         return
-    rays = pixel_rays(np.array(ctx.image["K"]), np.eye(4), w, h)[1].reshape(h, w, 3)
+    rays = pixel_rays(np.array(ctx.image.K), np.eye(4), w, h)[1].reshape(h, w, 3)
     in_object = ctx.settings_of(OUTPUT.kind).frame == "object"
     for n, a in zip(arr, amodal, strict=True):
-        full, on = masks.decode(a["segmentation"]).astype(bool), np.abs(n).any(-1)
-        c(np.array_equal(on, full), lambda a=a, on=on, full=full: f"annotation {a['id']}: amodal normals cover "
+        full, on = masks.decode(a.segmentation).astype(bool), np.abs(n).any(-1)
+        c(np.array_equal(on, full), lambda a=a, on=on, full=full: f"annotation {a.id}: amodal normals cover "
           f"{int((on & ~full).sum())} pixels outside its amodal mask and miss {int((full & ~on).sum())}")
         bad = on & (np.abs(np.linalg.norm(n, axis=-1) - 1) > UNIT_TOLERANCE)
-        c(not bad.any(), lambda a=a, bad=bad: f"annotation {a['id']}: {int(bad.sum())} normals are not unit")
-        n_cam = n @ np.linalg.inv(np.array(a["object_to_camera"])[:3, :3]) if in_object else n
+        c(not bad.any(), lambda a=a, bad=bad: f"annotation {a.id}: {int(bad.sum())} normals are not unit")
+        n_cam = n @ np.linalg.inv(np.array(a.object_to_camera)[:3, :3]) if in_object else n
         away = on & (np.einsum("hwc,hwc->hw", n_cam, rays) > 1e-6)
-        c(not away.any(), lambda a=a, away=away: f"annotation {a['id']}: {int(away.sum())} normals face away")
+        c(not away.any(), lambda a=a, away=away: f"annotation {a.id}: {int(away.sum())} normals face away")
 
 
-def tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray]:
+def tile(ctx: ImageContext, dmax: float) -> tuple[str, np.ndarray[Any, Any]]:
     """Each pixel the normal of the first thing (annotation order) whose amodal mask holds it, coloured as
     the normals tile: x (right) -> red, y (down) -> green, -z (towards the camera) -> blue; in the model's
     axes with `--amodal-normals-frame object`."""
