@@ -43,8 +43,11 @@ def test_the_build_validates_and_names_the_file(built):
 
 def test_normals_are_the_box_faces_and_cover_what_is_hidden(built):
     """Back in the model frame (the transpose of object_to_camera's linear part, the inverse of how normals
-    go), every normal is a model axis; and some thing's hidden pixels carry normals."""
+    go), every normal is a model axis; and some thing's hidden pixels carry normals. (The reader's records
+    carry every 3D field of their annotation.)"""
     hidden = 0
+    by_id = {a["id"]: a for a in json.loads(Layout.pinned(built).annotations("instances", "train").read_text())[
+        "annotations"]}
     for rec in FrontPanoptic3D(built, "train"):
         arr = rec.read("amodal_normals")
         assert arr.shape == (len(rec.instances), rec.height, rec.width, 3)
@@ -52,6 +55,9 @@ def test_normals_are_the_box_faces_and_cover_what_is_hidden(built):
             full = inst.amodal_mask().astype(bool)
             on = np.abs(n).any(-1)
             assert np.array_equal(on, full)
+            ann = by_id[inst.id]
+            assert inst.bbox3d.shape == (8, 3) and np.array_equal(inst.bbox3d, np.array(ann["bbox3d"]))
+            assert (inst.scale, inst.depth_extent) == (ann["scale"], ann["depth_extent"])
             m = n[on] @ inst.object_to_camera[:3, :3]
             m /= np.linalg.norm(m, axis=1, keepdims=True)
             assert np.abs(m).max(axis=1).min() > 0.999, inst.jid

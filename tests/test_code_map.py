@@ -324,6 +324,13 @@ def test_one_thing_geometry_from_the_shard_to_the_annotations():
         assert all(hints[ann][k] == hints[records.Geometry3D][k] for k in hints[records.Geometry3D]), ann
     for k in ("pass_index", "instance_key", "jid", "category_id", "model"):
         assert hints[InstanceSpec][k] == hints[shard.Thing][k], k
+    # the reader's record: every geometry field (copied by name), and nothing the annotations do not hold
+    from front_render.consume.dataset import InstanceRecord
+
+    reader = {f.name for f in dataclasses.fields(InstanceRecord)}
+    assert set(hints[records.Geometry3D]) <= reader
+    assert reader - set(hints[records.ThingAnnotation]) - set(hints[records.AmodalAnnotation]) == {
+        "amodal_bbox", "_rle", "_amodal_rle"}  # the amodal file's bbox and the two masks
 
 
 def test_the_wheel_ships_every_package_folder():

@@ -6,9 +6,11 @@ demand. `.torch()` gives a `torch.utils.data.Dataset` view returning tensors (to
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,6 +23,9 @@ from . import coco_stream
 
 @dataclass
 class InstanceRecord:
+    """A thing as training code reads it: its annotation's fields (records.Geometry3D's copied by name, so a
+    3D field added there reaches the reader or fails its construction) with matrices as arrays."""
+
     id: int
     category_id: int
     bbox: list[float]  # modal, xywh
@@ -32,6 +37,9 @@ class InstanceRecord:
     valid_3d: bool
     occlude_rate: float
     z_center: float
+    scale: list[float]  # per model axis
+    bbox3d: np.ndarray  # (8, 3): the model's box corners, camera frame
+    depth_extent: float  # along camera z, m
     _rle: dict = field(repr=False, default_factory=dict)
     _amodal_rle: dict = field(repr=False, default_factory=dict)
     iscrowd: int = 0  # 1: a sliver the build's --min-visible-* filter marked to be ignored
@@ -148,11 +156,7 @@ def _record(ds: Layout, split: str, raw: dict, got: dict[str, list[dict]], futur
         if (am := amodal.get(a.id)) is None:
             raise InputError(ds.annotations("amodal", split), "$.annotations", f"annotation {a.id} of image "
                              f"{im.id} (in instances_{split}.json) is missing")
-        instances.append(InstanceRecord(
-            id=a.id, category_id=a.category_id, bbox=a.bbox, amodal_bbox=am.bbox, jid=a.jid,
-            model=Path(future_root) / a.model if future_root else None, object_to_camera=np.array(a.object_to_camera),
-            boundary=a.boundary, valid_3d=a.valid_3d, occlude_rate=am.occlude_rate, z_center=a.z_center,
-            _rle=a.segmentation, _amodal_rle=am.segmentation, iscrowd=a.iscrowd))
+        instances.append(_instance(a, am, future_root))
     stem, root = Path(im.file_name).stem, ds.root
     return ImageRecord(
         id=im.id, house_uid=im.house_uid, view_index=im.view_index, width=im.width, height=im.height,
@@ -162,6 +166,18 @@ def _record(ds: Layout, split: str, raw: dict, got: dict[str, list[dict]], futur
         instances=instances, segments=got["panoptic"][0]["segments_info"], lighting=im.lighting,
         volume_record=im.volume, root=root,
         files={k: ds.path(k, split, stem) for k in outputs.BY_KIND if outputs.written(raw, k)})
+
+
+GEOMETRY = tuple(f.name for f in dataclasses.fields(records.Geometry3D))
+ARRAYS = ("object_to_camera", "bbox3d")  # of the geometry, the fields the reader gives as numpy arrays
+
+
+def _instance(a: records.ThingAnnotation, am: records.AmodalAnnotation, future_root) -> InstanceRecord:
+    geometry: dict[str, Any] = {k: np.array(getattr(a, k)) if k in ARRAYS else getattr(a, k) for k in GEOMETRY}
+    geometry["model"] = Path(future_root) / a.model if future_root else None
+    return InstanceRecord(**geometry, id=a.id, category_id=a.category_id, bbox=a.bbox, amodal_bbox=am.bbox,
+                          occlude_rate=am.occlude_rate, _rle=a.segmentation, _amodal_rle=am.segmentation,
+                          iscrowd=a.iscrowd)
 
 
 class FrontPanoptic3D(Sequence):
