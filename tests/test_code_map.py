@@ -292,7 +292,7 @@ def test_every_settings_class_is_offered_from_its_fields_alone():
     d = VolumeSettings()
     assert f"default {d.depth_min},{d.depth_max}" in post
     assert _post_options(parser.parse_args(["post", "OUT"])).settings == {}
-    a = parser.parse_args(["post", "OUT", "--volume", "--amodal-normals"])
+    a = parser.parse_args(["post", "OUT", *(o.option for o in with_settings)])
     assert _post_options(a).settings == {o.kind: o.settings() for o in with_settings}
     a = parser.parse_args(["post", "OUT", "--volume", "--volume-size", "64", "--volume-grid", "pan3d",
                            "--volume-depth", "0.5,4"])
@@ -331,6 +331,16 @@ def test_one_thing_geometry_from_the_shard_to_the_annotations():
     assert set(hints[records.Geometry3D]) <= reader
     assert reader - set(hints[records.ThingAnnotation]) - set(hints[records.AmodalAnnotation]) == {
         "amodal_bbox", "_rle", "_amodal_rle"}  # the amodal file's bbox and the two masks
+
+
+def test_a_decoder_name_is_a_decoder():
+    """ViewOutput.decoder is a Literal (mypy checks the entries); it names exactly DECODERS and the plug-ins'."""
+    import typing
+
+    from front_render.core import outputs
+
+    assert set(typing.get_args(outputs.Decoder)) == set(outputs.DECODERS) | {"plugin"}
+    assert all(p.decode is not None for p in outputs.discovered() if p.output.decoder == "plugin")
 
 
 def test_the_wheel_ships_every_package_folder():

@@ -20,7 +20,7 @@ import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from .errors import InputError
 from .volume_settings import VolumeSettings
@@ -37,6 +37,9 @@ class BadDepthError(DamagedError):
     """Depths that are NaN, infinite or negative (0 means no surface)."""
 
 
+Decoder = Literal["rgb", "gray", "panoptic", "depth", "vectors", "amodal_depth", "plugin"]  # DECODERS' keys, "plugin"
+
+
 @dataclass(frozen=True)
 class ViewOutput:
     kind: str  # the folder: OUT/<kind>/<split>/<stem>.<ext>
@@ -48,7 +51,7 @@ class ViewOutput:
     settings: type | None = None  # its settings' dataclass (SplitOptions.settings, dataset_info post.<kind>)
     record_field: str | None = None  # the image entry's field that names it (its path relative to OUT, or its
     # record); an optional output without one is named in the entry's `files`
-    decoder: str | None = None  # how readers decode it (DECODERS; "plugin": its plug-in's `decode`)
+    decoder: Decoder | None = None  # how readers decode it (DECODERS; "plugin": its plug-in's `decode`)
     sample_key: str | None = None  # its member in a WebDataset sample: *.npy = decoded to float32, else the bytes
 
     @property
@@ -234,8 +237,8 @@ def _amodal_depth(p: Path) -> np.ndarray[Any, Any]:
     return box_crops(p, check=lambda values: _finite_depth(p, "values", values))
 
 
-DECODERS: dict[str, Callable[[Path], Any]] = {"rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth,
-                                              "vectors": _vectors, "amodal_depth": _amodal_depth}
+DECODERS: dict[Decoder, Callable[[Path], Any]] = {
+    "rgb": _rgb, "gray": _gray, "panoptic": _panoptic, "depth": _depth, "vectors": _vectors, "amodal_depth": _amodal_depth}
 
 
 def written(image: dict[str, Any], kind: str) -> bool:
