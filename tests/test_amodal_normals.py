@@ -154,3 +154,19 @@ def test_validate_parses_each_record_once_and_checks_see_records(built, monkeypa
         assert all(isinstance(a, records.AmodalAnnotation) for a in ctx.got["amodal"])
         assert all(isinstance(a, records.ThingAnnotation) for a in ctx.got["instances"] + ctx.things)
         assert all(isinstance(p, records.PanopticEntry) for p in ctx.got["panoptic"])
+
+
+def test_a_recorded_setting_that_is_none_of_its_values_fails_validate_naming_it(built, tmp_path):
+    import shutil
+
+    from front_render.consume.validate import validate
+
+    out = tmp_path / "out"
+    shutil.copytree(built, out, symlinks=True)
+    p = Layout.pinned(out).dataset_info.resolve()
+    info = json.loads(p.read_text())
+    info["post"]["amodal_normals"] = {"frame": "sideways"}
+    p.chmod(0o644)
+    p.write_text(json.dumps(info))
+    failures = validate(out).checks["structure"].failures
+    assert any("post.amodal_normals.frame" in f and "sideways" in f for f in failures), failures

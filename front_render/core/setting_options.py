@@ -91,9 +91,9 @@ def add_options(p: argparse.ArgumentParser, cls: type, given_only: bool = False,
         if m.get("flag"):
             p.add_argument(f"--{name}", dest=dest, action=argparse.BooleanOptionalAction, default=None,
                            help=m["help"])
-        elif isinstance(default, bool):
+        elif isinstance(default, bool):  # given_only: None unless given, as every other option
             p.add_argument(f"--no-{name}" if default else f"--{name}", dest=dest,
-                           action="store_false" if default else "store_true",
+                           action="store_false" if default else "store_true", default=None if given_only else default,
                            help=f"do not {m['help']}" if default else m["help"])
         else:
             _add_valued(p, name, dest, fields, default, given_only, _base(hints[f.name]))
@@ -110,8 +110,12 @@ def _add_valued(p: argparse.ArgumentParser, name: str, dest: str, fields: list[d
                 default: Any, given_only: bool, tp: Any) -> None:
     m = fields[0].metadata
     pair = isinstance(default, tuple)
-    shown = ("" if default is None else " (default {})".format(",".join(map(str, default)) if pair else default)
-             if given_only or pair else " (default %(default)s)")
+    if default is None:
+        shown = ""
+    elif given_only or pair:
+        shown = f" (default {','.join(map(str, default)) if pair else default})"
+    else:
+        shown = " (default %(default)s)"
     if pair:
         kind: Any = value_range(m)
     elif m["choices"]:
@@ -120,10 +124,12 @@ def _add_valued(p: argparse.ArgumentParser, name: str, dest: str, fields: list[d
         kind = _scalar(m, whole=tp is int)
     else:
         kind = tp
-    p.add_argument(f"--{name}", dest=dest, type=kind, choices=m["choices"],
-                   default=None if given_only else default,
-                   metavar="LO,HI" if pair else None if m["choices"] else "N" if tp is int else name.split("-")[-1].upper(),
-                   help=" / ".join(g.metadata["help"] for g in fields) + shown)
+    if pair or not m["choices"]:
+        metavar = "LO,HI" if pair else "N" if tp is int else name.split("-")[-1].upper()
+    else:
+        metavar = None  # argparse shows the choices
+    p.add_argument(f"--{name}", dest=dest, type=kind, choices=m["choices"], default=None if given_only else default,
+                   metavar=metavar, help=" / ".join(g.metadata["help"] for g in fields) + shown)
 
 
 def given(a: argparse.Namespace, cls: type) -> dict[str, Any]:
