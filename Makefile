@@ -20,16 +20,21 @@ setup: $(STAMP)
 
 setup-render: $(RENDER_STAMP)
 
+# setuptools ends every editable install of a layout like ours (not src/) with a 10-line "Editable
+# installation" notice (be careful with folders named like the package); the checkout is that folder on
+# purpose. Only that notice is filtered: its other warnings (a package missing from `packages`) still show.
+QUIET_EDITABLE := PYTHONWARNINGS="ignore:Editable installation"
+
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[dev,ray,render,train]"
+	$(QUIET_EDITABLE) $(BIN)/pip install -q -e ".[dev,ray,render,train]"
 	touch $(STAMP) $(RENDER_STAMP)
 
 $(RENDER_STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e ".[render]"
+	$(QUIET_EDITABLE) $(BIN)/pip install -q -e ".[render]"
 	touch $(RENDER_STAMP)
 
 $(DATA)/.done: | setup-render
