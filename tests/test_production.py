@@ -199,6 +199,22 @@ def _paths(obj, prefix=()):
 PATHS = list(_paths(REAL))
 
 
+def test_a_face_index_too_large_for_an_integer_is_a_clear_error_not_a_cast_warning(tmp_path):
+    """The fuzz test's find: 1e30 as a face index overflowed numpy's cast (a RuntimeWarning) before the range
+    check refused it; the check now comes first."""
+    import warnings
+
+    d = copy.deepcopy(REAL)
+    d["mesh"][0]["faces"][0] = 1e30
+    p = tmp_path / "house.json"
+    p.write_text(json.dumps(d))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match="face index outside") as e:
+            load_house(p, p.parent)
+    assert e.value.field.endswith(".faces") and str(p) in str(e.value)
+
+
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(edits=st.lists(st.tuples(st.sampled_from(PATHS), _values, st.booleans()), min_size=1, max_size=4),
        cut=st.one_of(st.none(), st.integers(0, 20000)))

@@ -165,7 +165,7 @@ def _record(ds: Layout, split: str, raw: dict, got: dict[str, list[dict]], futur
         K=np.array(im.K), world_to_camera=np.array(im.world_to_camera), camera_to_world=np.array(im.camera_to_world),
         instances=instances, segments=got["panoptic"][0]["segments_info"], lighting=im.lighting,
         volume_record=im.volume, root=root,
-        files={k: ds.path(k, split, stem) for k in outputs.BY_KIND if outputs.written(raw, k)})
+        files={k: ds.path(k, split, stem) for k in outputs.BY_KIND if im.written(k)})
 
 
 GEOMETRY = tuple(f.name for f in dataclasses.fields(records.Geometry3D))

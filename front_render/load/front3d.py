@@ -251,9 +251,9 @@ def _stuff_mesh(r: _Reader, m, muid, room, materials, warnings) -> StuffMesh | N
         return None
     if not np.all(np.isfinite(faces)):
         raise InputError(r.file, f"{p}.faces", "non-finite face index")
-    fi = faces.astype(np.int64)
-    if np.any(fi != faces) or fi.min() < 0 or fi.max() >= n:
+    if faces.min() < 0 or faces.max() >= n or np.any(faces != np.round(faces)):  # before the cast: 1e30 overflows
         raise InputError(r.file, f"{p}.faces", f"face index outside 0..{n - 1} or not an integer")
+    fi = faces.astype(np.int64)
     uvs = None
     if "uv" in m and m["uv"] is not None:
         uv = r.numbers_or_none(m, "uv", p)
