@@ -84,9 +84,15 @@ def _post_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-visible-fraction", type=number(0), default=0.0, metavar="F",
                    help="the same for things with less than F of their amodal mask visible (default 0)")
     for o in outputs.POST:
-        if o.settings and o.option:
-            p.add_argument(o.option, action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
+        if o.settings:
+            _output_flag(p, o)
             add_options(p, o.settings, given_only=True)
+
+
+def _output_flag(p: argparse.ArgumentParser, o: outputs.ViewOutput) -> None:
+    """The on/off option of a post output (the registry's `option`)."""
+    p.add_argument(o.option or f"--{o.kind}", action="store_true", help=f"per view, {o.holds} "
+                   f"({o.kind}/<split>/<stem>.{o.ext})")
 
 
 def _preset_arg(p: argparse.ArgumentParser) -> None:
@@ -95,7 +101,7 @@ def _preset_arg(p: argparse.ArgumentParser) -> None:
                    "frustum grid, 3D instances only for things some pixel shows); options it sets may be "
                    "given only with its values")
     for o in outputs.FLAGS:
-        p.add_argument(o.option or f"--{o.kind}", action="store_true", help=f"per view, {o.holds} ({o.kind}/<split>/<stem>.{o.ext})")
+        _output_flag(p, o)
     p.add_argument("--post-workers", type=int_at_least(1), default=os.cpu_count() or 1,
                    help="post processes, one house each (default: the cores, here %(default)s)")
 
@@ -206,10 +212,10 @@ def _post_options(a):
     for o in outputs.POST:
         if (cls := o.settings) is None:
             continue
-        values = given(a, cls)
-        if values and not getattr(a, o.dest):
+        values, asked = given(a, cls), getattr(a, o.dest)
+        if values and not asked:
             raise UsageError(f"{' / '.join(options_of(cls))}: only with {o.option}")
-        if getattr(a, o.dest):
+        if asked:
             settings[o.kind] = cls(**values)
     return SplitOptions(a.train_houses, a.test_houses, a.splits, a.keep_empty, a.splits_subset, a.post_workers,
                         a.min_visible_px, a.min_visible_fraction, a.allow_empty_split, settings,

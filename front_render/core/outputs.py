@@ -10,8 +10,9 @@ so asking for it never re-renders: its flag appears on `post` and `build`, and w
 (`settings`, a dataclass of config.setting fields) their options too, made from the fields. Convert calls
 its producer per view (post.producers, which holds merge's global ids for a record that names things too),
 merge names it in the image entry (`record_field`, else `files`), validate calls its check
-(consume.plugins) and preview its tile (consume.preview.TILES, else the decoded image). A new ground truth is an entry here, the modules with its producer and its check,
-and a line in each of those two tables; or one module of front_render/plugins/ (`discovered`).
+(consume.plugins) and preview its tile (consume.preview.TILES, else the decoded image). A new ground truth
+is an entry here, the modules with its producer and its check, and a line in each of those two tables; or
+one module of front_render/plugins/ (`discovered`).
 """
 
 from __future__ import annotations
